@@ -1,0 +1,25 @@
+"""Exceptions raised by rfmnet.
+
+Every error says what was wrong and what to do about it. They derive from ``ValueError``
+(bad input) or ``FileNotFoundError`` (missing data) so callers can catch them generically.
+"""
+
+
+class ShapeError(ValueError):
+    """A mesh or point cloud that cannot be processed as given (bad values, bad topology)."""
+
+
+class ShapeReadError(ShapeError):
+    """A shape file that is unreadable, truncated or in an unsupported format."""
+
+
+class CorrespondenceError(ValueError):
+    """A ground-truth correspondence file (``.vts``) that does not fit its shape."""
+
+
+class DatasetNotFoundError(FileNotFoundError):
+    """A dataset folder or its files are missing."""
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot work; raised before any heavy work starts."""

@@ -1,0 +1,180 @@
+"""Reading and writing meshes and point clouds (OFF, PLY, OBJ).
+
+A file with vertices and no faces is a point cloud: ``faces`` is then an empty ``[0, 3]`` array.
+Polygons with more than three corners are fan-triangulated. Writes are atomic (temp file +
+rename), so an interrupted write never leaves a half-written shape behind.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from rfmnet.errors import ShapeReadError
+
+SUPPORTED_SUFFIXES = (".off", ".ply", ".obj")
+
+
+def read_shape(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """Read a mesh or point cloud.
+
+    Args:
+        path: an ``.off``, ``.ply`` or ``.obj`` file.
+
+    Returns:
+        ``verts [V, 3]`` float64 and ``faces [F, 3]`` int64 (``F = 0`` for a point cloud).
+
+    Raises:
+        ShapeReadError: the file is missing, unreadable, truncated or of an unknown format.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ShapeReadError(f"shape file {path} does not exist")
+    suffix = path.suffix.lower()
+    if suffix == ".off":
+        verts, faces = _read_off(path)
+    elif suffix in (".ply", ".obj"):
+        verts, faces = _read_trimesh(path)
+    else:
+        raise ShapeReadError(
+            f"{path}: unsupported shape format {suffix!r}; use one of {', '.join(SUPPORTED_SUFFIXES)}"
+        )
+    if verts.ndim != 2 or verts.shape[1] != 3 or len(verts) == 0:
+        raise ShapeReadError(f"{path}: expected vertices of shape [V, 3] with V > 0, got {verts.shape}")
+    if len(faces) and (faces.min() < 0 or faces.max() >= len(verts)):
+        raise ShapeReadError(
+            f"{path}: face indices range over [{faces.min()}, {faces.max()}] but the file has "
+            f"{len(verts)} vertices (indices must be 0-based and < {len(verts)})"
+        )
+    return verts, faces
+
+
+def _read_off(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    try:
+        text = path.read_text(encoding="utf-8", errors="strict")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ShapeReadError(f"{path}: cannot read as a text OFF file ({exc})") from exc
+    lines = []
+    for raw in text.splitlines():
+        line = raw.split("#", 1)[0].strip()
+        if line:
+            lines.append(line)
+    if not lines:
+        raise ShapeReadError(f"{path}: empty OFF file")
+    head = lines[0].split()
+    keyword = head[0].upper()
+    if not keyword.endswith("OFF"):
+        raise ShapeReadError(f"{path}: first line must start with 'OFF', got {lines[0][:40]!r}")
+    if "4" in keyword or head[0].startswith("n"):  # 4OFF / nOFF: not 3D
+        raise ShapeReadError(f"{path}: OFF variant {head[0]!r} is not supported (3D only)")
+    counts_tokens = head[1:]
+    body = 1
+    if len(counts_tokens) < 2:
+        if len(lines) < 2:
+            raise ShapeReadError(f"{path}: truncated OFF header (no vertex/face counts)")
+        counts_tokens = lines[1].split()
+        body = 2
+    try:
+        n_verts, n_faces = int(counts_tokens[0]), int(counts_tokens[1])
+    except (ValueError, IndexError) as exc:
+        raise ShapeReadError(f"{path}: cannot parse OFF counts from {counts_tokens!r}") from exc
+    if n_verts <= 0 or n_faces < 0:
+        raise ShapeReadError(f"{path}: OFF header announces {n_verts} vertices, {n_faces} faces")
+    vert_lines = lines[body : body + n_verts]
+    face_lines = lines[body + n_verts : body + n_verts + n_faces]
+    if len(vert_lines) < n_verts or len(face_lines) < n_faces:
+        raise ShapeReadError(
+            f"{path}: truncated OFF file: header announces {n_verts} vertices and {n_faces} faces, "
+            f"found {len(vert_lines)} vertex lines and {len(face_lines)} face lines"
+        )
+    try:
+        first = vert_lines[0].split()
+        width = len(first)
+        if width < 3:
+            raise ValueError("fewer than 3 coordinates")
+        flat = np.array(" ".join(vert_lines).split(), dtype=np.float64)
+        if flat.size != width * n_verts:
+            raise ValueError("vertex lines have different numbers of values")
+        verts = flat.reshape(n_verts, width)[:, :3].copy()
+    except ValueError as exc:
+        raise ShapeReadError(f"{path}: malformed vertex line in OFF file ({exc})") from exc
+    faces = _parse_faces(path, face_lines)
+    return verts, faces
+
+
+def _parse_faces(path: Path, face_lines: list[str]) -> np.ndarray:
+    if not face_lines:
+        return np.zeros((0, 3), dtype=np.int64)
+    tokens = [line.split() for line in face_lines]
+    try:
+        if all(len(t) >= 4 and t[0] == "3" for t in tokens):  # fast path: triangles
+            return np.array([t[1:4] for t in tokens], dtype=np.int64)
+        tris = []
+        for t in tokens:
+            n = int(t[0])
+            idx = [int(x) for x in t[1 : 1 + n]]
+            if n < 3 or len(idx) < n:
+                raise ValueError(f"face line {' '.join(t)!r} has fewer than 3 indices")
+            tris.extend((idx[0], idx[i], idx[i + 1]) for i in range(1, n - 1))
+        return np.array(tris, dtype=np.int64).reshape(-1, 3)
+    except ValueError as exc:
+        raise ShapeReadError(f"{path}: malformed face line in OFF file ({exc})") from exc
+
+
+def _read_trimesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    import trimesh
+
+    try:
+        obj = trimesh.load(path, process=False, force=None)
+    except Exception as exc:  # trimesh raises many types for bad files
+        raise ShapeReadError(f"{path}: cannot parse {path.suffix} file ({exc})") from exc
+    if isinstance(obj, trimesh.Scene):
+        geoms = list(obj.geometry.values())
+        if len(geoms) != 1:
+            raise ShapeReadError(f"{path}: file holds {len(geoms)} objects; expected one shape")
+        obj = geoms[0]
+    verts = np.asarray(getattr(obj, "vertices", np.zeros((0, 3))), dtype=np.float64)
+    faces = getattr(obj, "faces", None)
+    faces = np.zeros((0, 3), np.int64) if faces is None else np.asarray(faces, np.int64)
+    return verts, faces.reshape(-1, 3)
+
+
+def write_off(path: str | os.PathLike, verts: np.ndarray, faces: np.ndarray | None = None) -> None:
+    """Write an OFF file atomically. ``faces`` empty or ``None`` writes a point cloud.
+
+    Args:
+        path: destination.
+        verts: ``[V, 3]`` coordinates.
+        faces: ``[F, 3]`` 0-based triangle indices, or ``None``.
+    """
+    path = Path(path)
+    verts = np.asarray(verts, dtype=np.float64)
+    faces = np.zeros((0, 3), np.int64) if faces is None else np.asarray(faces, np.int64)
+    lines = ["OFF", f"{len(verts)} {len(faces)} 0"]
+    lines += [f"{x:.9g} {y:.9g} {z:.9g}" for x, y, z in verts]
+    lines += [f"3 {a} {b} {c}" for a, b, c in faces]
+    atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temp file in the same folder and a rename."""
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temp file in the same folder and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
