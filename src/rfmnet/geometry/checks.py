@@ -1,0 +1,242 @@
+"""Validation and documented repairs of input shapes, before any operator is built.
+
+What is checked, and what happens (the repair is logged as a warning and recorded in
+``CleanShape.notes``):
+
+- NaN / Inf coordinates: error (there is no honest repair; fix or drop the file).
+- face indices out of range: error.
+- faces that repeat a vertex, zero-area faces, duplicate faces: removed.
+- duplicate vertices (same position up to ``1e-9`` of the bounding-box diagonal): merged into the
+  first occurrence; ``vertex_map`` sends every original vertex to its representative.
+- vertices used by no face (meshes): dropped; ``vertex_map`` sends them to ``-1``, so ground-truth
+  rows that point at them are skipped by the evaluation.
+- non-manifold edges or vertices: kept; ``nonmanifold=True`` makes the Laplacian use the robust
+  (tufted intrinsic Delaunay) Laplacian of Sharp & Crane 2020, which handles them.
+- several connected components: ``components="error"`` (default) raises with the counts;
+  ``"largest"`` keeps the component of largest area (others map to ``-1``); ``"keep"`` keeps all.
+- fewer vertices than requested eigenpairs: error (checked by the eigensolver's caller).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from rfmnet.errors import ShapeError
+
+log = logging.getLogger(__name__)
+
+COMPONENT_POLICIES = ("error", "largest", "keep")
+
+
+@dataclass
+class CleanShape:
+    """A validated shape.
+
+    Attributes:
+        verts: ``[V, 3]`` float64 vertices after repairs.
+        faces: ``[F, 3]`` int64 faces (``F = 0`` for a point cloud).
+        vertex_map: ``[V_in]`` int64, new index of every input vertex, ``-1`` where dropped.
+        nonmanifold: the mesh has non-manifold edges or vertices.
+        n_components: connected components of the repaired mesh (1 for point clouds).
+        notes: human-readable list of the repairs that were made.
+    """
+
+    verts: np.ndarray
+    faces: np.ndarray
+    vertex_map: np.ndarray
+    nonmanifold: bool = False
+    n_components: int = 1
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def is_cloud(self) -> bool:
+        return len(self.faces) == 0
+
+
+def clean_shape(
+    verts: np.ndarray,
+    faces: np.ndarray | None,
+    *,
+    name: str = "shape",
+    components: str = "error",
+    merge_duplicates: bool = True,
+) -> CleanShape:
+    """Validate a mesh or point cloud and apply the documented repairs (see module docstring).
+
+    Args:
+        verts: ``[V, 3]`` coordinates.
+        faces: ``[F, 3]`` triangles, empty or ``None`` for a point cloud.
+        name: used in messages.
+        components: policy for several connected components: ``error`` | ``largest`` | ``keep``.
+        merge_duplicates: merge vertices at the same position.
+
+    Returns:
+        The repaired shape with its ``vertex_map``.
+
+    Raises:
+        ShapeError: non-finite coordinates, bad face indices, nothing left after repairs, or
+            several components under ``components="error"``.
+    """
+    if components not in COMPONENT_POLICIES:
+        raise ShapeError(f"components={components!r}; use one of {COMPONENT_POLICIES}")
+    verts = np.asarray(verts, dtype=np.float64)
+    faces = np.zeros((0, 3), np.int64) if faces is None else np.asarray(faces, np.int64)
+    faces = faces.reshape(-1, 3)
+    n_in = len(verts)
+    if verts.ndim != 2 or verts.shape[1] != 3 or n_in == 0:
+        raise ShapeError(f"{name}: vertices must have shape [V, 3] with V > 0, got {verts.shape}")
+    bad = ~np.isfinite(verts).all(axis=1)
+    if bad.any():
+        first = int(np.flatnonzero(bad)[0])
+        raise ShapeError(
+            f"{name}: {int(bad.sum())} vertices have NaN/Inf coordinates (first: vertex {first}, "
+            f"{verts[first].tolist()}); fix the file or remove the shape from the dataset"
+        )
+    if len(faces) and (faces.min() < 0 or faces.max() >= n_in):
+        raise ShapeError(
+            f"{name}: face indices range over [{faces.min()}, {faces.max()}] with {n_in} vertices"
+        )
+    notes: list[str] = []
+    vertex_map = np.arange(n_in, dtype=np.int64)
+
+    if merge_duplicates:
+        verts, faces, vertex_map = _merge_duplicates(verts, faces, vertex_map, notes)
+
+    if len(faces):
+        faces = _drop_bad_faces(verts, faces, notes)
+        if len(faces) == 0:
+            raise ShapeError(
+                f"{name}: every face is degenerate (zero area or repeated vertex); "
+                "if this is a point cloud, write it without faces"
+            )
+        verts, faces, vertex_map = _drop_unreferenced(verts, faces, vertex_map, notes)
+
+    nonmanifold = False
+    n_comp = 1
+    if len(faces):
+        nonmanifold = _is_nonmanifold(faces, len(verts))
+        if nonmanifold:
+            notes.append("non-manifold edges/vertices: using the robust (tufted) Laplacian")
+        n_comp, labels = connected_components(_vertex_adjacency(faces, len(verts)), directed=False)
+        if n_comp > 1:
+            verts, faces, vertex_map, n_comp = _handle_components(
+                name, verts, faces, vertex_map, labels, n_comp, components, notes
+            )
+    for note in notes:
+        log.warning("%s: %s", name, note)
+    return CleanShape(verts, faces, vertex_map, nonmanifold, n_comp, notes)
+
+
+def _merge_duplicates(verts, faces, vertex_map, notes):
+    diag = float(np.linalg.norm(verts.max(0) - verts.min(0))) or 1.0
+    tol = 1e-9 * diag
+    keys = np.round(verts / tol).astype(np.int64) if tol > 0 else verts
+    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    if len(first) == len(verts):
+        return verts, faces, vertex_map
+    # keep representatives in their original order
+    order = np.argsort(first)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    new_index = rank[inverse]  # [V_old] -> [V_new]
+    notes.append(f"merged {len(verts) - len(first)} duplicate vertices")
+    verts = verts[np.sort(first)]
+    faces = new_index[faces] if len(faces) else faces
+    return verts, faces, _compose(vertex_map, new_index)
+
+
+def _drop_bad_faces(verts, faces, notes):
+    repeated = (
+        (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
+    )
+    a, b, c = verts[faces[:, 0]], verts[faces[:, 1]], verts[faces[:, 2]]
+    areas = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    positive = areas[areas > 0]
+    scale = float(np.median(positive)) if len(positive) else 0.0
+    zero = areas <= 1e-12 * scale
+    keep = ~(repeated | zero)
+    if (~keep).any():
+        notes.append(f"removed {int((~keep).sum())} degenerate faces (zero area or repeated vertex)")
+    faces = faces[keep]
+    sorted_faces = np.sort(faces, axis=1)
+    _, first = np.unique(sorted_faces, axis=0, return_index=True)
+    if len(first) < len(faces):
+        notes.append(f"removed {len(faces) - len(first)} duplicate faces")
+        faces = faces[np.sort(first)]
+    return faces
+
+
+def _drop_unreferenced(verts, faces, vertex_map, notes):
+    used = np.zeros(len(verts), bool)
+    used[faces.reshape(-1)] = True
+    if used.all():
+        return verts, faces, vertex_map
+    new_index = np.full(len(verts), -1, np.int64)
+    new_index[used] = np.arange(int(used.sum()))
+    notes.append(f"dropped {int((~used).sum())} vertices used by no face")
+    return verts[used], new_index[faces], _compose(vertex_map, new_index)
+
+
+def _handle_components(name, verts, faces, vertex_map, labels, n_comp, policy, notes):
+    sizes = np.bincount(labels, minlength=n_comp)
+    if policy == "error":
+        raise ShapeError(
+            f"{name}: mesh has {n_comp} connected components (vertex counts "
+            f"{sorted(sizes.tolist(), reverse=True)[:5]}); pass preprocess.components=largest to "
+            "keep the largest one, or preprocess.components=keep to use them all"
+        )
+    if policy == "keep":
+        notes.append(f"kept all {n_comp} connected components (vertex counts {sizes.tolist()[:5]})")
+        return verts, faces, vertex_map, n_comp
+    a, b, c = verts[faces[:, 0]], verts[faces[:, 1]], verts[faces[:, 2]]
+    areas = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    comp_area = np.bincount(labels[faces[:, 0]], weights=areas, minlength=n_comp)
+    best = int(np.argmax(comp_area))
+    keep_v = labels == best
+    new_index = np.full(len(verts), -1, np.int64)
+    new_index[keep_v] = np.arange(int(keep_v.sum()))
+    faces = faces[keep_v[faces[:, 0]]]
+    notes.append(f"kept the largest of {n_comp} components ({int(keep_v.sum())} vertices)")
+    return verts[keep_v], new_index[faces], _compose(vertex_map, new_index), 1
+
+
+def _compose(vertex_map: np.ndarray, new_index: np.ndarray) -> np.ndarray:
+    out = np.full_like(vertex_map, -1)
+    ok = vertex_map >= 0
+    out[ok] = new_index[vertex_map[ok]]
+    return out
+
+
+def _vertex_adjacency(faces: np.ndarray, n: int) -> sp.csr_matrix:
+    i = faces[:, [0, 1, 2]].reshape(-1)
+    j = faces[:, [1, 2, 0]].reshape(-1)
+    return sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n)).tocsr()
+
+
+def _is_nonmanifold(faces: np.ndarray, n: int) -> bool:
+    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    if (counts > 2).any():
+        return True
+    # non-manifold vertex: the faces around it form more than one fan. Count, per vertex,
+    # the connected components of its link (edges opposite to it).
+    f = np.concatenate([faces, faces[:, [1, 2, 0]], faces[:, [2, 0, 1]]])  # rows: (v, a, b)
+    center, a, b = f[:, 0], f[:, 1], f[:, 2]
+    # link graph nodes are (center, neighbour) pairs; an edge joins (c, a)-(c, b)
+    node_a = center * n + a
+    node_b = center * n + b
+    nodes, inv = np.unique(np.concatenate([node_a, node_b]), return_inverse=True)
+    m = len(f)
+    graph = sp.coo_matrix((np.ones(m), (inv[:m], inv[m:])), shape=(len(nodes), len(nodes)))
+    _, lab = connected_components(graph, directed=False)
+    owner = nodes // n
+    comps_per_vertex = np.zeros(n, np.int64)
+    uniq = np.unique(np.stack([owner, lab], 1), axis=0)
+    np.add.at(comps_per_vertex, uniq[:, 0], 1)
+    return bool((comps_per_vertex > 1).any())

@@ -1,0 +1,89 @@
+"""The truncated Laplace-Beltrami eigenbasis: ``L φ = λ diag(mass) φ``, first ``k`` pairs.
+
+Shift-invert Lanczos (``scipy.sparse.linalg.eigsh``) as in the authors' code: solve with
+``L + ε I`` and shift ``σ = ε``; on a factorization or convergence failure, retry with a shift ten
+times larger (up to ``max_retries``). Negative eigenvalues (round-off) are clipped to 0 and the
+eigenvectors are returned mass-orthonormal (``Φᵀ diag(mass) Φ = I``).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as sla
+
+from rfmnet.errors import ShapeError
+
+log = logging.getLogger(__name__)
+
+
+def eigendecomposition(
+    L: sp.spmatrix,
+    mass: np.ndarray,
+    k: int,
+    *,
+    eps: float = 1e-8,
+    tol: float = 1e-10,
+    max_retries: int = 4,
+    name: str = "shape",
+) -> tuple[np.ndarray, np.ndarray]:
+    """First ``k`` generalized eigenpairs.
+
+    Args:
+        L: ``[V, V]`` symmetric PSD stiffness matrix.
+        mass: ``[V]`` lumped mass (positive).
+        k: number of eigenpairs, ``1 <= k < V``.
+        eps: initial regularization and shift.
+        tol: relative accuracy of the Lanczos iteration (0 = machine precision).
+        max_retries: shift increases (×10 each) before giving up.
+        name: used in messages.
+
+    Returns:
+        ``evals [k]`` ascending, non-negative, and ``evecs [V, k]`` with ``evecsᵀ diag(mass) evecs = I``.
+
+    Raises:
+        ShapeError: ``k`` not smaller than the vertex count, or every retry failed.
+    """
+    n = L.shape[0]
+    if k < 1:
+        raise ShapeError(f"{name}: k={k} eigenpairs requested; k must be >= 1")
+    if k >= n:
+        raise ShapeError(
+            f"{name}: has {n} vertices but k={k} eigenpairs were requested; use k <= {n - 1} "
+            "(e.g. model.k=...) or a finer mesh"
+        )
+    mass = np.asarray(mass, dtype=np.float64)
+    M = sp.diags(mass).tocsc()
+    L = sp.csc_matrix(L, dtype=np.float64)
+    shift = eps
+    last_err: Exception | None = None
+    for attempt in range(max_retries + 1):
+        try:
+            op = (L + shift * sp.identity(n, format="csc")).tocsc()
+            # Factor (L + εI - σM) once ourselves: a symmetric fill-reducing ordering makes the
+            # solves several times cheaper than eigsh's default factorization.
+            lu = sla.splu((op - shift * M).tocsc(), permc_spec="MMD_AT_PLUS_A")
+            op_inv = sla.LinearOperator((n, n), matvec=lu.solve, dtype=np.float64)
+            evals, evecs = sla.eigsh(op, k=k, M=M, sigma=shift, which="LM", OPinv=op_inv, tol=tol)
+            evals = evals - shift
+            break
+        except (RuntimeError, sla.ArpackError, sla.ArpackNoConvergence, ValueError) as exc:
+            last_err = exc
+            log.warning("%s: eigsh failed with shift %.1e (%s); retrying", name, shift, exc)
+            shift *= 10.0
+    else:
+        raise ShapeError(
+            f"{name}: eigendecomposition failed after {max_retries + 1} attempts ({last_err}); "
+            "the mesh may be degenerate: check for isolated pieces or zero-area regions"
+        )
+    order = np.argsort(evals)
+    evals = np.clip(evals[order], 0.0, None)
+    evecs = evecs[:, order]
+    # eigsh returns M-orthonormal vectors up to round-off; renormalize columns exactly.
+    norms = np.sqrt(np.einsum("vk,v,vk->k", evecs, mass, evecs))
+    evecs = evecs / norms
+    if not (np.isfinite(evals).all() and np.isfinite(evecs).all()):
+        raise ShapeError(f"{name}: eigendecomposition produced non-finite values")
+    return evals, evecs

@@ -1,0 +1,185 @@
+"""From a shape file to a cached ``SpectralShape``: validate, normalize, Laplacian, eigenbasis,
+gradient operators and optional SHOT, in one place; whole datasets in parallel.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rfmnet.geometry.cache import OperatorCache, cache_key
+from rfmnet.geometry.checks import clean_shape
+from rfmnet.geometry.eigen import eigendecomposition
+from rfmnet.geometry.io import read_shape
+from rfmnet.geometry.laplacian import laplacian_and_mass
+from rfmnet.geometry.normalize import normalize
+from rfmnet.geometry.shape import SpectralShape
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class PreprocessConfig:
+    """Options of the per-shape preprocessing (all part of the cache key).
+
+    Attributes:
+        k: eigenpairs to compute (the model may use fewer).
+        components: ``error`` | ``largest`` | ``keep`` (see ``rfmnet.geometry.checks``).
+        gradients: build the DiffusionNet gradient operators.
+        shot: compute SHOT descriptors (partial-shape backbone).
+        shot_radius: SHOT support radius on the unit-area shape.
+        cloud_neighbors: neighbourhood size of point-cloud Laplacians and gradients.
+        normalize: centre and scale to unit area (SPEC); off only for already normalized data.
+    """
+
+    k: int = 128
+    components: str = "error"
+    gradients: bool = True
+    shot: bool = False
+    shot_radius: float = 0.06
+    cloud_neighbors: int = 30
+    normalize: bool = True
+
+
+def preprocess_arrays(
+    verts: np.ndarray, faces: np.ndarray, cfg: PreprocessConfig, name: str = "shape"
+) -> SpectralShape:
+    """Preprocess in-memory geometry (no caching).
+
+    Args:
+        verts: ``[V, 3]`` as read.
+        faces: ``[F, 3]`` (empty for a point cloud).
+        cfg: options.
+        name: used in messages and stored in the shape.
+
+    Returns:
+        The preprocessed shape; its ``vertex_map`` relates input vertices to its vertices.
+    """
+    clean = clean_shape(verts, faces, name=name, components=cfg.components)
+    v, f = clean.verts, clean.faces
+    area = 1.0
+    if cfg.normalize:
+        v, area, _ = normalize(v, f)
+    L, mass = laplacian_and_mass(v, f, robust=clean.nonmanifold, n_neighbors=cfg.cloud_neighbors)
+    evals, evecs = eigendecomposition(L, mass, cfg.k, name=name)
+    grad_x = grad_y = None
+    if cfg.gradients:
+        from rfmnet.geometry.gradients import frames_and_gradients
+
+        _, grad_x, grad_y = frames_and_gradients(v, f, k_neighbors=cfg.cloud_neighbors)
+    features = {}
+    if cfg.shot:
+        from rfmnet.geometry.shot import shot_descriptors
+
+        features["shot"] = shot_descriptors(v, f, radius=cfg.shot_radius).astype(np.float32)
+    return SpectralShape(
+        name=name,
+        verts=v.astype(np.float32),
+        faces=f.astype(np.int64),
+        mass=mass.astype(np.float32),
+        evals=evals.astype(np.float32),
+        evecs=evecs.astype(np.float32),
+        gradX=grad_x,
+        gradY=grad_y,
+        area=float(area),
+        vertex_map=clean.vertex_map,
+        features=features,
+    )
+
+
+def load_shape(
+    path: str | os.PathLike, cfg: PreprocessConfig, cache: OperatorCache | None = None
+) -> SpectralShape:
+    """Read a shape file and preprocess it, through the cache when given.
+
+    Args:
+        path: ``.off`` / ``.ply`` / ``.obj`` file.
+        cfg: options.
+        cache: operator cache (``None``: no caching).
+    """
+    path = Path(path)
+    verts, faces = read_shape(path)
+    key = cache_key(verts, faces, asdict(cfg))
+    if cache is not None:
+        shape = cache.load(key)
+        if shape is not None:
+            shape.name = path.stem
+            return shape
+    shape = preprocess_arrays(verts, faces, cfg, name=path.stem)
+    if cache is not None:
+        cache.save(key, shape)
+    return shape
+
+
+def _worker_init() -> None:
+    # One BLAS / torch thread per worker process: oversubscribed OpenBLAS threads spin and make
+    # ARPACK several times slower.
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover
+        pass
+
+
+def _load_one(args):
+    path, cfg, root = args
+    return load_shape(path, cfg, OperatorCache(root))
+
+
+def preprocess_files(
+    paths: list[str | os.PathLike],
+    cfg: PreprocessConfig,
+    cache: OperatorCache | None = None,
+    n_workers: int | None = None,
+    progress: bool = True,
+    desc: str = "preprocessing",
+) -> list[SpectralShape]:
+    """Preprocess many files, in parallel processes (one per core by default), with a progress bar.
+
+    Args:
+        paths: shape files.
+        cfg: options.
+        cache: operator cache; workers write entries, the results come back in order.
+        n_workers: processes (default: all cores; 0 or 1: in this process).
+        progress: show a tqdm bar.
+        desc: bar label.
+
+    Returns:
+        Shapes in the order of ``paths``.
+    """
+    from tqdm.auto import tqdm
+
+    paths = [Path(p) for p in paths]
+    if n_workers is None:
+        n_workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+    n_workers = max(1, min(n_workers, len(paths)))
+    root = None if cache is None else cache.root
+    jobs = [(p, cfg, root) for p in paths]
+    bar = tqdm(total=len(paths), desc=desc, disable=not progress or len(paths) < 2, leave=False)
+    try:
+        if n_workers == 1:
+            out = []
+            for job in jobs:
+                out.append(_load_one(job))
+                bar.update()
+            return out
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")
+        with ProcessPoolExecutor(n_workers, mp_context=ctx, initializer=_worker_init) as pool:
+            out = []
+            for shape in pool.map(_load_one, jobs, chunksize=1):
+                out.append(shape)
+                bar.update()
+            return out
+    finally:
+        bar.close()
