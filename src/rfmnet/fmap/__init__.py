@@ -1,1 +1,16 @@
+"""Functional maps: Sinkhorn soft maps, Meyer-wavelet filtering, pointwise maps, refinement.
 
+Pure functions live in :mod:`rfmnet.fmap.functional`; :mod:`rfmnet.fmap.modules` wraps them in one
+``nn.Module`` per ``fmap=`` config choice (:func:`build_fmap`).
+"""
+
+from rfmnet.fmap.modules import (
+    FMAP_REGISTRY,
+    FmapOutput,
+    LstsqFmap,
+    OTFmap,
+    WaveletFmap,
+    build_fmap,
+)
+
+__all__ = ["FMAP_REGISTRY", "FmapOutput", "LstsqFmap", "OTFmap", "WaveletFmap", "build_fmap"]

@@ -162,7 +162,8 @@ def _drop_bad_faces(verts, faces, notes):
     zero = areas <= 1e-12 * scale
     keep = ~(repeated | zero)
     if (~keep).any():
-        notes.append(f"removed {int((~keep).sum())} degenerate faces (zero area or repeated vertex)")
+        n_bad = int((~keep).sum())
+        notes.append(f"removed {n_bad} degenerate faces (zero area or repeated vertex)")
     faces = faces[keep]
     sorted_faces = np.sort(faces, axis=1)
     _, first = np.unique(sorted_faces, axis=0, return_index=True)

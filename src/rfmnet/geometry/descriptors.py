@@ -18,7 +18,9 @@ def hks_times(n: int = 16, t_min: float = 1e-2, t_max: float = 1.0) -> torch.Ten
     return torch.logspace(math.log10(t_min), math.log10(t_max), n, dtype=torch.float64)
 
 
-def hks(evals: torch.Tensor, evecs: torch.Tensor, times: torch.Tensor | None = None) -> torch.Tensor:
+def hks(
+    evals: torch.Tensor, evecs: torch.Tensor, times: torch.Tensor | None = None
+) -> torch.Tensor:
     """Heat kernel signature ``HKS(x, t) = Σ_i exp(-λ_i t) φ_i(x)²``.
 
     Args:

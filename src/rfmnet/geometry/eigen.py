@@ -41,7 +41,8 @@ def eigendecomposition(
         name: used in messages.
 
     Returns:
-        ``evals [k]`` ascending, non-negative, and ``evecs [V, k]`` with ``evecsᵀ diag(mass) evecs = I``.
+        ``evals [k]`` ascending, non-negative, and ``evecs [V, k]`` with
+        ``evecsᵀ diag(mass) evecs = I``.
 
     Raises:
         ShapeError: ``k`` not smaller than the vertex count, or every retry failed.
@@ -59,7 +60,7 @@ def eigendecomposition(
     L = sp.csc_matrix(L, dtype=np.float64)
     shift = eps
     last_err: Exception | None = None
-    for attempt in range(max_retries + 1):
+    for _attempt in range(max_retries + 1):
         try:
             op = (L + shift * sp.identity(n, format="csc")).tocsc()
             # Factor (L + εI - σM) once ourselves: a symmetric fill-reducing ordering makes the

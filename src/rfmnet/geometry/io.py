@@ -40,10 +40,13 @@ def read_shape(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
         verts, faces = _read_trimesh(path)
     else:
         raise ShapeReadError(
-            f"{path}: unsupported shape format {suffix!r}; use one of {', '.join(SUPPORTED_SUFFIXES)}"
+            f"{path}: unsupported shape format {suffix!r}; "
+            f"use one of {', '.join(SUPPORTED_SUFFIXES)}"
         )
     if verts.ndim != 2 or verts.shape[1] != 3 or len(verts) == 0:
-        raise ShapeReadError(f"{path}: expected vertices of shape [V, 3] with V > 0, got {verts.shape}")
+        raise ShapeReadError(
+            f"{path}: expected vertices of shape [V, 3] with V > 0, got {verts.shape}"
+        )
     if len(faces) and (faces.min() < 0 or faces.max() >= len(verts)):
         raise ShapeReadError(
             f"{path}: face indices range over [{faces.min()}, {faces.max()}] but the file has "
