@@ -6,6 +6,7 @@ Pure functions live in :mod:`rfmnet.fmap.functional`; :mod:`rfmnet.fmap.modules`
 
 from rfmnet.fmap.modules import (
     FMAP_REGISTRY,
+    FmapModule,
     FmapOutput,
     LstsqFmap,
     OTFmap,
@@ -13,4 +14,12 @@ from rfmnet.fmap.modules import (
     build_fmap,
 )
 
-__all__ = ["FMAP_REGISTRY", "FmapOutput", "LstsqFmap", "OTFmap", "WaveletFmap", "build_fmap"]
+__all__ = [
+    "FMAP_REGISTRY",
+    "FmapModule",
+    "FmapOutput",
+    "LstsqFmap",
+    "OTFmap",
+    "WaveletFmap",
+    "build_fmap",
+]

@@ -1,0 +1,225 @@
+"""Thin ``nn.Module`` wrappers, one per ``fmap=`` config choice, and their registry.
+
+All modules share one call signature and return a :class:`FmapOutput`:
+
+>>> fmap = build_fmap("wavelet", n_scales=5)
+>>> out = fmap(feat_x, feat_y, evecs_x, evecs_y, mass_x, mass_y, evals_x, evals_y)
+>>> out.C.shape  # [B, kx, ky]
+
+- ``lstsq``: Eq. (2), optionally Laplacian-commutativity regularized.
+- ``ot``: Sinkhorn soft map (Eq. 3) and its functional map (Eq. 4).
+- ``wavelet``: the ``ot`` map filtered by the Meyer wavelet weights (Eq. 6), RFMNet's default.
+"""
+
+from __future__ import annotations
+
+import inspect
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from rfmnet.errors import ConfigError
+from rfmnet.fmap.lstsq import fmap_lstsq
+from rfmnet.fmap.meyer import DEFAULT_N_SCALES
+from rfmnet.fmap.sinkhorn import DEFAULT_N_ITER, DEFAULT_SIGMA, sinkhorn
+from rfmnet.fmap.spectral import fmap_from_soft_map
+from rfmnet.fmap.wavelet import wavelet_filter
+
+
+@dataclass
+class FmapOutput:
+    """What a functional-map module returns.
+
+    Attributes:
+        C: ``[B, kx, ky]`` (or ``[kx, ky]``) the map to use downstream (filtered for ``wavelet``).
+        C_raw: the map before wavelet filtering (the same tensor as ``C`` for ``lstsq``, ``ot``).
+        P: ``[B, m, n]`` (or ``[m, n]``) Sinkhorn soft map, ``None`` for ``lstsq``.
+    """
+
+    C: torch.Tensor
+    C_raw: torch.Tensor
+    P: torch.Tensor | None = None
+
+
+class FmapModule(nn.Module):
+    """Shared truncation to ``k`` eigenpairs; subclasses implement ``_compute``."""
+
+    def __init__(self, k: int | tuple[int, int] | None = None) -> None:
+        super().__init__()
+        if k is None:
+            self.k = None
+        else:
+            kx, ky = (k, k) if isinstance(k, int) else (int(k[0]), int(k[1]))
+            if kx < 1 or ky < 1:
+                raise ConfigError(f"fmap k must be >= 1, got {k}")
+            self.k = (kx, ky)
+
+    def forward(
+        self,
+        feat_x: torch.Tensor,
+        feat_y: torch.Tensor,
+        evecs_x: torch.Tensor,
+        evecs_y: torch.Tensor,
+        mass_x: torch.Tensor,
+        mass_y: torch.Tensor,
+        evals_x: torch.Tensor | None = None,
+        evals_y: torch.Tensor | None = None,
+    ) -> FmapOutput:
+        """Compute the functional map of a pair.
+
+        Args:
+            feat_x: ``[B, m, q]`` or ``[m, q]`` features on M.
+            feat_y: ``[B, n, q]`` or ``[n, q]`` features on N.
+            evecs_x: ``[B, m, Kx]`` or ``[m, Kx]`` eigenvectors of M.
+            evecs_y: ``[B, n, Ky]`` or ``[n, Ky]`` eigenvectors of N.
+            mass_x: ``[B, m]`` or ``[m]`` vertex areas of M.
+            mass_y: ``[B, n]`` or ``[n]`` vertex areas of N.
+            evals_x: ``[B, Kx]`` or ``[Kx]`` eigenvalues of M (needed by ``wavelet`` and by
+                regularized ``lstsq``).
+            evals_y: ``[B, Ky]`` or ``[Ky]`` eigenvalues of N.
+
+        Returns:
+            :class:`FmapOutput` with ``C`` of size ``[kx, ky]`` = ``k`` (default ``[Kx, Ky]``).
+        """
+        if self.k is not None:
+            kx, ky = self.k
+            if evecs_x.shape[-1] < kx or evecs_y.shape[-1] < ky:
+                raise ConfigError(
+                    f"fmap k = {self.k} but only {evecs_x.shape[-1]} / {evecs_y.shape[-1]} "
+                    "eigenvectors were given; lower k or precompute more eigenpairs"
+                )
+            evecs_x, evecs_y = evecs_x[..., :kx], evecs_y[..., :ky]
+            evals_x = None if evals_x is None else evals_x[..., :kx]
+            evals_y = None if evals_y is None else evals_y[..., :ky]
+        return self._compute(feat_x, feat_y, evecs_x, evecs_y, mass_x, mass_y, evals_x, evals_y)
+
+    def _compute(self, *args: torch.Tensor | None) -> FmapOutput:  # pragma: no cover
+        raise NotImplementedError
+
+
+class LstsqFmap(FmapModule):
+    """``fmap=lstsq``: descriptor preservation, Eq. (2).
+
+    Args:
+        lambda_reg: Laplacian-commutativity weight ``mu`` (0: plain Eq. 2).
+        k: eigenpairs to use, an int or ``(kx, ky)``; ``None`` uses all given.
+    """
+
+    def __init__(self, lambda_reg: float = 0.0, k: int | tuple[int, int] | None = None) -> None:
+        super().__init__(k)
+        if lambda_reg < 0:
+            raise ConfigError(f"lstsq lambda_reg must be >= 0, got {lambda_reg}")
+        self.lambda_reg = float(lambda_reg)
+
+    def _compute(self, feat_x, feat_y, evecs_x, evecs_y, mass_x, mass_y, evals_x, evals_y):
+        C = fmap_lstsq(
+            feat_x, feat_y, evecs_x, evecs_y, mass_x, mass_y, evals_x, evals_y, self.lambda_reg
+        )
+        return FmapOutput(C=C, C_raw=C, P=None)
+
+    def extra_repr(self) -> str:
+        return f"lambda_reg={self.lambda_reg}, k={self.k}"
+
+
+class OTFmap(FmapModule):
+    """``fmap=ot``: Sinkhorn soft map (Eq. 3) converted to a functional map (Eq. 4).
+
+    Args:
+        sigma: Sinkhorn temperature.
+        n_iter: Sinkhorn rounds.
+        k: eigenpairs to use, an int or ``(kx, ky)``; ``None`` uses all given.
+    """
+
+    def __init__(
+        self,
+        sigma: float = DEFAULT_SIGMA,
+        n_iter: int = DEFAULT_N_ITER,
+        k: int | tuple[int, int] | None = None,
+    ) -> None:
+        super().__init__(k)
+        if sigma <= 0 or n_iter < 0:
+            raise ConfigError(f"ot needs sigma > 0 and n_iter >= 0, got {sigma}, {n_iter}")
+        self.sigma = float(sigma)
+        self.n_iter = int(n_iter)
+
+    def _soft(self, feat_x, feat_y, evecs_x, evecs_y, mass_x):
+        P = sinkhorn(feat_x, feat_y, sigma=self.sigma, n_iter=self.n_iter)
+        return P, fmap_from_soft_map(P, evecs_x, evecs_y, mass_x)
+
+    def _compute(self, feat_x, feat_y, evecs_x, evecs_y, mass_x, mass_y, evals_x, evals_y):
+        P, C = self._soft(feat_x, feat_y, evecs_x, evecs_y, mass_x)
+        return FmapOutput(C=C, C_raw=C, P=P)
+
+    def extra_repr(self) -> str:
+        return f"sigma={self.sigma}, n_iter={self.n_iter}, k={self.k}"
+
+
+class WaveletFmap(OTFmap):
+    """``fmap=wavelet``: the ``ot`` map filtered by Meyer wavelet preservation (Eq. 6).
+
+    Args:
+        sigma: Sinkhorn temperature.
+        n_iter: Sinkhorn rounds.
+        n_scales: ``L``, number of wavelets (the bank has ``L + 1`` filters).
+        include_scaling: include the scaling function (SPEC) or only the wavelets (paper Eq. 6).
+        k: eigenpairs to use, an int or ``(kx, ky)``; ``None`` uses all given.
+    """
+
+    def __init__(
+        self,
+        sigma: float = DEFAULT_SIGMA,
+        n_iter: int = DEFAULT_N_ITER,
+        n_scales: int = DEFAULT_N_SCALES,
+        include_scaling: bool = True,
+        k: int | tuple[int, int] | None = None,
+    ) -> None:
+        super().__init__(sigma=sigma, n_iter=n_iter, k=k)
+        if n_scales < 1:
+            raise ConfigError(f"wavelet n_scales must be >= 1, got {n_scales}; the paper uses 5")
+        self.n_scales = int(n_scales)
+        self.include_scaling = bool(include_scaling)
+
+    def _compute(self, feat_x, feat_y, evecs_x, evecs_y, mass_x, mass_y, evals_x, evals_y):
+        if evals_x is None or evals_y is None:
+            raise ConfigError(
+                "fmap=wavelet needs evals_x and evals_y (the Meyer filters are functions of the "
+                "eigenvalues); pass them, or use fmap=ot"
+            )
+        P, C_raw = self._soft(feat_x, feat_y, evecs_x, evecs_y, mass_x)
+        C = wavelet_filter(C_raw, evals_x, evals_y, self.n_scales, self.include_scaling)
+        return FmapOutput(C=C, C_raw=C_raw, P=P)
+
+    def extra_repr(self) -> str:
+        return f"{super().extra_repr()}, n_scales={self.n_scales}, scaling={self.include_scaling}"
+
+
+FMAP_REGISTRY: dict[str, type[FmapModule]] = {
+    "lstsq": LstsqFmap,
+    "ot": OTFmap,
+    "wavelet": WaveletFmap,
+}
+
+
+def build_fmap(name: str, **kwargs: object) -> FmapModule:
+    """Build the functional-map module of a ``fmap=`` config choice.
+
+    Args:
+        name: one of ``FMAP_REGISTRY`` (``lstsq``, ``ot``, ``wavelet``).
+        **kwargs: constructor arguments of that module.
+
+    Raises:
+        ConfigError: unknown name, or arguments the module does not take.
+    """
+    if name not in FMAP_REGISTRY:
+        raise ConfigError(
+            f"unknown fmap {name!r}; valid choices: {', '.join(sorted(FMAP_REGISTRY))}"
+        )
+    cls = FMAP_REGISTRY[name]
+    params = [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
+    unknown = sorted(set(kwargs) - set(params))
+    if unknown:
+        raise ConfigError(
+            f"fmap {name!r} does not take {', '.join(unknown)}; it accepts {', '.join(params)}"
+        )
+    return cls(**kwargs)

@@ -1,0 +1,96 @@
+"""Pointwise maps from functional maps (spectral nearest neighbour) and back.
+
+A pointwise map ``p2p [m]`` sends vertex ``i`` of M to vertex ``p2p[i]`` of N; its matrix is
+``Pi[i, p2p[i]] = 1``. With ``C [kx, ky]`` mapping coefficients on N to coefficients on M,
+``Phi_M ~ Pi Phi_N C^T``, so (SPEC "Pointwise map at test time")
+``T(i) = argmin_j || Phi_M[i] - (Phi_N C^T)[j] ||``, found with a KD-tree (scipy ``cKDTree``
+on CPU), never with a dense ``m x n`` distance matrix.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+
+from rfmnet.errors import ShapeError
+from rfmnet.fmap._batch import add_batch, drop_batch
+from rfmnet.fmap.spectral import spectral_project
+
+
+def nearest_neighbors(query: torch.Tensor, points: torch.Tensor, workers: int = 1) -> torch.Tensor:
+    """Index of the nearest row of ``points`` for every row of ``query`` (KD-tree).
+
+    Args:
+        query: ``[B, m, d]`` or ``[m, d]``.
+        points: ``[B, n, d]`` or ``[n, d]``.
+        workers: threads for the KD-tree queries (-1: all cores).
+
+    Returns:
+        ``[B, m]`` (or ``[m]``) ``torch.long`` indices into ``points``, on the device of ``query``.
+    """
+    (qs, ps), batched = add_batch([query, points], [2, 2], ["query", "points"])
+    out = []
+    for qb, pb in zip(qs, ps, strict=True):
+        tree = cKDTree(pb.detach().cpu().double().numpy())
+        _, idx = tree.query(qb.detach().cpu().double().numpy(), k=1, workers=workers)
+        out.append(torch.from_numpy(np.asarray(idx, dtype=np.int64)))
+    return drop_batch(torch.stack(out).to(query.device), batched)
+
+
+def p2p_from_fmap(
+    C: torch.Tensor, evecs_x: torch.Tensor, evecs_y: torch.Tensor, workers: int = 1
+) -> torch.Tensor:
+    """Pointwise map M -> N from a functional map by nearest neighbours in the spectral embedding.
+
+    Only the first ``kx`` (``ky``) eigenvectors are used when more are given.
+
+    Args:
+        C: ``[B, kx, ky]`` or ``[kx, ky]`` functional map (coefficients on N to M).
+        evecs_x: ``[B, m, >=kx]`` or ``[m, >=kx]`` eigenvectors of M.
+        evecs_y: ``[B, n, >=ky]`` or ``[n, >=ky]`` eigenvectors of N.
+        workers: threads for the KD-tree queries (-1: all cores).
+
+    Returns:
+        ``p2p`` ``[B, m]`` (or ``[m]``) ``torch.long``, ``p2p[i]`` a vertex of N.
+    """
+    (c, ex, ey), batched = add_batch([C, evecs_x, evecs_y], [2, 2, 2], ["C", "evecs_x", "evecs_y"])
+    kx, ky = c.shape[-2:]
+    if ex.shape[-1] < kx or ey.shape[-1] < ky:
+        raise ShapeError(
+            f"C {tuple(C.shape)} needs at least {kx} eigenvectors on M and {ky} on N, got "
+            f"evecs_x {tuple(evecs_x.shape)} and evecs_y {tuple(evecs_y.shape)}"
+        )
+    emb_y = ey[..., :ky] @ c.transpose(-1, -2)  # [B, n, kx]
+    p2p = nearest_neighbors(ex[..., :kx], emb_y, workers=workers)  # [B, m]
+    return drop_batch(p2p, batched)
+
+
+def fmap_from_p2p(
+    p2p: torch.Tensor, evecs_x: torch.Tensor, evecs_y: torch.Tensor, mass_x: torch.Tensor
+) -> torch.Tensor:
+    """Functional map of a pointwise map: ``C = Phi_M^T A_M Pi Phi_N = Phi_M^T A_M Phi_N[p2p]``.
+
+    Args:
+        p2p: ``[B, m]`` or ``[m]`` integer map M -> N.
+        evecs_x: ``[B, m, kx]`` or ``[m, kx]`` eigenvectors of M.
+        evecs_y: ``[B, n, ky]`` or ``[n, ky]`` eigenvectors of N.
+        mass_x: ``[B, m]`` or ``[m]`` vertex areas of M.
+
+    Returns:
+        ``C`` ``[B, kx, ky]`` (or ``[kx, ky]``).
+    """
+    (pm, ex, ey, mx), batched = add_batch(
+        [p2p, evecs_x, evecs_y, mass_x], [1, 2, 2, 1], ["p2p", "evecs_x", "evecs_y", "mass_x"]
+    )
+    if pm.is_floating_point() or pm.is_complex():
+        raise ShapeError(f"p2p must hold integer vertex indices, got dtype {p2p.dtype}")
+    n = ey.shape[-2]
+    if pm.numel() and (int(pm.min()) < 0 or int(pm.max()) >= n):
+        raise ShapeError(
+            f"p2p has indices in [{int(pm.min())}, {int(pm.max())}] but N has {n} vertices; "
+            "p2p must map vertices of M (evecs_x) to vertices of N (evecs_y)"
+        )
+    idx = pm.long().to(ey.device).unsqueeze(-1).expand(-1, -1, ey.shape[-1])  # [B, m, ky]
+    pulled = torch.gather(ey, 1, idx)  # [B, m, ky] = Pi Phi_N
+    return drop_batch(spectral_project(pulled, ex, mx), batched)

@@ -1,0 +1,142 @@
+"""Entropic optimal transport between learned features: the soft pointwise map of Eq. (3).
+
+Follows the authors' code (SPEC "Sinkhorn as in the authors' code"):
+
+1. cost ``d_ij = ||D_M[i] - D_N[j]||^2`` on the raw features, divided by its mean over the pair;
+2. ``log K = -d / (2 sigma^2)``;
+3. ``n_iter`` rounds of log-domain row then column normalization, then a final row
+   normalization, so every row of ``P`` sums to 1 (``P[i]`` is a distribution over the vertices
+   of N for vertex ``i`` of M). No convergence check, no dustbin.
+
+Uniform marginals: every normalization makes rows (or columns) sum to 1. Using ``1/m`` and ``1/n``
+instead only shifts ``log P`` by a constant that the next normalization removes, so the result is
+the same.
+
+Collapse guard: when the features of the two shapes are (numerically) identical everywhere, the
+mean cost is ~0. If it is ``<= eps`` the cost is *not* divided by it (dividing would amplify
+rounding noise into an arbitrary map, or give NaN); the raw costs, all ~0, are used instead, so
+``P`` is close to uniform (``1/n`` per entry) and gradients stay finite.
+
+``sinkhorn_naive`` keeps every iterate for autograd (memory ``O(n_iter * m * n)``); it is the
+reference that a memory-lean implementation must match. ``sinkhorn`` is the entry point the rest
+of the code calls.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from rfmnet.errors import ConfigError
+from rfmnet.fmap._batch import add_batch, drop_batch
+
+DEFAULT_SIGMA = 0.1
+DEFAULT_N_ITER = 10
+DEFAULT_COLLAPSE_EPS = 1e-12
+
+
+def pairwise_sq_dist(feat_x: torch.Tensor, feat_y: torch.Tensor) -> torch.Tensor:
+    """Squared Euclidean distances between two feature sets.
+
+    The features are centred on their joint mean first (distances do not change) so that a large
+    common offset does not cost precision in ``|x|^2 + |y|^2 - 2 x.y``.
+
+    Args:
+        feat_x: ``[B, m, q]`` or ``[m, q]``.
+        feat_y: ``[B, n, q]`` or ``[n, q]``.
+
+    Returns:
+        ``[B, m, n]`` (or ``[m, n]``) non-negative distances.
+    """
+    (fx, fy), batched = add_batch([feat_x, feat_y], [2, 2], ["feat_x", "feat_y"])
+    mu = torch.cat([fx, fy], dim=1).mean(dim=1, keepdim=True).detach()  # [B, 1, q]
+    fx, fy = fx - mu, fy - mu
+    d = (
+        fx.square().sum(-1).unsqueeze(-1)  # [B, m, 1]
+        + fy.square().sum(-1).unsqueeze(-2)  # [B, 1, n]
+        - 2.0 * fx @ fy.transpose(-1, -2)  # [B, m, n]
+    )
+    return drop_batch(d.clamp_min(0.0), batched)
+
+
+def normalized_cost(
+    feat_x: torch.Tensor, feat_y: torch.Tensor, eps: float = DEFAULT_COLLAPSE_EPS
+) -> torch.Tensor:
+    """The Sinkhorn cost: squared distances divided by their mean over each pair.
+
+    Args:
+        feat_x: ``[B, m, q]`` or ``[m, q]``.
+        feat_y: ``[B, n, q]`` or ``[n, q]``.
+        eps: collapse guard; a pair whose mean cost is ``<= eps`` is left unnormalized.
+
+    Returns:
+        ``[B, m, n]`` (or ``[m, n]``) cost with mean 1 (or ~0 for collapsed features).
+    """
+    d = pairwise_sq_dist(feat_x, feat_y)
+    mean = d.mean(dim=(-2, -1), keepdim=True)
+    # Replace the divisor (not the quotient) so no 0/0 appears, not even in the backward pass.
+    safe = torch.where(mean > eps, mean, torch.ones_like(mean))
+    return d / safe
+
+
+def log_sinkhorn(log_k: torch.Tensor, n_iter: int = DEFAULT_N_ITER) -> torch.Tensor:
+    """Log-domain Sinkhorn normalization of a kernel.
+
+    Args:
+        log_k: ``[..., m, n]`` log kernel.
+        n_iter: rounds of (row, column) normalization before the final row normalization.
+
+    Returns:
+        ``[..., m, n]`` ``log P``; ``P`` has rows summing to 1.
+    """
+    log_p = log_k
+    for _ in range(n_iter):
+        log_p = log_p - torch.logsumexp(log_p, dim=-1, keepdim=True)  # rows
+        log_p = log_p - torch.logsumexp(log_p, dim=-2, keepdim=True)  # columns
+    return log_p - torch.logsumexp(log_p, dim=-1, keepdim=True)
+
+
+def sinkhorn_naive(
+    feat_x: torch.Tensor,
+    feat_y: torch.Tensor,
+    sigma: float = DEFAULT_SIGMA,
+    n_iter: int = DEFAULT_N_ITER,
+    eps: float = DEFAULT_COLLAPSE_EPS,
+) -> torch.Tensor:
+    """Soft map from features with plain autograd (reference implementation).
+
+    Args:
+        feat_x: ``[B, m, q]`` or ``[m, q]`` features of the source shape M.
+        feat_y: ``[B, n, q]`` or ``[n, q]`` features of the target shape N.
+        sigma: entropic temperature; ``log K = -d / (2 sigma^2)`` on the mean-normalized cost.
+        n_iter: Sinkhorn rounds.
+        eps: collapse guard (see the module docstring).
+
+    Returns:
+        ``P`` ``[B, m, n]`` (or ``[m, n]``), every row sums to 1.
+    """
+    cost = normalized_cost(feat_x, feat_y, eps=eps)
+    return torch.exp(log_sinkhorn(-cost / (2.0 * sigma**2), n_iter=n_iter))
+
+
+def sinkhorn(
+    feat_x: torch.Tensor,
+    feat_y: torch.Tensor,
+    sigma: float = DEFAULT_SIGMA,
+    n_iter: int = DEFAULT_N_ITER,
+    eps: float = DEFAULT_COLLAPSE_EPS,
+) -> torch.Tensor:
+    """Soft pointwise map ``P`` from M to N (Eq. 3), as in the authors' code.
+
+    Args:
+        feat_x: ``[B, m, q]`` or ``[m, q]`` features of the source shape M.
+        feat_y: ``[B, n, q]`` or ``[n, q]`` features of the target shape N.
+        sigma: entropic temperature (0.1 in the authors' code).
+        n_iter: Sinkhorn rounds (10 in the authors' code).
+        eps: collapse guard (see the module docstring).
+
+    Returns:
+        ``P`` ``[B, m, n]`` (or ``[m, n]``), every row sums to 1.
+    """
+    if sigma <= 0:
+        raise ConfigError(f"sinkhorn sigma must be > 0, got {sigma}; the default is 0.1")
+    return sinkhorn_naive(feat_x, feat_y, sigma=sigma, n_iter=n_iter, eps=eps)

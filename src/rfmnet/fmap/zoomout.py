@@ -1,0 +1,95 @@
+"""ZoomOut (Melzi et al. 2019): spectral upsampling refinement of a map.
+
+Alternate ``p2p <- C_k`` (spectral nearest neighbour) and ``C_{k+step} <- p2p`` (projection of
+the pointwise map on one more block of eigenvectors), growing ``k`` from ``k_start`` to ``k_end``.
+Rectangular maps (partial shapes) grow both sizes by ``step``, each clipped at its own end.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from rfmnet.errors import ConfigError, ShapeError
+from rfmnet.fmap.p2p import fmap_from_p2p, p2p_from_fmap
+
+DEFAULT_K_START = 32
+
+
+def _pair(k: int | tuple[int, int]) -> tuple[int, int]:
+    if isinstance(k, int):
+        return k, k
+    kx, ky = k
+    return int(kx), int(ky)
+
+
+@torch.no_grad()
+def zoomout(
+    init: torch.Tensor,
+    evecs_x: torch.Tensor,
+    evecs_y: torch.Tensor,
+    mass_x: torch.Tensor,
+    k_start: int | tuple[int, int] | None = None,
+    k_end: int | tuple[int, int] | None = None,
+    step: int = 1,
+    workers: int = 1,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Refine a map with ZoomOut.
+
+    Args:
+        init: either a functional map ``[B, kx0, ky0]`` / ``[kx0, ky0]`` (floating point) or a
+            pointwise map ``[B, m]`` / ``[m]`` (integer dtype) from M to N.
+        evecs_x: ``[B, m, Kx]`` or ``[m, Kx]`` eigenvectors of M, ``Kx >= k_end``.
+        evecs_y: ``[B, n, Ky]`` or ``[n, Ky]`` eigenvectors of N, ``Ky >= k_end``.
+        mass_x: ``[B, m]`` or ``[m]`` vertex areas of M.
+        k_start: starting size, an int (square) or ``(kx, ky)``. Default: the size of ``init``
+            for a functional map (a smaller ``k_start`` truncates it), 32 for a pointwise map.
+        k_end: final size, an int or ``(kx, ky)``; default: all the eigenvectors given.
+        step: eigenvectors added per iteration (1 or 4 in the paper's experiments).
+        workers: threads for the KD-tree queries (-1: all cores).
+
+    Returns:
+        ``(p2p, C)``: the refined pointwise map ``[B, m]`` / ``[m]`` (``torch.long``) and the
+        final functional map ``[B, kx_end, ky_end]`` / ``[kx_end, ky_end]`` it was computed from.
+
+    Raises:
+        ConfigError: ``step < 1`` or ``k_start`` larger than ``k_end`` or than ``init``.
+        ShapeError: ``k_end`` beyond the eigenvectors given.
+    """
+    if step < 1:
+        raise ConfigError(f"zoomout step must be >= 1, got {step}")
+    kx_max, ky_max = evecs_x.shape[-1], evecs_y.shape[-1]
+    kx_end, ky_end = (kx_max, ky_max) if k_end is None else _pair(k_end)
+    if kx_end > kx_max or ky_end > ky_max:
+        raise ShapeError(
+            f"zoomout k_end = {(kx_end, ky_end)} but only {kx_max} eigenvectors on M and {ky_max} "
+            "on N were given; compute more eigenpairs or lower k_end"
+        )
+
+    is_p2p = not (init.is_floating_point() or init.is_complex())
+    if is_p2p:
+        if k_start is None:
+            kx, ky = min(DEFAULT_K_START, kx_end), min(DEFAULT_K_START, ky_end)
+        else:
+            kx, ky = _pair(k_start)
+    else:
+        kx, ky = init.shape[-2:] if k_start is None else _pair(k_start)
+        if kx > init.shape[-2] or ky > init.shape[-1]:
+            raise ConfigError(
+                f"zoomout k_start = {(kx, ky)} is larger than the initial map {tuple(init.shape)}; "
+                "leave k_start unset to start from the size of the map"
+            )
+    if kx > kx_end or ky > ky_end or kx < 1 or ky < 1:
+        raise ConfigError(
+            f"zoomout needs 1 <= k_start <= k_end, got {(kx, ky)} -> {(kx_end, ky_end)}"
+        )
+
+    if is_p2p:
+        C = fmap_from_p2p(init, evecs_x[..., :kx], evecs_y[..., :ky], mass_x)
+    else:
+        C = init[..., :kx, :ky]
+    while True:
+        p2p = p2p_from_fmap(C, evecs_x, evecs_y, workers=workers)
+        if kx == kx_end and ky == ky_end:
+            return p2p, C
+        kx, ky = min(kx + step, kx_end), min(ky + step, ky_end)
+        C = fmap_from_p2p(p2p, evecs_x[..., :kx], evecs_y[..., :ky], mass_x)
