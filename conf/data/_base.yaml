@@ -1,0 +1,32 @@
+# Keys shared by every dataset config (each key is a ShapePairDataModule argument, except
+# `generate`). Named configs override only what differs.
+_target_: rfmnet.data.datamodule.ShapePairDataModule
+name: ???
+root: ${paths.data_dir}
+train_split: auto
+test_split: auto
+test_name: null
+test_root: null
+full_name: null
+full_split: all
+pairs: all
+include_self: false
+feature: hks
+k: 128
+preprocess:
+  k: 128
+  components: error        # error | largest | keep (several connected components)
+  gradients: true
+  shot: false
+  shot_radius: 0.06
+  cloud_neighbors: 30
+geodesic_method: heat      # when dist/*.mat is absent
+cache_dir: ${paths.cache_dir}
+n_workers: null            # preprocessing processes (null: all cores)
+num_workers: 0             # DataLoader workers
+max_val_pairs: 20
+max_test_pairs: null
+max_train_pairs: null
+seed: 0
+progress: true
+generate: null             # "humans": generate the embedded dataset when it is absent

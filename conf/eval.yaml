@@ -1,0 +1,26 @@
+# python eval.py baseline=gt|zoomout data=...      (no model)
+# python eval.py ckpt_path=PATH [data=...]         (a trained model)
+defaults:
+  - paths: default
+  - data: humans
+  - _self_
+
+baseline: null          # gt | zoomout; null with ckpt_path
+ckpt_path: null
+method: null            # name in summary.json (default: baseline name or "rfmnet")
+norm: sqrt_area         # sqrt_area | diameter
+progress: true
+zoomout:
+  k_init: 30
+  k_end: 128
+  step: 1
+  descriptors: [hks, wks]
+  lambda_reg: 1.0e-3
+save_maps: false        # write every predicted p2p map as .txt
+n_color_pairs: 3        # color-transfer PNGs (trained models)
+
+hydra:
+  run:
+    dir: ${paths.output_dir}/eval/${data.name}/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false

@@ -1,0 +1,31 @@
+"""Evaluate a map on the test pairs of a dataset: mean geodesic error, per-pair CSV, summary JSON,
+PCK plot.
+
+    python eval.py baseline=gt data=faust_r          # ground-truth map (sanity check)
+    python eval.py baseline=zoomout data=generic data.root=PATH data.name=NAME
+    python eval.py ckpt_path=outputs/.../last.ckpt data=scape_r
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig
+
+log = logging.getLogger("eval")
+
+
+@hydra.main(version_base="1.3", config_path="conf", config_name="eval")
+def main(cfg: DictConfig) -> dict:
+    from hydra.core.hydra_config import HydraConfig
+
+    from rfmnet.evaluate_cli import run_evaluation
+
+    out_dir = Path(HydraConfig.get().runtime.output_dir)
+    return run_evaluation(cfg, out_dir)
+
+
+if __name__ == "__main__":
+    main()

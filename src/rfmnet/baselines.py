@@ -1,0 +1,85 @@
+"""Maps that need no trained model: the ground-truth map and the axiomatic HKS/WKS + ZoomOut
+baseline. Both return a pointwise map ``p2p [m]`` from shape X to shape Y.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+
+from rfmnet.fmap.functional import fmap_lstsq, zoomout
+from rfmnet.geometry.shape import SpectralShape
+
+
+def ground_truth_p2p(
+    x: SpectralShape, y: SpectralShape, corres_x: np.ndarray, corres_y: np.ndarray
+) -> np.ndarray:
+    """The pointwise map that the ground truth defines, on every vertex of X.
+
+    A vertex of X hit by several ground-truth rows takes the first row's target; vertices hit
+    by none take the target of their nearest (Euclidean) vertex that has one. Its geodesic error
+    is therefore only the vertex snapping of the ground truth (several template points per vertex).
+
+    Args:
+        x, y: the shapes.
+        corres_x: ``[R]`` rows on X (``-1``: missing).
+        corres_y: ``[R]`` rows on Y.
+
+    Returns:
+        ``[m]`` int64.
+    """
+    ok = (corres_x >= 0) & (corres_y >= 0)
+    cx, cy = corres_x[ok], corres_y[ok]
+    first_rows = np.unique(cx, return_index=True)[1]
+    known_v, known_t = cx[first_rows], cy[first_rows]
+    p2p = np.empty(x.n_verts, np.int64)
+    _, nearest = cKDTree(x.verts[known_v]).query(x.verts)
+    p2p[:] = known_t[nearest]
+    p2p[known_v] = known_t
+    return p2p
+
+
+def zoomout_baseline(
+    x: SpectralShape,
+    y: SpectralShape,
+    k_init: int = 30,
+    k_end: int = 128,
+    step: int = 1,
+    descriptors: tuple[str, ...] = ("hks", "wks"),
+    lambda_reg: float = 1e-3,
+) -> np.ndarray:
+    """Axiomatic baseline: a descriptor-preservation functional map (HKS + WKS, Laplacian
+    commutativity regularized, Eq. 2 with GeomFmaps' regularizer) at ``k_init``, refined by
+    ZoomOut up to ``k_end``.
+
+    Intrinsic descriptors cannot tell left from right, so this baseline suffers from
+    symmetry flips: that is the point of comparing learned features against it.
+
+    Returns:
+        ``[m]`` int64 map from X to Y.
+    """
+    k_end = min(k_end, x.k, y.k)
+    k_init = min(k_init, k_end)
+
+    def feats(s: SpectralShape) -> torch.Tensor:
+        parts = [torch.from_numpy(np.asarray(s.descriptor(d), np.float64)) for d in descriptors]
+        f = torch.cat(parts, dim=1)
+        return f / f.norm(dim=0, keepdim=True).clamp_min(1e-12)
+
+    def t(a):
+        return torch.from_numpy(np.asarray(a, np.float64))
+
+    c0 = fmap_lstsq(
+        feats(x),
+        feats(y),
+        t(x.evecs[:, :k_init]),
+        t(y.evecs[:, :k_init]),
+        t(x.mass),
+        t(y.mass),
+        t(x.evals[:k_init]),
+        t(y.evals[:k_init]),
+        lambda_reg=lambda_reg,
+    )
+    p2p, _ = zoomout(c0, t(x.evecs[:, :k_end]), t(y.evecs[:, :k_end]), t(x.mass), step=step)
+    return p2p.numpy().astype(np.int64)

@@ -1,0 +1,43 @@
+"""From Hydra configs to objects. The only place (with the entry points) that reads configs."""
+
+from __future__ import annotations
+
+import logging
+import time
+
+from omegaconf import DictConfig, OmegaConf
+
+from rfmnet.data.datamodule import ShapePairDataModule
+from rfmnet.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+_NOT_ARGS = ("_target_", "generate")
+
+
+def build_datamodule(cfg_data: DictConfig) -> ShapePairDataModule:
+    """A ``ShapePairDataModule`` from ``cfg.data``; generates the embedded dataset first when
+    ``generate: humans`` and it is absent."""
+    args = OmegaConf.to_container(cfg_data, resolve=True)
+    if args.get("name") in (None, "???"):
+        raise ConfigError("data.name is not set; pass data.name=NAME (and data.root=PATH)")
+    generate = args.get("generate")
+    if generate == "humans":
+        ensure_embedded_humans(args["root"], args["name"])
+    elif generate is not None:
+        raise ConfigError(f"data.generate={generate!r}; use null or humans")
+    return ShapePairDataModule(**{k: v for k, v in args.items() if k not in _NOT_ARGS})
+
+
+def ensure_embedded_humans(root: str, name: str) -> None:
+    """Generate the embedded humans dataset under ``root/name`` unless it is complete."""
+    try:
+        from rfmnet.data.humans import HumansConfig, ensure_humans
+    except ImportError as exc:  # the synth extra is not installed
+        raise ConfigError(
+            "the embedded humans dataset needs the 'synth' extra: pip install -e '.[synth]' "
+            f"(or make install); import failed with: {exc}"
+        ) from exc
+    start = time.perf_counter()
+    ensure_humans(root, HumansConfig(name=name))
+    log.debug("humans dataset ready in %.1f s", time.perf_counter() - start)

@@ -1,0 +1,92 @@
+"""Torch datasets of shape pairs, and the conversion of a ``SpectralShape`` to tensors."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from rfmnet.backbones.diffusionnet import to_torch_sparse
+from rfmnet.data.shapeset import ShapeSet
+from rfmnet.geometry.shape import SpectralShape
+
+
+def shape_tensors(shape: SpectralShape, k: int, feature: str = "hks") -> dict:
+    """The tensors a model needs for one shape (unbatched).
+
+    Args:
+        shape: preprocessed shape.
+        k: eigenpairs to keep.
+        feature: input descriptor (``hks``, ``wks``, ``xyz``, ``shot``).
+
+    Returns:
+        ``name``; ``verts [V, 3]``, ``faces [F, 3]``, ``mass [V]``, ``evals [k]``,
+        ``evecs [V, k]``, ``feat [V, C]`` float32; ``gradX``, ``gradY`` sparse ``[V, V]``
+        (``None`` when not computed); ``corres [R]`` long (absent without ground truth).
+    """
+    if k > shape.k:
+        raise ValueError(f"{shape.name}: {shape.k} eigenpairs preprocessed, {k} requested")
+    out = {
+        "name": shape.name,
+        "verts": torch.from_numpy(np.ascontiguousarray(shape.verts, np.float32)),
+        "faces": torch.from_numpy(np.ascontiguousarray(shape.faces, np.int64)),
+        "mass": torch.from_numpy(np.ascontiguousarray(shape.mass, np.float32)),
+        "evals": torch.from_numpy(np.ascontiguousarray(shape.evals[:k], np.float32)),
+        "evecs": torch.from_numpy(np.ascontiguousarray(shape.evecs[:, :k], np.float32)),
+        "feat": torch.from_numpy(np.ascontiguousarray(shape.descriptor(feature, k), np.float32)),
+        "gradX": None if shape.gradX is None else to_torch_sparse(shape.gradX),
+        "gradY": None if shape.gradY is None else to_torch_sparse(shape.gradY),
+    }
+    if shape.corres is not None:
+        out["corres"] = torch.from_numpy(shape.corres.astype(np.int64))
+    return out
+
+
+class PairDataset(Dataset):
+    """Ordered shape pairs ``(set_x[i], set_y[j])``.
+
+    Items are dicts ``{"x": shape_tensors, "y": shape_tensors, "index": (i, j)}``; with ground
+    truth, ``x["corres"]`` / ``y["corres"]`` hold the pair's aligned rows. Use with
+    ``DataLoader(batch_size=None)`` (one pair per step, as in the paper).
+
+    Args:
+        set_x: source shapes.
+        set_y: target shapes (may be ``set_x``).
+        pairs: ``(i, j)`` index pairs.
+        k: eigenpairs.
+        feature: input descriptor name.
+    """
+
+    def __init__(
+        self,
+        set_x: ShapeSet,
+        set_y: ShapeSet,
+        pairs: list[tuple[int, int]],
+        k: int,
+        feature: str = "hks",
+    ):
+        self.set_x, self.set_y, self.pairs = set_x, set_y, list(pairs)
+        self.k, self.feature = k, feature
+        self._tensors: dict[tuple[int, int], dict] = {}  # (id(set), index) -> tensors
+
+    def __len__(self) -> int:
+        return len(self.pairs)
+
+    def _shape(self, which: int, i: int) -> dict:
+        shape_set = self.set_x if which == 0 else self.set_y
+        key = (id(shape_set), i)
+        if key not in self._tensors:  # converted once, reused by every pair
+            s = shape_set[i]
+            self._tensors[key] = shape_tensors(s, self.k, self.feature)
+        return self._tensors[key]
+
+    def __getitem__(self, idx: int) -> dict:
+        i, j = self.pairs[idx]
+        x, y = dict(self._shape(0, i)), dict(self._shape(1, j))
+        x.pop("corres", None)
+        y.pop("corres", None)
+        sx, sy = self.set_x[i], self.set_y[j]
+        if sx.corres is not None and sy.corres is not None:
+            cx, cy = self.set_x.pair_corres(i, self.set_y, j)
+            x["corres"], y["corres"] = torch.from_numpy(cx), torch.from_numpy(cy)
+        return {"x": x, "y": y, "index": (i, j)}

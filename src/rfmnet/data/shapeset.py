@@ -1,0 +1,211 @@
+"""``ShapeSet``: the preprocessed shapes of one split of one dataset, with their ground truth and
+geodesic distances.
+
+Partial datasets (SHREC'16 cuts / holes): each partial shape's ``.vts`` lists, for each of its
+vertices, the 1-based index of the corresponding vertex on its full shape; the full shapes live in
+another dataset folder (``full_name``, e.g. ``SHREC16_null``) and a partial shape's full shape is
+the one whose name appears as a ``_``-separated token of its name (``cuts_cat_shape_1`` -> ``cat``).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+import numpy as np
+
+from rfmnet.data.layout import locate_dataset
+from rfmnet.data.splits import resolve_split
+from rfmnet.data.vts import check_row_counts, read_vts
+from rfmnet.errors import CorrespondenceError, DatasetNotFoundError
+from rfmnet.geometry.cache import OperatorCache, default_cache_dir
+from rfmnet.geometry.geodesics import GeodesicOracle
+from rfmnet.geometry.preprocess import PreprocessConfig, preprocess_files
+from rfmnet.geometry.shape import SpectralShape
+
+log = logging.getLogger(__name__)
+
+
+class ShapeSet:
+    """Shapes of one split, preprocessed (in parallel, through the operator cache).
+
+    Args:
+        root: data root holding ``<name>/``.
+        name: dataset folder name.
+        split: split spec (see ``rfmnet.data.splits``).
+        which: ``train`` or ``test``.
+        preprocess: per-shape options.
+        cache_dir: operator cache folder (default ``$RFMNET_CACHE`` or ``~/.cache/rfmnet``);
+            ``None`` disables caching, ``"default"`` uses the default.
+        n_workers: preprocessing processes (default: all cores).
+        geodesic_method: ``heat`` or ``exact`` when ``dist/*.mat`` is absent.
+        require_corres: raise if a shape has no ``.vts`` (needed for evaluation).
+        progress: progress bar.
+        partial_of: for a partial dataset, the ``ShapeSet`` of its full shapes; the ``.vts`` of
+            each partial shape then indexes its full shape (see module docstring).
+    """
+
+    def __init__(
+        self,
+        root: str | os.PathLike,
+        name: str,
+        split: str | list[str] = "auto",
+        which: str = "test",
+        preprocess: PreprocessConfig | None = None,
+        cache_dir: str | os.PathLike | None = "default",
+        n_workers: int | None = None,
+        geodesic_method: str = "heat",
+        require_corres: bool = False,
+        progress: bool = True,
+        partial_of: ShapeSet | None = None,
+    ):
+        self.root = Path(root)
+        self.name = name
+        self.files = locate_dataset(root, name)
+        self.names = resolve_split(self.files, split, which)
+        if not self.names:
+            raise DatasetNotFoundError(f"{name}: split {which!r} ({split!r}) is empty")
+        self.preprocess = preprocess or PreprocessConfig()
+        if cache_dir == "default":
+            cache_dir = default_cache_dir()
+        self.cache = OperatorCache(cache_dir)
+        self.geodesic_method = geodesic_method
+        self.partial_of = partial_of
+        paths = [self.files.shapes[n] for n in self.names]
+        self.shapes: list[SpectralShape] = preprocess_files(
+            paths, self.preprocess, self.cache, n_workers, progress, desc=f"{name} ({which})"
+        )
+        self._attach_corres(require_corres)
+        self._oracles: dict[int, GeodesicOracle] = {}
+
+    def __len__(self) -> int:
+        return len(self.shapes)
+
+    def __getitem__(self, i: int) -> SpectralShape:
+        return self.shapes[i]
+
+    @property
+    def has_corres(self) -> bool:
+        return all(s.corres is not None for s in self.shapes)
+
+    def full_index(self, i: int) -> int:
+        """Index in ``partial_of`` of the full shape of partial shape ``i``."""
+        if self.partial_of is None:
+            raise ValueError(f"{self.name} is not a partial dataset")
+        tokens = set(self.names[i].split("_"))
+        hits = [j for j, n in enumerate(self.partial_of.names) if n in tokens]
+        if len(hits) != 1:
+            raise CorrespondenceError(
+                f"{self.name}: cannot tell the full shape of {self.names[i]!r} (candidates "
+                f"{[self.partial_of.names[j] for j in hits]}); its name must contain exactly one "
+                f"full-shape name of {self.partial_of.name} as a '_'-separated token"
+            )
+        return hits[0]
+
+    def _attach_corres(self, require: bool) -> None:
+        raw = {}
+        self._partial_gt: dict[int, np.ndarray] = {}
+        for i, (name, shape) in enumerate(zip(self.names, self.shapes, strict=True)):
+            path = self.files.vts_path(name)
+            if path is None:
+                if require:
+                    raise DatasetNotFoundError(
+                        f"{self.name}: no ground truth for {name}: expected "
+                        f"{self.files.folder / 'corres' / (name + '.vts')}"
+                    )
+                continue
+            n_raw = len(shape.vertex_map) if shape.vertex_map is not None else shape.n_verts
+            if self.partial_of is not None:
+                full = self.partial_of[self.full_index(i)]
+                n_full = len(full.vertex_map) if full.vertex_map is not None else full.n_verts
+                idx = read_vts(path, n_full)
+                if len(idx) != n_raw:
+                    raise CorrespondenceError(
+                        f"{path}: partial ground truth has {len(idx)} rows but {name} has "
+                        f"{n_raw} vertices; expected one full-shape index per partial vertex"
+                    )
+                self._partial_gt[i] = idx
+                raw[name] = idx
+                continue
+            raw[name] = read_vts(path, n_raw)
+        if self.partial_of is None:
+            check_row_counts(raw, self.name)
+            for name, shape in zip(self.names, self.shapes, strict=True):
+                if name in raw:
+                    shape.corres = _through(shape.vertex_map, raw[name])
+        else:  # rows = the partial shape's own vertices
+            for i in self._partial_gt:
+                shape = self.shapes[i]
+                n_raw = len(shape.vertex_map) if shape.vertex_map is not None else shape.n_verts
+                shape.corres = _through(shape.vertex_map, np.arange(n_raw))
+
+    def pair_corres(self, i: int, other: ShapeSet, j: int) -> tuple[np.ndarray, np.ndarray]:
+        """Ground-truth rows ``(corres_x [R], corres_y [R])`` of the pair (self[i], other[j]),
+        0-based vertex indices into the preprocessed shapes (``-1``: unusable row)."""
+        x, y = self.shapes[i], other.shapes[j]
+        if x.corres is None or y.corres is None:
+            missing = self.names[i] if x.corres is None else other.names[j]
+            raise DatasetNotFoundError(f"no ground-truth correspondence (.vts) for {missing}")
+        if self.partial_of is not None:
+            if other is not self.partial_of or j != self.full_index(i):
+                raise ValueError(f"{self.names[i]} is partial: pair it with its full shape")
+            return x.corres, _through(y.vertex_map, self._partial_gt[i])
+        return x.corres, y.corres
+
+    def oracle(self, i: int) -> GeodesicOracle:
+        """Geodesic distances on shape ``i`` (from ``dist/NAME.mat`` when present and usable)."""
+        if i not in self._oracles:
+            s = self.shapes[i]
+            mat = self.files.dist_path(self.names[i])
+            identity = s.vertex_map is None or np.array_equal(s.vertex_map, np.arange(s.n_verts))
+            if mat is not None and not identity:
+                log.warning(
+                    "%s: %s ignored because preprocessing repaired the mesh (vertex indices "
+                    "changed); geodesics are computed instead",
+                    self.names[i],
+                    mat,
+                )
+                mat = None
+            geo_cache = None if self.cache.root is None else self.cache.root / "geodesics"
+            self._oracles[i] = GeodesicOracle(
+                s.verts.astype(np.float64),
+                s.faces,
+                dist_mat_path=mat,
+                cache_dir=geo_cache,
+                method=self.geodesic_method,
+            )
+            self._oracles[i].scale = _dist_scale(self._oracles[i], s, mat)
+        return self._oracles[i]
+
+
+def _through(vertex_map: np.ndarray | None, idx: np.ndarray) -> np.ndarray:
+    """Map input-file vertex indices to preprocessed indices (-1 stays -1)."""
+    if vertex_map is None:
+        return idx
+    out = np.full(len(idx), -1, np.int64)
+    ok = idx >= 0
+    out[ok] = vertex_map[idx[ok]]
+    return out
+
+
+def _dist_scale(oracle: GeodesicOracle, shape: SpectralShape, mat: Path | None) -> float:
+    """Factor that brings the oracle's distances to the unit-area shape (1 when computed here).
+
+    ``dist/*.mat`` files are meant to hold distances on the unit-area shape, but some datasets
+    ship them at the original scale: compare one row with the heat method and rescale by
+    ``sqrt(area)`` when that is what they differ by.
+    """
+    if mat is None:
+        return 1.0
+    src = np.array([0])
+    given = oracle.rows(src)[0]
+    ref = GeodesicOracle(shape.verts.astype(np.float64), shape.faces, method="heat").rows(src)[0]
+    ok = ref > 1e-3 * ref.max()
+    ratio = float(np.median(given[ok] / ref[ok]))
+    if abs(ratio - 1) < 0.15:
+        return 1.0
+    log.warning(
+        "%s: distances are %.3g times those of the unit-area shape; rescaling them", mat, ratio
+    )
+    return ratio
