@@ -6,7 +6,7 @@ import logging
 from pathlib import Path
 
 import numpy as np
-from omegaconf import DictConfig
+from omegaconf import DictConfig, open_dict
 
 from rfmnet.baselines import ground_truth_p2p, zoomout_baseline
 from rfmnet.builders import build_datamodule
@@ -23,8 +23,8 @@ BASELINES = ("gt", "zoomout")
 def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
     """Evaluate the configured baseline or checkpoint and write the result files.
 
-    Writes ``out_dir/pairs.csv`` (one row per pair), ``out_dir/summary.json`` and
-    ``out_dir/pck.png``.
+    Writes ``out_dir/pairs.csv`` (one row per pair), ``out_dir/summary.json``,
+    ``out_dir/pck.png`` and, for a trained model, color-transfer PNGs of a few pairs.
 
     Returns:
         The summary dict.
@@ -36,9 +36,71 @@ def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
         )
     if cfg.baseline is not None and cfg.baseline not in BASELINES:
         raise ConfigError(f"unknown baseline {cfg.baseline!r}; use one of {BASELINES}")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    dm = build_datamodule(cfg.data)
+    data_cfg = cfg.data
+    model = None
+    if cfg.ckpt_path is not None:
+        from rfmnet.lit.predict import load_model
+
+        model = load_model(cfg.ckpt_path)
+        data_cfg = _data_for_model(cfg.data, model)
+    dm = build_datamodule(data_cfg)
     dm.setup("test")
+    if model is not None:
+        return evaluate_model(
+            model,
+            dm,
+            out_dir,
+            method=cfg.method or "rfmnet",
+            norm=cfg.norm,
+            progress=cfg.progress,
+            save_maps=cfg.save_maps,
+            n_color_pairs=cfg.n_color_pairs,
+        )
+    set_x, set_y, pairs = _test_pairs(dm)
+    predict = _baseline_predictor(cfg, set_x, set_y)
+    return evaluate_with(
+        predict,
+        dm,
+        out_dir,
+        cfg.baseline if cfg.method is None else cfg.method,
+        cfg.norm,
+        cfg.progress,
+        cfg.save_maps,
+        n_color_pairs=0,
+    )
+
+
+def evaluate_model(
+    model,
+    dm,
+    out_dir: Path,
+    method: str = "rfmnet",
+    norm: str = "sqrt_area",
+    progress: bool = True,
+    save_maps: bool = False,
+    n_color_pairs: int = 3,
+) -> dict:
+    """Evaluate a trained ``RFMNetModule`` on ``dm``'s test pairs (see ``run_evaluation``)."""
+    from rfmnet.lit.predict import checkpoint_predictor
+
+    set_x, set_y, _ = _test_pairs(dm)
+    predict = checkpoint_predictor(None, dm, set_x, set_y, model=model)
+    return evaluate_with(predict, dm, out_dir, method, norm, progress, save_maps, n_color_pairs)
+
+
+def _data_for_model(data_cfg: DictConfig, model) -> DictConfig:
+    """The data config with the model's k and input descriptor (a checkpoint decides them)."""
+    data_cfg = data_cfg.copy()
+    with open_dict(data_cfg):
+        data_cfg.k = model.k
+        data_cfg.feature = model.feature
+        data_cfg.preprocess.k = max(int(data_cfg.preprocess.k), model.k)
+        if model.feature == "shot":
+            data_cfg.preprocess.shot = True
+    return data_cfg
+
+
+def _test_pairs(dm):
     pairs_ds = dm.test_pairs()
     set_x, set_y, pairs = pairs_ds.set_x, pairs_ds.set_y, pairs_ds.pairs
     if not pairs:
@@ -47,36 +109,63 @@ def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
         raise ConfigError(
             f"{dm.test_name}: evaluation needs ground truth (corres/*.vts) for every test shape"
         )
-    method = cfg.method or cfg.baseline or "rfmnet"
-    predict = _predictor(cfg, dm, set_x, set_y)
-    maps_dir = out_dir / "maps" if cfg.save_maps else None
+    return set_x, set_y, pairs
+
+
+def evaluate_with(
+    predict,
+    dm,
+    out_dir: Path,
+    method: str,
+    norm: str = "sqrt_area",
+    progress: bool = True,
+    save_maps: bool = False,
+    n_color_pairs: int = 0,
+) -> dict:
+    """Run ``predict`` over the test pairs of ``dm`` and write the result files."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    set_x, set_y, pairs = _test_pairs(dm)
+    maps_dir = out_dir / "maps" if save_maps else None
+    color_pairs = set(pairs[:: max(1, len(pairs) // max(n_color_pairs, 1))][:n_color_pairs])
 
     def on_pair(i, j, p2p, errors):
+        name = f"{set_x.names[i]}-{set_y.names[j]}"
         if maps_dir is not None:
             maps_dir.mkdir(exist_ok=True)
-            np.savetxt(maps_dir / f"{set_x.names[i]}-{set_y.names[j]}.txt", p2p + 1, fmt="%d")
+            np.savetxt(maps_dir / f"{name}.txt", p2p + 1, fmt="%d")
+        if (i, j) in color_pairs:
+            from rfmnet.viz.color_transfer import plot_color_transfer
 
-    acc = evaluate_pairs(set_x, set_y, pairs, predict, norm=cfg.norm, progress=cfg.progress,
-                         on_pair=on_pair)
-    dataset = dm.test_name if dm.test_name == dm.name else f"{dm.name}-on-{dm.test_name}"
+            plot_color_transfer(
+                out_dir / "color_transfer" / f"{name}.png",
+                set_x[i],
+                set_y[j],
+                p2p,
+                title=f"{method}: {name} (error {100 * errors.mean():.2f})",
+            )
+
+    acc = evaluate_pairs(
+        set_x, set_y, pairs, predict, norm=norm, progress=progress, on_pair=on_pair
+    )
+    setting = dm.test_name if dm.test_name == dm.name else f"{dm.name}-on-{dm.test_name}"
     summary = acc.summary(dataset=dm.test_name, method=method)
-    summary.update({"train_dataset": dm.name, "setting": dataset, "norm": cfg.norm})
+    summary.update({"train_dataset": dm.name, "setting": setting, "norm": norm})
     write_pair_csv(out_dir / "pairs.csv", acc.pair_rows())
     write_summary(out_dir / "summary.json", summary)
-    plot_pck(out_dir / "pck.png", {method: pck_curve(acc.pooled())}, title=f"PCK on {dataset}")
+    plot_pck(out_dir / "pck.png", {method: pck_curve(acc.pooled())}, title=f"PCK on {setting}")
     log.info(
         "%s on %s: mean geodesic error %.2f (x100, %s), %d pairs; results in %s",
         method,
-        dataset,
+        setting,
         summary["geo_err_mean"],
-        cfg.norm,
+        norm,
         summary["n_pairs"],
         out_dir,
     )
     return summary
 
 
-def _predictor(cfg, dm, set_x, set_y):
+def _baseline_predictor(cfg, set_x, set_y):
     if cfg.baseline == "gt":
 
         def predict(i, j):
@@ -84,21 +173,17 @@ def _predictor(cfg, dm, set_x, set_y):
             return ground_truth_p2p(set_x[i], set_y[j], cx, cy)
 
         return predict
-    if cfg.baseline == "zoomout":
-        z = cfg.zoomout
+    z = cfg.zoomout
 
-        def predict(i, j):
-            return zoomout_baseline(
-                set_x[i],
-                set_y[j],
-                k_init=z.k_init,
-                k_end=z.k_end,
-                step=z.step,
-                descriptors=tuple(z.descriptors),
-                lambda_reg=z.lambda_reg,
-            )
+    def predict(i, j):
+        return zoomout_baseline(
+            set_x[i],
+            set_y[j],
+            k_init=z.k_init,
+            k_end=z.k_end,
+            step=z.step,
+            descriptors=tuple(z.descriptors),
+            lambda_reg=z.lambda_reg,
+        )
 
-        return predict
-    from rfmnet.lit.predict import checkpoint_predictor  # trained models
-
-    return checkpoint_predictor(cfg.ckpt_path, dm, set_x, set_y)
+    return predict

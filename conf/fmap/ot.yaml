@@ -1,0 +1,4 @@
+# Eq. (3)+(4): Sinkhorn soft map -> C = Phi_M^T A_M P Phi_N (no wavelets; SMAL_r, Table 4).
+name: ot
+sigma: 0.1
+n_iter: 10

@@ -1,0 +1,6 @@
+# Eq. (6): Sinkhorn soft map -> Eq. (4) -> multiscale Meyer-wavelet filtering (RFMNet).
+name: wavelet
+sigma: 0.1
+n_iter: 10
+n_scales: 5            # L wavelets (+ 1 scaling function)
+include_scaling: true

@@ -1,0 +1,6 @@
+# FMNet's soft geodesic error sum_j P[i, j] d_N(j, gt(i)).
+name: fmnet_sup
+w_orth: 0.0
+w_bij: 0.0
+w_lap: 0.0
+w_desc: 0.0

@@ -1,0 +1,38 @@
+# python train.py [backbone=diffusionnet|resmlp] [fmap=wavelet|ot|lstsq] [loss=unsup|fmap_sup|fmnet_sup]
+#                 [data=humans|faust_r|scape_r|...|generic] [experiment=...] [debug=fdr]
+defaults:
+  - paths: default
+  - data: humans
+  - backbone: diffusionnet
+  - fmap: wavelet
+  - loss: unsup
+  - optim: adam
+  - trainer: default
+  - callbacks: default
+  - logger: csv
+  - debug: null
+  - experiment: null
+  - _self_
+
+seed: 0
+k: 128                          # eigenpairs used by the functional map
+ckpt_path: null                 # resume: a checkpoint path, or "last" (this run dir's last.ckpt)
+test_after_fit: true            # evaluate the best checkpoint on the test pairs when done
+nonfinite_policy: skip          # skip | raise: what a NaN/Inf loss or gradient does
+refine: null                    # test-time refinement: null | zoomout | mwp
+torch_threads: null             # null: all cores
+
+data:
+  k: ${k}
+  feature: ${backbone.input_features}
+  preprocess:
+    k: ${k}
+
+hydra:
+  run:
+    dir: ${paths.output_dir}/train/${data.name}/${backbone.name}-${fmap.name}-${loss.name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.override_dirname}
+  job:
+    chdir: false

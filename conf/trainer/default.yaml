@@ -1,0 +1,15 @@
+# Lightning Trainer arguments. CPU by default; `trainer=gpu` for one GPU, `trainer=ddp` for several.
+_target_: lightning.pytorch.Trainer
+accelerator: auto
+devices: 1
+max_epochs: 1
+max_steps: 1200              # the default CPU schedule (~25 min on 2 cores at ~5K vertices)
+val_check_interval: 400
+check_val_every_n_epoch: null
+num_sanity_val_steps: 0
+log_every_n_steps: 1
+gradient_clip_val: null
+deterministic: false
+precision: 32-true
+enable_progress_bar: true
+default_root_dir: ${paths.output_dir}

@@ -1,0 +1,43 @@
+"""Loading a trained model and predicting pointwise maps with it."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import torch
+
+from rfmnet.data.pairs import shape_tensors
+from rfmnet.data.shapeset import ShapeSet
+from rfmnet.lit.module import RFMNetModule
+
+
+def load_model(ckpt_path: str | os.PathLike, map_location: str = "cpu") -> RFMNetModule:
+    """Rebuild a trained ``RFMNetModule`` from its checkpoint alone (eval mode)."""
+    if not os.path.isfile(ckpt_path):
+        raise FileNotFoundError(f"checkpoint {ckpt_path} does not exist")
+    model = RFMNetModule.load_from_checkpoint(ckpt_path, map_location=map_location)
+    return model.eval()
+
+
+def checkpoint_predictor(ckpt_path, dm, set_x: ShapeSet, set_y: ShapeSet, model=None):
+    """``predict(i, j) -> p2p [m]`` for pairs ``(set_x[i], set_y[j])`` with a trained model."""
+    model = model if model is not None else load_model(ckpt_path)
+    device = next(model.parameters()).device
+
+    def to_device(d: dict) -> dict:
+        return {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in d.items()}
+
+    cache: dict = {}
+
+    def tensors(shape_set: ShapeSet, i: int) -> dict:
+        key = (id(shape_set), i)
+        if key not in cache:
+            cache[key] = to_device(shape_tensors(shape_set[i], dm.k, model.feature))
+        return cache[key]
+
+    def predict(i: int, j: int) -> np.ndarray:
+        batch = {"x": tensors(set_x, i), "y": tensors(set_y, j), "index": (i, j)}
+        return model.predict_p2p(batch)
+
+    return predict

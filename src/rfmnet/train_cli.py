@@ -1,0 +1,104 @@
+"""What ``train.py`` does, callable from Python (and tests) with a composed config."""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from pathlib import Path
+
+import lightning as L
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from rfmnet.builders import build_datamodule
+from rfmnet.errors import ConfigError
+from rfmnet.lit.checkpoint_io import AtomicCheckpointIO
+from rfmnet.lit.module import RFMNetModule
+
+log = logging.getLogger(__name__)
+
+
+def build_model(cfg: DictConfig) -> RFMNetModule:
+    """The LightningModule of a train config (checks the config before any heavy work)."""
+    c = OmegaConf.to_container(cfg, resolve=True)
+    return RFMNetModule(
+        backbone=c["backbone"],
+        fmap=c["fmap"],
+        loss=c["loss"],
+        optim=c["optim"],
+        k=c["k"],
+        partial=c["data"].get("pairs") == "partial",
+        refine=c.get("refine"),
+        nonfinite_policy=c.get("nonfinite_policy", "skip"),
+        config=c,
+    )
+
+
+def resolve_ckpt_path(ckpt_path: str | None, run_dir: Path) -> str | None:
+    """``last`` -> ``run_dir/checkpoints/last.ckpt`` (must exist); a path must exist."""
+    if ckpt_path is None:
+        return None
+    if ckpt_path == "last":
+        path = run_dir / "checkpoints" / "last.ckpt"
+        if not path.exists():
+            raise ConfigError(
+                f"ckpt_path=last but {path} does not exist; resume with the run's folder: "
+                "python train.py hydra.run.dir=<run dir> ckpt_path=last"
+            )
+        return str(path)
+    if not Path(ckpt_path).exists():
+        raise ConfigError(f"ckpt_path={ckpt_path} does not exist")
+    return str(ckpt_path)
+
+
+def run_training(cfg: DictConfig, run_dir: Path) -> dict:
+    """Train, then (``test_after_fit``) evaluate the best checkpoint on the test pairs.
+
+    Returns:
+        ``{"best_ckpt": path, "test": summary or None, "train_time_s": seconds}``.
+    """
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if cfg.get("torch_threads"):
+        torch.set_num_threads(int(cfg.torch_threads))
+    L.seed_everything(cfg.seed, workers=True)
+    model = build_model(cfg)  # config errors surface here, before any preprocessing
+    ckpt_path = resolve_ckpt_path(cfg.get("ckpt_path"), run_dir)
+    dm = build_datamodule(cfg.data)
+    callbacks = [instantiate(c) for c in (cfg.get("callbacks") or {}).values()]
+    loggers = [instantiate(c) for c in (cfg.get("logger") or {}).values()]
+    trainer = instantiate(
+        cfg.trainer,
+        callbacks=callbacks,
+        logger=loggers or False,
+        plugins=[AtomicCheckpointIO()],
+    )
+    start = time.perf_counter()
+    trainer.fit(model, datamodule=dm, ckpt_path=ckpt_path)
+    train_time = time.perf_counter() - start
+    best = _best_checkpoint(trainer)
+    result = {"best_ckpt": best, "test": None, "train_time_s": train_time}
+    log.info("training done in %.0f s; best checkpoint: %s", train_time, best)
+    if cfg.get("test_after_fit") and best and trainer.is_global_zero:
+        from rfmnet.evaluate_cli import evaluate_model
+        from rfmnet.lit.predict import load_model
+
+        result["test"] = evaluate_model(
+            load_model(best), dm, run_dir / "test", method=_method_name(cfg)
+        )
+    return result
+
+
+def _best_checkpoint(trainer) -> str | None:
+    cb = trainer.checkpoint_callback
+    if cb is None:
+        return None
+    for path in (cb.best_model_path, cb.last_model_path):
+        if path and os.path.exists(path):
+            return path
+    return None
+
+
+def _method_name(cfg: DictConfig) -> str:
+    return f"{cfg.backbone.name}-{cfg.fmap.name}-{cfg.loss.name}"

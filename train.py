@@ -1,0 +1,29 @@
+"""Train a deep functional map model.
+
+    python train.py                                   # DiffusionNet + wavelet fmap, embedded data
+    python train.py backbone=diffusionnet fmap=wavelet data=faust_r trainer=gpu
+    python train.py -m sweep=k_study                  # a multirun sweep
+    python train.py hydra.run.dir=RUN ckpt_path=last  # resume a killed run
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig
+
+
+@hydra.main(version_base="1.3", config_path="conf", config_name="train")
+def main(cfg: DictConfig) -> float | None:
+    from hydra.core.hydra_config import HydraConfig
+
+    from rfmnet.train_cli import run_training
+
+    result = run_training(cfg, Path(HydraConfig.get().runtime.output_dir))
+    test = result.get("test")
+    return None if test is None else float(test["geo_err_mean"])
+
+
+if __name__ == "__main__":
+    main()
