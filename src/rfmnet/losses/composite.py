@@ -1,0 +1,325 @@
+"""The training loss of a ``loss=`` config choice: one main term plus weighted structural terms.
+
+>>> loss_fn = build_loss("unsup", w_orth=0.0)
+>>> out = fmap(feat_x, feat_y, ...)            # FmapOutput of the pair (x, y)
+>>> loss, parts = loss_fn(out, batch)          # parts: {"unsup": ..., ...}, detached
+
+Main terms (``name``):
+
+- ``unsup``: RFMNet's Eq. (7) on the filtered map ``out.C`` and the soft map ``out.P`` (needs
+  ``fmap=ot`` or ``fmap=wavelet``).
+- ``fmap_sup``: GeomFMNet's ``||C - C_gt||^2`` with ``C_gt`` from the ground-truth rows
+  (``batch["x"]["corres"]``, ``batch["y"]["corres"]``).
+- ``fmnet_sup``: FMNet's soft geodesic error; needs the rows and ``batch["y"]["geo_rows"]``
+  ``[R, n]``, the distances on N from each ``corres_y[r]``. It uses ``out.P`` when there is one
+  and FMNet's soft map from ``out.C`` otherwise (``fmnet_soft``).
+
+Structural terms (weights ``w_orth``, ``w_bij``, ``w_lap``, ``w_desc``, all 0 by default) act on
+``out.C``. Bijectivity needs the map of the reversed pair: pass ``out_yx``, the
+:class:`FmapOutput` of the pair (y, x), to :meth:`FmapLoss.forward`. Descriptor preservation needs
+the learned features: pass ``feat_x`` / ``feat_y``.
+"""
+
+from __future__ import annotations
+
+import inspect
+
+import torch
+from torch import nn
+
+from rfmnet.errors import ConfigError
+from rfmnet.fmap.functional import spectral_project
+from rfmnet.fmap.modules import FmapOutput
+from rfmnet.losses._common import check_reduction
+from rfmnet.losses.structural import (
+    bijectivity_penalty,
+    descriptor_penalty,
+    laplacian_penalty,
+    orthogonality_penalty,
+)
+from rfmnet.losses.supervised import (
+    fmap_sup_loss,
+    fmnet_soft_geodesic_loss,
+    fmnet_soft_rows,
+    gt_fmap,
+)
+from rfmnet.losses.unsupervised import rfm_unsup_loss
+
+LOSS_NAMES = ("unsup", "fmap_sup", "fmnet_sup")
+DEFAULT_REDUCTION = {"unsup": "mean", "fmap_sup": "sum"}
+FMNET_SOFT = ("auto", "P", "C")
+FMAPS_WITH_P = ("ot", "wavelet")
+WEIGHTS = ("w_orth", "w_bij", "w_lap", "w_desc")
+
+_CORRES_WHY = "ground-truth correspondences (.vts) for the training set"
+_GEO_WHY = (
+    "geodesic distance rows batch['y']['geo_rows'] [R, n] (row r: distances on N from "
+    "corres_y[r]; from dist/*.mat or computed geodesics) for the training set"
+)
+
+
+class FmapLoss(nn.Module):
+    """Main loss ``name`` plus weighted SURFMNet-style penalties on the functional map.
+
+    ``loss = w_main * main + w_orth * orth + w_bij * bij + w_lap * lap + w_desc * desc``; a term
+    with weight 0 is neither computed nor required.
+
+    Args:
+        name: main term, one of ``LOSS_NAMES`` (``unsup``, ``fmap_sup``, ``fmnet_sup``).
+        w_orth: weight of the orthogonality penalty ``||C^T C - I||^2``.
+        w_bij: weight of the bijectivity penalty ``||C_xy C_yx - I||^2`` (needs ``out_yx``).
+        w_lap: weight of the Laplacian-commutativity penalty (max-normalized eigenvalues).
+        w_desc: weight of descriptor preservation ``||C D_hat_N - D_hat_M||^2`` (needs features).
+        w_main: weight of the main term (0: structural terms only, SURFMNet-style).
+        reduction: reduction of the main term, ``"mean"`` or ``"sum"``; ``None`` takes the
+            default of the term (``unsup``: mean, as the authors' code; ``fmap_sup``: sum, the
+            squared Frobenius norm). ``fmnet_sup`` always averages over rows and takes none.
+        penalty_reduction: reduction of the structural terms (``"sum"``, as SURFMNet).
+        bij_symmetric: also penalize ``||C_yx C_xy - I||^2``.
+        normalize_evals: scale eigenvalues by their max in the Laplacian term.
+        fmnet_soft: soft map of ``fmnet_sup``: ``"P"`` (Sinkhorn map, needs ``fmap=ot|wavelet``),
+            ``"C"`` (FMNet's soft map from ``out.C``) or ``"auto"`` (``P`` when present).
+
+    Raises:
+        ConfigError: unknown name or option, negative weights, or no active term.
+    """
+
+    def __init__(
+        self,
+        name: str = "unsup",
+        w_orth: float = 0.0,
+        w_bij: float = 0.0,
+        w_lap: float = 0.0,
+        w_desc: float = 0.0,
+        w_main: float = 1.0,
+        reduction: str | None = None,
+        penalty_reduction: str = "sum",
+        bij_symmetric: bool = False,
+        normalize_evals: bool = True,
+        fmnet_soft: str = "auto",
+    ) -> None:
+        super().__init__()
+        if name not in LOSS_NAMES:
+            raise ConfigError(f"unknown loss {name!r}; valid choices: {', '.join(LOSS_NAMES)}")
+        weights = {"w_main": w_main, "w_orth": w_orth, "w_bij": w_bij, "w_lap": w_lap}
+        weights["w_desc"] = w_desc
+        for key, value in weights.items():
+            if not float(value) >= 0:  # also catches NaN
+                raise ConfigError(f"loss weight {key} must be >= 0, got {value}")
+        if all(float(v) == 0 for v in weights.values()):
+            raise ConfigError(
+                "the loss has no active term: w_main and all structural weights are 0; set "
+                "w_main > 0 or one of w_orth, w_bij, w_lap, w_desc"
+            )
+        if name == "fmnet_sup" and reduction is not None:
+            raise ConfigError(
+                "loss=fmnet_sup averages over the ground-truth rows and takes no reduction; "
+                "leave reduction unset (null)"
+            )
+        if reduction is not None:
+            check_reduction(reduction)
+        check_reduction(penalty_reduction)
+        if fmnet_soft not in FMNET_SOFT:
+            raise ConfigError(
+                f"unknown fmnet_soft {fmnet_soft!r}; valid choices: {', '.join(FMNET_SOFT)}"
+            )
+        self.name = name
+        self.w_main, self.w_orth, self.w_bij = float(w_main), float(w_orth), float(w_bij)
+        self.w_lap, self.w_desc = float(w_lap), float(w_desc)
+        self.reduction = reduction if reduction is not None else DEFAULT_REDUCTION.get(name)
+        self.penalty_reduction = penalty_reduction
+        self.bij_symmetric = bool(bij_symmetric)
+        self.normalize_evals = bool(normalize_evals)
+        self.fmnet_soft = fmnet_soft
+
+    # ------------------------------------------------------------------ set-up checks
+    def check_setup(
+        self,
+        fmap: str | None = None,
+        has_corres: bool | None = None,
+        has_geo_rows: bool | None = None,
+    ) -> None:
+        """Fail before training when the rest of the configuration cannot feed this loss.
+
+        Args:
+            fmap: the ``fmap=`` choice (``lstsq`` gives no soft map ``P``).
+            has_corres: whether the training set has ground-truth correspondences.
+            has_geo_rows: whether batches will carry ``batch["y"]["geo_rows"]``.
+
+        Raises:
+            ConfigError: saying which loss needs what. ``None`` arguments are not checked.
+        """
+        if self.w_main > 0 and fmap is not None and fmap not in FMAPS_WITH_P:
+            if self.name == "unsup":
+                raise ConfigError(self._no_p_message(fmap))
+            if self.name == "fmnet_sup" and self.fmnet_soft == "P":
+                raise ConfigError(
+                    f"loss=fmnet_sup with fmnet_soft=P needs the Sinkhorn soft map, which "
+                    f"fmap={fmap} does not produce; use fmap=ot|wavelet or fmnet_soft=auto"
+                )
+        needs_gt = self.w_main > 0 and self.name in ("fmap_sup", "fmnet_sup")
+        if needs_gt and has_corres is False:
+            raise ConfigError(f"loss={self.name} needs {_CORRES_WHY}; or use loss=unsup")
+        if self.w_main > 0 and self.name == "fmnet_sup" and has_geo_rows is False:
+            raise ConfigError(f"loss=fmnet_sup needs {_GEO_WHY}; or use loss=fmap_sup")
+
+    def _no_p_message(self, fmap: str) -> str:
+        return (
+            f"loss=unsup (Eq. 7) needs the Sinkhorn soft map P, which fmap={fmap} does not "
+            "produce; use fmap=ot or fmap=wavelet, or a supervised loss (loss=fmap_sup)"
+        )
+
+    # ------------------------------------------------------------------ forward
+    def forward(
+        self,
+        out: FmapOutput,
+        batch: dict,
+        out_yx: FmapOutput | None = None,
+        feat_x: torch.Tensor | None = None,
+        feat_y: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Loss of one pair or a batch of pairs (batches are averaged over their pairs).
+
+        Eigenvectors and eigenvalues in ``batch`` may have more columns than ``out.C``; the first
+        ``k_M`` / ``k_N`` are used.
+
+        Args:
+            out: functional-map output of the pair (x, y): ``C [B, k_M, k_N]`` (or unbatched),
+                ``P [B, m, n]`` or ``None``.
+            batch: ``{"x": sx, "y": sy, ...}`` where each side holds ``evecs [B, V, k]``,
+                ``evals [B, k]``, ``mass [B, V]`` (or unbatched), optionally ``corres [B, R]``
+                long (``-1``: missing row) and, on ``"y"``, ``geo_rows [B, R, n]`` (distances on N
+                from ``corres[r]``) for ``fmnet_sup``.
+            out_yx: functional-map output of the reversed pair (y, x), for ``w_bij > 0``.
+            feat_x: ``[B, m, q]`` or ``[m, q]`` learned features of x, for ``w_desc > 0``.
+            feat_y: ``[B, n, q]`` or ``[n, q]`` learned features of y, for ``w_desc > 0``.
+
+        Returns:
+            ``(loss, parts)``: the scalar loss and the unweighted, detached value of every active
+            term (keys ``unsup`` / ``fmap_sup`` / ``fmnet_sup``, ``orth``, ``bij``, ``lap``,
+            ``desc``).
+
+        Raises:
+            ConfigError: a required input is missing (the message names the loss and the input).
+        """
+        for side in ("x", "y"):
+            if side not in batch or not isinstance(batch[side], dict):
+                raise ConfigError(
+                    f"loss={self.name} needs batch['{side}'], a dict of the shape's tensors "
+                    "(evecs, evals, mass, corres, ...); got keys " + ", ".join(map(str, batch))
+                )
+        sx, sy = batch["x"], batch["y"]
+        C = out.C
+        kx, ky = C.shape[-2:]
+        terms: list[tuple[str, float, torch.Tensor]] = []
+
+        if self.w_main > 0:
+            terms.append((self.name, self.w_main, self._main(out, sx, sy, kx, ky)))
+        if self.w_orth > 0:
+            terms.append(("orth", self.w_orth, orthogonality_penalty(C, self.penalty_reduction)))
+        if self.w_bij > 0:
+            if out_yx is None:
+                raise ConfigError(
+                    "w_bij > 0 needs the functional map of the reversed pair: pass out_yx (the "
+                    "FmapOutput of (y, x)) to the loss, or set w_bij = 0"
+                )
+            value = bijectivity_penalty(C, out_yx.C, self.bij_symmetric, self.penalty_reduction)
+            terms.append(("bij", self.w_bij, value))
+        if self.w_lap > 0:
+            lx = self._need(sx, "evals", "x", "w_lap > 0", "eigenvalues")
+            ly = self._need(sy, "evals", "y", "w_lap > 0", "eigenvalues")
+            value = laplacian_penalty(
+                C, lx, ly, normalize=self.normalize_evals, reduction=self.penalty_reduction
+            )
+            terms.append(("lap", self.w_lap, value))
+        if self.w_desc > 0:
+            if feat_x is None or feat_y is None:
+                raise ConfigError(
+                    "w_desc > 0 needs the learned features of both shapes: pass feat_x and "
+                    "feat_y to the loss, or set w_desc = 0"
+                )
+            ex = self._need(sx, "evecs", "x", "w_desc > 0", "eigenvectors")[..., :kx]
+            ey = self._need(sy, "evecs", "y", "w_desc > 0", "eigenvectors")[..., :ky]
+            mx = self._need(sx, "mass", "x", "w_desc > 0", "vertex areas")
+            my = self._need(sy, "mass", "y", "w_desc > 0", "vertex areas")
+            coef_x = spectral_project(feat_x, ex, mx)  # [B, kx, q]
+            coef_y = spectral_project(feat_y, ey, my)  # [B, ky, q]
+            value = descriptor_penalty(C, coef_x, coef_y, self.penalty_reduction)
+            terms.append(("desc", self.w_desc, value))
+
+        loss = sum(w * v for _, w, v in terms)
+        parts = {key: v.detach() for key, _, v in terms}
+        return loss, parts
+
+    def _need(self, side: dict, key: str, which: str, who: str, what: str) -> torch.Tensor:
+        value = side.get(key)
+        if value is None:
+            raise ConfigError(f"{who} needs batch['{which}']['{key}'] ({what} of the shape)")
+        return value
+
+    def _main(self, out: FmapOutput, sx: dict, sy: dict, kx: int, ky: int) -> torch.Tensor:
+        who = f"loss={self.name}"
+        if self.name == "unsup":
+            if out.P is None:
+                raise ConfigError(self._no_p_message("lstsq"))
+            ex = self._need(sx, "evecs", "x", who, "eigenvectors")
+            ey = self._need(sy, "evecs", "y", who, "eigenvectors")
+            return rfm_unsup_loss(out.P, ex, ey, out.C, self.reduction)
+
+        cx, cy = sx.get("corres"), sy.get("corres")
+        if cx is None or cy is None:
+            missing = " and ".join(
+                f"batch['{s}']['corres']" for s, c in (("x", cx), ("y", cy)) if c is None
+            )
+            raise ConfigError(
+                f"{who} needs {_CORRES_WHY}: {missing} is missing; add corres/*.vts to the "
+                "dataset or use loss=unsup"
+            )
+        ex = self._need(sx, "evecs", "x", who, "eigenvectors")
+        ey = self._need(sy, "evecs", "y", who, "eigenvectors")
+        if self.name == "fmap_sup":
+            mx = self._need(sx, "mass", "x", who, "vertex areas")
+            with torch.no_grad():  # the target: no gradient flows into the ground truth
+                C_gt = gt_fmap(cx, cy, ex[..., :kx], ey[..., :ky], mx)
+            return fmap_sup_loss(out.C, C_gt.to(out.C.dtype), self.reduction)
+
+        geo = sy.get("geo_rows")
+        if geo is None:
+            raise ConfigError(f"{who} needs {_GEO_WHY}; or use loss=fmap_sup")
+        use_p = self.fmnet_soft == "P" or (self.fmnet_soft == "auto" and out.P is not None)
+        if use_p:
+            if out.P is None:
+                raise ConfigError(
+                    "loss=fmnet_sup with fmnet_soft=P needs the Sinkhorn soft map P, which this "
+                    "fmap does not produce; use fmap=ot|wavelet or fmnet_soft=auto"
+                )
+            return fmnet_soft_geodesic_loss(out.P, geo, cx, cy)
+        rows = fmnet_soft_rows(out.C, ex, ey, cx)  # [B, R, n]
+        return fmnet_soft_geodesic_loss(rows, geo, cx, cy, rows_given=True)
+
+    def extra_repr(self) -> str:
+        weights = ", ".join(f"{k}={getattr(self, k)}" for k in ("w_main", *WEIGHTS))
+        return f"name={self.name}, {weights}, reduction={self.reduction}"
+
+
+def build_loss(name: str, **kwargs: object) -> FmapLoss:
+    """Build the loss of a ``loss=`` config choice.
+
+    Args:
+        name: one of ``LOSS_NAMES`` (``unsup``, ``fmap_sup``, ``fmnet_sup``).
+        **kwargs: options of :class:`FmapLoss` (``w_orth``, ``w_bij``, ``w_lap``, ``w_desc``,
+            ``w_main``, ``reduction``, ...).
+
+    Raises:
+        ConfigError: unknown name or option.
+    """
+    if name not in LOSS_NAMES:
+        raise ConfigError(f"unknown loss {name!r}; valid choices: {', '.join(LOSS_NAMES)}")
+    params = [p for p in inspect.signature(FmapLoss.__init__).parameters if p not in ("self",)]
+    params.remove("name")
+    unknown = sorted(set(kwargs) - set(params))
+    if unknown:
+        raise ConfigError(
+            f"loss {name!r} does not take {', '.join(unknown)}; it accepts {', '.join(params)}"
+        )
+    return FmapLoss(name, **kwargs)
