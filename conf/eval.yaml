@@ -1,10 +1,11 @@
 # python eval.py baseline=gt|zoomout data=...      (no model)
 # python eval.py ckpt_path=PATH [data=...]         (a trained model)
 defaults:
+  - _self_
   - paths: default
   - data: humans
-  - _self_
 
+k: 128                  # eigenpairs (a checkpoint's own k wins)
 baseline: null          # gt | zoomout; null with ckpt_path
 ckpt_path: null
 method: null            # name in summary.json (default: baseline name or "rfmnet")

@@ -1,6 +1,7 @@
 # python train.py [backbone=diffusionnet|resmlp] [fmap=wavelet|ot|lstsq] [loss=unsup|fmap_sup|fmnet_sup]
 #                 [data=humans|faust_r|scape_r|...|generic] [experiment=...] [debug=fdr]
 defaults:
+  - _self_
   - paths: default
   - data: humans
   - backbone: diffusionnet
@@ -12,7 +13,6 @@ defaults:
   - logger: csv
   - debug: null
   - experiment: null
-  - _self_
 
 seed: 0
 k: 128                          # eigenpairs used by the functional map
@@ -21,12 +21,6 @@ test_after_fit: true            # evaluate the best checkpoint on the test pairs
 nonfinite_policy: skip          # skip | raise: what a NaN/Inf loss or gradient does
 refine: null                    # test-time refinement: null | zoomout | mwp
 torch_threads: null             # null: all cores
-
-data:
-  k: ${k}
-  feature: ${backbone.input_features}
-  preprocess:
-    k: ${k}
 
 hydra:
   run:

@@ -1,6 +1,6 @@
 checkpoint:
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
-  dirpath: ${hydra:runtime.output_dir}/checkpoints
+  dirpath: null              # null: <run dir>/checkpoints
   filename: "step{step}-val{val/geo_err:.2f}"
   auto_insert_metric_name: false
   monitor: val/geo_err

@@ -11,10 +11,10 @@ full_name: null
 full_split: all
 pairs: all
 include_self: false
-feature: hks
-k: 128
+feature: ${oc.select:backbone.input_features,hks}   # the backbone's input descriptor
+k: ${oc.select:k,128}              # the run's k (train.yaml / eval.yaml)
 preprocess:
-  k: 128
+  k: ${oc.select:k,128}
   components: error        # error | largest | keep (several connected components)
   gradients: true
   shot: false

@@ -1,5 +1,5 @@
 tensorboard:
   _target_: lightning.pytorch.loggers.TensorBoardLogger
-  save_dir: ${hydra:runtime.output_dir}
+  save_dir: null             # null: the run dir
   name: tensorboard
   version: ""

@@ -66,8 +66,10 @@ def run_training(cfg: DictConfig, run_dir: Path) -> dict:
     model = build_model(cfg)  # config errors surface here, before any preprocessing
     ckpt_path = resolve_ckpt_path(cfg.get("ckpt_path"), run_dir)
     dm = build_datamodule(cfg.data)
-    callbacks = [instantiate(c) for c in (cfg.get("callbacks") or {}).values()]
-    loggers = [instantiate(c) for c in (cfg.get("logger") or {}).values()]
+    callbacks = [
+        _instantiate_in(c, run_dir, "dirpath", "checkpoints") for c in _group(cfg, "callbacks")
+    ]
+    loggers = [_instantiate_in(c, run_dir, "save_dir", "") for c in _group(cfg, "logger")]
     trainer = instantiate(
         cfg.trainer,
         callbacks=callbacks,
@@ -88,6 +90,17 @@ def run_training(cfg: DictConfig, run_dir: Path) -> dict:
             load_model(best), dm, run_dir / "test", method=_method_name(cfg)
         )
     return result
+
+
+def _group(cfg: DictConfig, key: str) -> list:
+    return list((cfg.get(key) or {}).values())
+
+
+def _instantiate_in(node: DictConfig, run_dir: Path, key: str, sub: str):
+    """Instantiate a callback / logger, placing it in the run dir when its ``key`` is null."""
+    if key in node and node[key] is None:
+        return instantiate(node, **{key: str(run_dir / sub) if sub else str(run_dir)})
+    return instantiate(node)
 
 
 def _best_checkpoint(trainer) -> str | None:

@@ -77,6 +77,11 @@ class ShapeSet:
             paths, self.preprocess, self.cache, n_workers, progress, desc=f"{name} ({which})"
         )
         self._attach_corres(require_corres)
+        if partial_of is not None:  # full shapes: ground-truth rows are their own vertices
+            for full in partial_of.shapes:
+                if full.corres is None:
+                    n_raw = len(full.vertex_map) if full.vertex_map is not None else full.n_verts
+                    full.corres = _through(full.vertex_map, np.arange(n_raw))
         self._oracles: dict[int, GeodesicOracle] = {}
 
     def __len__(self) -> int:

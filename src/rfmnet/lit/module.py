@@ -92,6 +92,7 @@ class RFMNetModule(L.LightningModule):
         self.fmap = build_fmap(self.fmap_name, **fm)
         ls = dict(loss)
         self.loss_fn = build_loss(ls.pop("name"), **ls)
+        self.loss_fn.check_setup(fmap=self.fmap_name)
         self.optim_cfg = dict(optim or {"name": "adam", "lr": 1e-3})
         self.refine = refine
         self.zoomout_cfg = dict(zoomout or {"k_start": 32, "step": 1})
@@ -159,12 +160,12 @@ class RFMNetModule(L.LightningModule):
             loss_batch["y"]["geo_rows"] = self._geo_rows(batch)
         loss, parts = self.loss_fn(out, loss_batch, out_yx=out_yx, feat_x=feat_x, feat_y=feat_y)
         pair = f"{batch['x']['name']} -> {batch['y']['name']}"
-        if not torch.isfinite(loss):
+        if not self._all_finite(loss):
             return self._nonfinite("loss", pair, opt)
         opt.zero_grad(set_to_none=True)
         self.manual_backward(loss)
         grads = [p.grad for p in self.parameters() if p.grad is not None]
-        if grads and not torch.isfinite(torch.stack([g.abs().max() for g in grads]).max()):
+        if grads and not self._all_finite(torch.stack([g.abs().amax() for g in grads]).amax()):
             return self._nonfinite("gradient", pair, opt)
         opt.step()
         self.log("train/loss", loss.detach(), prog_bar=True, on_step=True, batch_size=1)
@@ -172,6 +173,14 @@ class RFMNetModule(L.LightningModule):
             if name != "loss":
                 self.log(f"train/{name}", value.detach(), on_step=True, batch_size=1)
         return loss.detach()
+
+    def _all_finite(self, value: torch.Tensor) -> bool:
+        """``value`` is finite on every process (DDP ranks must skip a step together, or the
+        gradient all-reduce of the others would wait forever)."""
+        finite = torch.isfinite(value.detach()).float()
+        if self._trainer is not None and self.trainer.world_size > 1:
+            finite = self.trainer.strategy.reduce(finite, reduce_op="min")
+        return bool(finite)
 
     def _geo_rows(self, batch: dict) -> torch.Tensor:
         """Geodesic rows ``[R, n]`` from each ground-truth target vertex (FMNet's loss), for at

@@ -1,0 +1,242 @@
+"""End-to-end: the train / eval entry points on tiny data (composed with Hydra's compose API)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from conftest import write_dataset
+from rfmnet.errors import ConfigError
+from rfmnet.geometry.io import read_shape, write_off
+
+CONF = str(Path(__file__).resolve().parents[1] / "conf")
+REPO = Path(__file__).resolve().parents[1]
+
+
+def train_cfg(root: Path, name: str = "TINY", *overrides: str):
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        return compose(
+            "train",
+            overrides=[
+                "data=generic",
+                f"data.root={root}",
+                f"data.name={name}",
+                "debug=tiny",
+                "data.n_workers=1",
+                *overrides,
+            ],
+        )
+
+
+def eval_cfg(*overrides: str):
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        return compose("eval", overrides=["progress=false", "data.progress=false", *overrides])
+
+
+@pytest.fixture(scope="module")
+def tiny_root(tmp_path_factory):
+    root = tmp_path_factory.mktemp("data")
+    write_dataset(root, "TINY", n_shapes=4, split=(2, 2))
+    write_dataset(root, "TINY_cloud", n_shapes=3, cloud=True, seed=5)
+    return root
+
+
+@pytest.fixture(scope="module")
+def trained(tiny_root, tmp_path_factory):
+    """One default (diffusionnet + wavelet + unsup) training run."""
+    from rfmnet.train_cli import run_training
+
+    run = tmp_path_factory.mktemp("run")
+    cfg = train_cfg(tiny_root, "TINY", "test_after_fit=true")
+    result = run_training(cfg, run)
+    return run, result
+
+
+def test_default_training_run_writes_checkpoint_logs_and_test_summary(trained):
+    run, result = trained
+    assert Path(result["best_ckpt"]).exists()
+    metrics = (run / "csv" / "metrics.csv").read_text().splitlines()
+    header = metrics[0].split(",")
+    assert "train/loss" in header and "val/geo_err" in header
+    losses = [r.split(",")[header.index("train/loss")] for r in metrics[1:]]
+    assert any(v not in ("", "nan") for v in losses)
+    summary = json.loads((run / "test" / "summary.json").read_text())
+    assert summary["n_pairs"] == 2 and summary["method"] == "diffusionnet-wavelet-unsup"
+    assert 0 <= summary["geo_err_mean"] < 100
+
+
+def test_checkpoint_evaluates_on_unseen_mesh_and_cloud_data_with_only_data_overrides(
+    trained, tiny_root, tmp_path
+):
+    from rfmnet.evaluate_cli import run_evaluation
+
+    ckpt = trained[1]["best_ckpt"]
+    for name in ("TINY", "TINY_cloud"):
+        cfg = eval_cfg(
+            f"ckpt_path={ckpt}", "data=generic", f"data.root={tiny_root}", f"data.name={name}"
+        )
+        out = tmp_path / name
+        summary = run_evaluation(cfg, out)
+        assert summary["dataset"] == name and summary["n_pairs"] >= 2
+        assert np.isfinite(summary["geo_err_mean"])
+        assert list((out / "color_transfer").glob("*.png"))
+
+
+def test_checkpoint_stores_the_resolved_config(trained):
+    ckpt = torch.load(trained[1]["best_ckpt"], map_location="cpu", weights_only=False)
+    hp = ckpt["hyper_parameters"]
+    assert hp["k"] == 16 and hp["fmap"]["name"] == "wavelet"
+    assert hp["config"]["data"]["name"] == "TINY"
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ("fmap=lstsq", "loss=fmap_sup"),
+        ("fmap=ot",),
+        ("fmap=wavelet", "loss=fmap_sup"),
+        ("fmap=ot", "loss=fmnet_sup"),
+        ("fmap=lstsq", "loss=fmnet_sup"),
+        ("fmap=wavelet", "loss.w_orth=1", "loss.w_bij=1", "loss.w_lap=1", "loss.w_desc=1"),
+        ("backbone.input_features=wks",),
+        ("backbone=resmlp", "fmap=ot"),
+        ("refine=zoomout",),
+        ("refine=mwp",),
+    ],
+)
+def test_every_combination_trains_and_evaluates(tiny_root, tmp_path, overrides):
+    from rfmnet.train_cli import run_training
+
+    cfg = train_cfg(tiny_root, "TINY", "test_after_fit=true", *overrides)
+    result = run_training(cfg, tmp_path / "run")
+    assert np.isfinite(result["test"]["geo_err_mean"])
+
+
+def test_bad_configuration_fails_before_preprocessing(tiny_root, tmp_path, monkeypatch):
+    from rfmnet.train_cli import run_training
+
+    def boom(*a, **k):
+        raise AssertionError("preprocessing started before the config was checked")
+
+    monkeypatch.setattr("rfmnet.data.shapeset.preprocess_files", boom)
+    for bad, msg in [
+        (("backbone.name=pointnet",), "unknown backbone"),
+        (("fmap.name=sinkhorn3",), "unknown fmap"),
+        (("loss.name=chamfer",), "unknown loss"),
+        (("nonfinite_policy=ignore",), "nonfinite_policy"),
+        (("fmap=lstsq", "loss=unsup"), "soft map P"),
+    ]:
+        with pytest.raises(ConfigError, match=msg):
+            run_training(train_cfg(tiny_root, "TINY", *bad), tmp_path / "run")
+
+
+def test_nonfinite_loss_skips_the_step_and_leaves_weights_untouched(tiny_root, tmp_path):
+    from rfmnet.lit.module import NonFiniteError
+    from rfmnet.train_cli import build_model, run_training
+
+    cfg = train_cfg(tiny_root, "TINY", "trainer.max_steps=2", "test_after_fit=false")
+    model = build_model(cfg)
+    # diffusion times start at 0 and are clamped to >= 1e-8 by the forward pass itself
+    before = [
+        p.detach().clone().clamp_min(1e-8) if "diffusion_time" in n else p.detach().clone()
+        for n, p in model.named_parameters()
+    ]
+    real = model.loss_fn.forward
+
+    def poisoned(out, batch, **kw):
+        loss, parts = real(out, batch, **kw)
+        return loss * float("nan"), parts
+
+    model.loss_fn.forward = poisoned
+    import rfmnet.train_cli as tc
+
+    orig = tc.build_model
+    tc.build_model = lambda c: model
+    try:
+        run_training(cfg, tmp_path / "run")
+        assert model.n_skipped >= 1
+        for a, b in zip(before, model.parameters(), strict=True):
+            assert torch.equal(a, b.detach())
+        with pytest.raises(NonFiniteError, match="shape_00"):
+            model.nonfinite_policy = "raise"
+            run_training(cfg, tmp_path / "run2")
+    finally:
+        tc.build_model = orig
+
+
+def _partial_dataset(root: Path) -> None:
+    """Full shapes ``cat`` / ``dog`` and partial cuts of them, in the SHREC'16 layout."""
+    full = write_dataset(root, "PFULL", n_shapes=2, seed=3)
+    names = {"shape_000": "cat", "shape_001": "dog"}
+    (root / "PCUTS" / "off").mkdir(parents=True)
+    (root / "PCUTS" / "corres").mkdir()
+    for old, new in names.items():
+        (full / "off" / f"{old}.off").rename(full / "off" / f"{new}.off")
+        (full / "corres" / f"{old}.vts").unlink()
+        v, f = read_shape(full / "off" / f"{new}.off")
+        for c, side in enumerate((1.0, -1.0)):
+            keep = side * v[:, 0] > -0.2 * np.abs(v[:, 0]).max()
+            kept_f = f[keep[f].all(1)]
+            used = np.unique(kept_f)
+            remap = -np.ones(len(v), np.int64)
+            remap[used] = np.arange(len(used))
+            write_off(root / "PCUTS" / "off" / f"cuts_{new}_shape_{c}.off", v[used], remap[kept_f])
+            np.savetxt(root / "PCUTS" / "corres" / f"cuts_{new}_shape_{c}.vts", used + 1, fmt="%d")
+
+
+def test_partial_shapes_train_with_shot_resmlp_and_gt_evaluates_to_zero(tmp_path):
+    from rfmnet.evaluate_cli import run_evaluation
+    from rfmnet.train_cli import run_training
+
+    root = tmp_path / "data"
+    _partial_dataset(root)
+    common = [
+        "data.full_name=PFULL",
+        "data.pairs=partial",
+        "data.preprocess.components=keep",
+        "backbone=resmlp",
+        "fmap=ot",
+    ]
+    cfg = train_cfg(root, "PCUTS", "test_after_fit=true", *common)
+    result = run_training(cfg, tmp_path / "run")
+    assert result["test"]["n_pairs"] == 2  # debug=tiny caps the test pairs
+    ecfg = eval_cfg(
+        "baseline=gt",
+        "data=generic",
+        f"data.root={root}",
+        "data.name=PCUTS",
+        "data.full_name=PFULL",
+        "data.pairs=partial",
+        "data.k=16",
+        "data.preprocess.k=16",
+    )
+    summary = run_evaluation(ecfg, tmp_path / "gt")
+    assert summary["geo_err_mean"] < 1e-6
+
+
+def test_train_entry_point_and_ddp_with_two_cpu_processes(tiny_root, tmp_path):
+    run = tmp_path / "ddp"
+    cmd = [
+        sys.executable,
+        "train.py",
+        "data=generic",
+        f"data.root={tiny_root}",
+        "data.name=TINY",
+        "debug=tiny",
+        "trainer=ddp",
+        "trainer.accelerator=cpu",
+        "trainer.devices=2",
+        "trainer.max_steps=2",
+        f"hydra.run.dir={run}",
+    ]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert (run / "checkpoints" / "last.ckpt").exists()
+    assert (run / "train_ddp_process_1.log").exists()  # the second rank really ran
