@@ -22,7 +22,8 @@ def template_mesh(subdivisions: int = 3) -> tuple[np.ndarray, np.ndarray]:
     m = trimesh.creation.icosphere(subdivisions)
     v = np.asarray(m.vertices, dtype=np.float64)
     x, y, z = v.T
-    r = 1 + 0.25 * np.sin(2 * x + 0.5) * np.cos(y) + 0.15 * z**3 + 0.1 * np.exp(-((x - 0.7) ** 2) * 4)
+    bump = 0.1 * np.exp(-((x - 0.7) ** 2) * 4)
+    r = 1 + 0.25 * np.sin(2 * x + 0.5) * np.cos(y) + 0.15 * z**3 + bump
     v = v * r[:, None] * np.array([1.6, 1.0, 0.8])
     return v, np.asarray(m.faces, dtype=np.int64)
 

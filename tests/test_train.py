@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import write_dataset
 from hydra import compose, initialize_config_dir
 
-from conftest import write_dataset
 from rfmnet.errors import ConfigError
 from rfmnet.geometry.io import read_shape, write_off
 

@@ -23,7 +23,8 @@ from rfmnet.geometry.io import SUPPORTED_SUFFIXES
 #: where the benchmark datasets are published, for the missing-dataset message
 DATASET_SOURCES = {
     "FAUST_r": "remeshed FAUST (Ren et al. 2018, 'Continuous and orientation-preserving "
-    "correspondences'), distributed with GeomFmaps (Donati et al. 2020) and ULRSSM (Cao et al. 2023)",
+    "correspondences'), distributed with GeomFmaps (Donati et al. 2020) and ULRSSM "
+    "(Cao et al. 2023)",
     "SCAPE_r": "remeshed SCAPE (Ren et al. 2018), distributed with GeomFmaps and ULRSSM",
     "SMAL_r": "remeshed SMAL (Donati et al. 2022, 'Deep orientation-aware functional maps')",
     "TOSCA_r": "remeshed TOSCA (Bronstein et al. 2008; remeshed version with the WTFMNet / "
@@ -75,7 +76,9 @@ class DatasetFiles:
         return p if p.exists() else None
 
 
-def locate_dataset(root: str | os.PathLike, name: str, shapes_subdir: str | None = None) -> DatasetFiles:
+def locate_dataset(
+    root: str | os.PathLike, name: str, shapes_subdir: str | None = None
+) -> DatasetFiles:
     """Find a dataset's files.
 
     Args:

@@ -60,7 +60,9 @@ def resolve_split(files: DatasetFiles, split: str | list[str], which: str) -> li
     elif m := re.fullmatch(r"(first|last):(\d+)", split):
         n = int(m.group(2))
         if n > len(names):
-            raise ConfigError(f"{files.name}: split {split!r} but the dataset has {len(names)} shapes")
+            raise ConfigError(
+                f"{files.name}: split {split!r} but the dataset has {len(names)} shapes"
+            )
         chosen = names[:n] if m.group(1) == "first" else names[len(names) - n :]
     elif split.startswith("list:"):
         chosen = _read_list(Path(split[5:]))

@@ -32,7 +32,9 @@ def read_vts(path: str | os.PathLike, n_verts: int) -> np.ndarray:
         text = path.read_text()
         values = np.array(text.split(), dtype=np.float64)
     except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise CorrespondenceError(f"{path}: cannot read as a list of vertex indices ({exc})") from exc
+        raise CorrespondenceError(
+            f"{path}: cannot read as a list of vertex indices ({exc})"
+        ) from exc
     if values.size == 0:
         raise CorrespondenceError(f"{path}: empty correspondence file")
     if not np.all(np.isfinite(values)) or np.any(values != np.round(values)):
