@@ -104,10 +104,9 @@ def _instantiate_in(node: DictConfig, run_dir: Path, key: str, sub: str):
 
 
 def _best_checkpoint(trainer) -> str | None:
-    cb = trainer.checkpoint_callback
-    if cb is None:
-        return None
-    for path in (cb.best_model_path, cb.last_model_path):
+    """The best monitored checkpoint, else the newest ``last.ckpt``."""
+    callbacks = list(trainer.checkpoint_callbacks)
+    for path in [cb.best_model_path for cb in callbacks] + [cb.last_model_path for cb in callbacks]:
         if path and os.path.exists(path):
             return path
     return None
