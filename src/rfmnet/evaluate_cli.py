@@ -152,7 +152,13 @@ def evaluate_with(
     summary.update({"train_dataset": dm.name, "setting": setting, "norm": norm})
     write_pair_csv(out_dir / "pairs.csv", acc.pair_rows())
     write_summary(out_dir / "summary.json", summary)
-    plot_pck(out_dir / "pck.png", {method: pck_curve(acc.pooled())}, title=f"PCK on {setting}")
+    thresholds, fractions = pck_curve(acc.pooled())
+    plot_pck(out_dir / "pck.png", {method: (thresholds, fractions)}, title=f"PCK on {setting}")
+    pck_rows = [
+        {"threshold": float(t), "fraction": float(f)}
+        for t, f in zip(thresholds, fractions, strict=True)
+    ]
+    write_pair_csv(out_dir / "pck.csv", pck_rows)  # the pooled PCK curve, for reports
     log.info(
         "%s on %s: mean geodesic error %.2f (x100, %s), %d pairs; results in %s",
         method,
