@@ -4,6 +4,9 @@ What is checked, and what happens (the repair is logged as a warning and recorde
 ``CleanShape.notes``):
 
 - NaN / Inf coordinates: error (there is no honest repair; fix or drop the file).
+- a bounding box of diagonal outside ``[1e-30, 1e30]`` (all points at one place, or units so
+  extreme that areas under/overflow float64): error.
+- point clouds whose points all lie on one line: error (they span no surface).
 - face indices out of range: error.
 - faces that repeat a vertex, zero-area faces, duplicate faces: removed.
 - duplicate vertices (same position up to ``1e-9`` of the bounding-box diagonal): merged into the
@@ -31,6 +34,7 @@ from rfmnet.errors import ShapeError
 log = logging.getLogger(__name__)
 
 COMPONENT_POLICIES = ("error", "largest", "keep")
+MIN_DIAGONAL, MAX_DIAGONAL = 1e-30, 1e30  # bounding-box diagonals that float64 areas survive
 
 
 @dataclass
@@ -101,6 +105,14 @@ def clean_shape(
         raise ShapeError(
             f"{name}: face indices range over [{faces.min()}, {faces.max()}] with {n_in} vertices"
         )
+    with np.errstate(over="ignore", invalid="ignore"):  # huge coordinates: diag = inf
+        diag = float(np.linalg.norm(verts.max(0) - verts.min(0)))
+    if not MIN_DIAGONAL <= diag <= MAX_DIAGONAL:
+        raise ShapeError(
+            f"{name}: the vertices span a bounding box of diagonal {diag:.3g}; expected a value "
+            f"in [{MIN_DIAGONAL:g}, {MAX_DIAGONAL:g}] (all vertices at one point, or coordinates "
+            "in extreme units): fix or rescale the shape"
+        )
     notes: list[str] = []
     vertex_map = np.arange(n_in, dtype=np.int64)
 
@@ -116,6 +128,8 @@ def clean_shape(
             )
         verts, faces, vertex_map = _drop_unreferenced(verts, faces, vertex_map, notes)
 
+    if len(faces) == 0:
+        _check_cloud_spans_surface(name, verts)
     nonmanifold = False
     n_comp = 1
     if len(faces):
@@ -133,9 +147,11 @@ def clean_shape(
 
 
 def _merge_duplicates(verts, faces, vertex_map, notes):
-    diag = float(np.linalg.norm(verts.max(0) - verts.min(0))) or 1.0
+    lo = verts.min(0)
+    diag = float(np.linalg.norm(verts.max(0) - lo))
     tol = 1e-9 * diag
-    keys = np.round(verts / tol).astype(np.int64) if tol > 0 else verts
+    # relative to the box corner, so the integer keys stay below ~1e9 whatever the offset
+    keys = np.round((verts - lo) / tol).astype(np.int64)
     _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
     inverse = inverse.reshape(-1)
     if len(first) == len(verts):
@@ -149,6 +165,19 @@ def _merge_duplicates(verts, faces, vertex_map, notes):
     verts = verts[np.sort(first)]
     faces = new_index[faces] if len(faces) else faces
     return verts, faces, _compose(vertex_map, new_index)
+
+
+def _check_cloud_spans_surface(name, verts):
+    if len(verts) < 3:
+        raise ShapeError(
+            f"{name}: a point cloud needs at least 3 distinct points, got {len(verts)}"
+        )
+    sv = np.linalg.svd(verts - verts.mean(0), compute_uv=False)  # [3]
+    if sv[1] <= 1e-9 * sv[0]:
+        raise ShapeError(
+            f"{name}: the {len(verts)} points of this point cloud lie on one line; a point cloud "
+            "must sample a surface"
+        )
 
 
 def _drop_bad_faces(verts, faces, notes):

@@ -2,8 +2,11 @@
 
 Shift-invert Lanczos (``scipy.sparse.linalg.eigsh``) as in the authors' code: solve with
 ``L + ε I`` and shift ``σ = ε``; on a factorization or convergence failure, retry with a shift ten
-times larger (up to ``max_retries``). Negative eigenvalues (round-off) are clipped to 0 and the
-eigenvectors are returned mass-orthonormal (``Φᵀ diag(mass) Φ = I``).
+times larger (up to ``max_retries``). The eigenpairs of ``L + ε I`` are those of ``L`` biased by
+about ``ε V / area`` (``V`` vertices), which grows with each retry, so the returned eigenvalues
+are the Rayleigh quotients ``φᵀ L φ`` of the mass-normalized eigenvectors: exact for ``L`` up to
+a second-order error. Negative eigenvalues (round-off) are clipped to 0 and the eigenvectors are
+returned mass-orthonormal (``Φᵀ diag(mass) Φ = I``).
 """
 
 from __future__ import annotations
@@ -68,7 +71,6 @@ def eigendecomposition(
             lu = sla.splu((op - shift * M).tocsc(), permc_spec="MMD_AT_PLUS_A")
             op_inv = sla.LinearOperator((n, n), matvec=lu.solve, dtype=np.float64)
             evals, evecs = sla.eigsh(op, k=k, M=M, sigma=shift, which="LM", OPinv=op_inv, tol=tol)
-            evals = evals - shift
             break
         except (RuntimeError, sla.ArpackError, sla.ArpackNoConvergence, ValueError) as exc:
             last_err = exc
@@ -79,12 +81,14 @@ def eigendecomposition(
             f"{name}: eigendecomposition failed after {max_retries + 1} attempts ({last_err}); "
             "the mesh may be degenerate: check for isolated pieces or zero-area regions"
         )
-    order = np.argsort(evals)
-    evals = np.clip(evals[order], 0.0, None)
-    evecs = evecs[:, order]
     # eigsh returns M-orthonormal vectors up to round-off; renormalize columns exactly.
     norms = np.sqrt(np.einsum("vk,v,vk->k", evecs, mass, evecs))
     evecs = evecs / norms
+    # Rayleigh quotients: the eigenvalues of L itself, without the bias of the εI term
+    evals = np.einsum("vk,vk->k", evecs, L @ evecs)
+    order = np.argsort(evals)
+    evals = np.clip(evals[order], 0.0, None)
+    evecs = evecs[:, order]
     if not (np.isfinite(evals).all() and np.isfinite(evecs).all()):
         raise ShapeError(f"{name}: eigendecomposition produced non-finite values")
     return evals, evecs

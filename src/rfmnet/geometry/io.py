@@ -1,8 +1,11 @@
 """Reading and writing meshes and point clouds (OFF, PLY, OBJ).
 
 A file with vertices and no faces is a point cloud: ``faces`` is then an empty ``[0, 3]`` array.
-Polygons with more than three corners are fan-triangulated. Writes are atomic (temp file +
-rename), so an interrupted write never leaves a half-written shape behind.
+Polygons with more than three corners are fan-triangulated. PLY and OBJ go through trimesh,
+keeping the file's vertex order and unreferenced vertices (ground-truth ``.vts`` files index
+them); a PLY whose body is shorter than its header announces is refused as truncated (an OBJ has
+no header, so its truncation cannot be detected). Writes are atomic (temp file + rename), so an
+interrupted write never leaves a half-written shape behind.
 """
 
 from __future__ import annotations
@@ -123,26 +126,56 @@ def _parse_faces(path: Path, face_lines: list[str]) -> np.ndarray:
                 raise ValueError(f"face line {' '.join(t)!r} has fewer than 3 indices")
             tris.extend((idx[0], idx[i], idx[i + 1]) for i in range(1, n - 1))
         return np.array(tris, dtype=np.int64).reshape(-1, 3)
-    except ValueError as exc:
+    except (ValueError, OverflowError) as exc:
         raise ShapeReadError(f"{path}: malformed face line in OFF file ({exc})") from exc
 
 
 def _read_trimesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
     import trimesh
 
+    suffix = path.suffix.lower()
     try:
-        obj = trimesh.load(path, process=False, force=None)
+        # maintain_order: OBJ vertices stay in file order (no UV/normal splits, no dropping of
+        # unreferenced vertices), so .vts indices keep pointing at the right vertices.
+        obj = trimesh.load(
+            path, process=False, force=None, maintain_order=True, skip_materials=True
+        )
     except Exception as exc:  # trimesh raises many types for bad files
         raise ShapeReadError(f"{path}: cannot parse {path.suffix} file ({exc})") from exc
     if isinstance(obj, trimesh.Scene):
         geoms = list(obj.geometry.values())
+        if not geoms:
+            raise ShapeReadError(f"{path}: no vertices found (empty or not a {suffix} file)")
         if len(geoms) != 1:
             raise ShapeReadError(f"{path}: file holds {len(geoms)} objects; expected one shape")
         obj = geoms[0]
     verts = np.asarray(getattr(obj, "vertices", np.zeros((0, 3))), dtype=np.float64)
     faces = getattr(obj, "faces", None)
     faces = np.zeros((0, 3), np.int64) if faces is None else np.asarray(faces, np.int64)
-    return verts, faces.reshape(-1, 3)
+    faces = faces.reshape(-1, 3)
+    if suffix == ".ply":
+        # trimesh reads a truncated ASCII PLY without complaint: compare with the header counts
+        counts = _ply_header_counts(path)
+        n_v, n_f = counts.get("vertex"), counts.get("face", 0)
+        if (n_v is not None and len(verts) != n_v) or len(faces) < n_f:
+            raise ShapeReadError(
+                f"{path}: truncated PLY file: header announces {n_v} vertices and {n_f} faces, "
+                f"read {len(verts)} vertices and {len(faces)} triangles"
+            )
+    return verts, faces
+
+
+def _ply_header_counts(path: Path) -> dict[str, int]:
+    """Element counts (``{"vertex": V, "face": F}``) announced by a PLY header."""
+    with open(path, "rb") as fh:
+        head = fh.read(1 << 16)
+    end = head.find(b"end_header")
+    counts: dict[str, int] = {}
+    for line in head[: max(end, 0)].decode("ascii", errors="replace").splitlines():
+        parts = line.split()
+        if len(parts) == 3 and parts[0] == "element" and parts[2].isdigit():
+            counts[parts[1]] = int(parts[2])
+    return counts
 
 
 def write_off(path: str | os.PathLike, verts: np.ndarray, faces: np.ndarray | None = None) -> None:

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from rfmnet.errors import ShapeError
+
 
 def face_areas(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Triangle areas.
@@ -42,39 +44,48 @@ def point_cloud_areas(verts: np.ndarray, n_neighbors: int = 30) -> np.ndarray:
     Returns:
         ``[V]`` areas.
     """
-    import robust_laplacian
+    from rfmnet.geometry.laplacian import point_cloud_laplacian
 
-    n_neighbors = int(min(n_neighbors, len(verts) - 1))
-    _, mass = robust_laplacian.point_cloud_laplacian(
-        np.ascontiguousarray(verts, dtype=np.float64), n_neighbors=n_neighbors
-    )
-    return np.asarray(mass.diagonal(), dtype=np.float64)
+    return point_cloud_laplacian(verts, n_neighbors)[1]
 
 
-def centroid_and_area(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, float]:
-    """Area-weighted centroid ``[3]`` and total area of a mesh or point cloud."""
+def centroid_and_area(
+    verts: np.ndarray, faces: np.ndarray, n_neighbors: int = 30
+) -> tuple[np.ndarray, float]:
+    """Area-weighted centroid ``[3]`` and total area of a mesh or point cloud (whose areas use
+    ``n_neighbors``, see :func:`point_cloud_areas`)."""
     if len(faces) == 0:
-        w = point_cloud_areas(verts)
+        w = point_cloud_areas(verts, n_neighbors)
         return (w[:, None] * verts).sum(0) / w.sum(), float(w.sum())
     fa = face_areas(verts, faces)
     total = float(fa.sum())
     centers = verts[faces].mean(axis=1)  # [F, 3]
-    return (fa[:, None] * centers).sum(0) / total, total
+    with np.errstate(invalid="ignore", divide="ignore"):  # zero area: the caller decides
+        return (fa[:, None] * centers).sum(0) / total, total
 
 
-def normalize(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+def normalize(
+    verts: np.ndarray, faces: np.ndarray, n_neighbors: int = 30
+) -> tuple[np.ndarray, float, np.ndarray]:
     """Center at the area-weighted centroid and scale to unit total area.
 
     Args:
         verts: ``[V, 3]``.
         faces: ``[F, 3]`` (empty for a point cloud).
+        n_neighbors: point clouds: neighbourhood size of the per-point areas; use the one of
+            the cloud's Laplacian so that its mass sums to 1.
 
     Returns:
         ``(verts [V, 3], original_area, original_centroid [3])``; the normalized vertices are
         ``(verts - centroid) / sqrt(original_area)``.
+
+    Raises:
+        ShapeError: the area is zero or not finite.
     """
     verts = np.asarray(verts, dtype=np.float64)
-    center, area = centroid_and_area(verts, faces)
+    center, area = centroid_and_area(verts, faces, n_neighbors)
     if not np.isfinite(area) or area <= 0:
-        raise ValueError(f"cannot normalize a shape of area {area}")
+        raise ShapeError(
+            f"cannot normalize a shape of area {area}; its faces (or points) span no surface"
+        )
     return (verts - center) / np.sqrt(area), area, center

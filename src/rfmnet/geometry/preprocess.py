@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rfmnet.errors import ShapeError
 from rfmnet.geometry.cache import OperatorCache, cache_key
 from rfmnet.geometry.checks import clean_shape
 from rfmnet.geometry.eigen import eigendecomposition
@@ -59,12 +60,21 @@ def preprocess_arrays(
 
     Returns:
         The preprocessed shape; its ``vertex_map`` relates input vertices to its vertices.
+
+    Raises:
+        ShapeError: the shape fails validation (see ``rfmnet.geometry.checks``), has no more
+            vertices than ``cfg.k``, or its operators cannot be built.
     """
     clean = clean_shape(verts, faces, name=name, components=cfg.components)
     v, f = clean.verts, clean.faces
+    if cfg.k >= len(v):  # before any operator: tiny inputs crash the Laplacian libraries
+        raise ShapeError(
+            f"{name}: has {len(v)} vertices after validation but k={cfg.k} eigenpairs were "
+            f"requested; use k <= {len(v) - 1} (preprocess.k=...) or a finer mesh"
+        )
     area = 1.0
     if cfg.normalize:
-        v, area, _ = normalize(v, f)
+        v, area, _ = normalize(v, f, n_neighbors=cfg.cloud_neighbors)
     L, mass = laplacian_and_mass(v, f, robust=clean.nonmanifold, n_neighbors=cfg.cloud_neighbors)
     evals, evecs = eigendecomposition(L, mass, cfg.k, name=name)
     grad_x = grad_y = None

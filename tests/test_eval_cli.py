@@ -1,0 +1,121 @@
+"""``eval.py``: configs composed with Hydra's compose API and run through
+``rfmnet.evaluate_cli.run_evaluation``, plus one real subprocess run of the entry point."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+
+from rfmnet.errors import ConfigError
+from rfmnet.evaluate_cli import run_evaluation
+
+REPO = Path(__file__).resolve().parents[1]
+CONF = REPO / "conf"
+N_SHAPES = 3
+SMALL_K = ["data.k=30", "data.preprocess.k=30", "data.n_workers=1", "data.progress=false"]
+
+
+def _cfg(overrides):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose("eval", overrides=["progress=false", *overrides])
+
+
+def _data(folder):
+    return ["data=generic", f"data.root={folder.parent}", f"data.name={folder.name}", *SMALL_K]
+
+
+@pytest.fixture
+def dataset(make_dataset):
+    return make_dataset("EVAL", n_shapes=N_SHAPES, subdivisions=2)
+
+
+def _check_outputs(out, summary, method):
+    written = json.loads((out / "summary.json").read_text())
+    for key in ("geo_err_mean", "geo_err_median", "n_pairs", "dataset", "method"):
+        assert key in written, key
+    assert written == summary
+    assert written["dataset"] == "EVAL" and written["method"] == method
+    assert written["n_pairs"] == N_SHAPES * (N_SHAPES - 1)
+    with open(out / "pairs.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == written["n_pairs"]
+    assert {"pair", "geo_err"} <= set(rows[0])
+    assert rows[0]["pair"] == "shape_000->shape_001"
+    mean_of_rows = np.mean([float(r["geo_err"]) for r in rows])
+    assert mean_of_rows == pytest.approx(written["geo_err_mean"], rel=1e-9, abs=1e-12)
+    assert (out / "pck.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    return written
+
+
+def test_ground_truth_baseline(dataset, tmp_path):
+    cfg = _cfg(["baseline=gt", "save_maps=true", *_data(dataset)])
+    out = tmp_path / "out_gt"
+    summary = run_evaluation(cfg, out)
+    written = _check_outputs(out, summary, "gt")
+    assert written["geo_err_mean"] < 1e-6 and written["geo_err_median"] < 1e-6
+    maps = sorted(p.name for p in (out / "maps").iterdir())
+    assert len(maps) == N_SHAPES * (N_SHAPES - 1) and maps[0] == "shape_000-shape_001.txt"
+    p2p = np.loadtxt(out / "maps" / maps[0], dtype=np.int64)
+    assert p2p.min() >= 1 and p2p.max() <= 162 and len(p2p) == 162  # 1-based, one per vertex
+
+
+def test_zoomout_baseline(dataset, tmp_path):
+    cfg = _cfg(["baseline=zoomout", "zoomout.k_init=10", "zoomout.k_end=30", *_data(dataset)])
+    out = tmp_path / "out_zo"
+    written = _check_outputs(out, run_evaluation(cfg, out), "zoomout")
+    assert np.isfinite(written["geo_err_mean"]) and written["geo_err_mean"] >= 0.0
+    assert 0.0 <= written["pck_auc"] <= 1.0
+
+
+def test_method_name_and_diameter_norm(dataset, tmp_path):
+    cfg = _cfg(["baseline=gt", "method=oracle", "norm=diameter", *_data(dataset)])
+    out = tmp_path / "out_m"
+    written = _check_outputs(out, run_evaluation(cfg, out), "oracle")
+    assert written["norm"] == "diameter"
+
+
+@pytest.mark.parametrize(
+    ("overrides", "match"),
+    [
+        ([], "exactly one of baseline"),
+        (["baseline=gt", "ckpt_path=some.ckpt"], "exactly one of baseline"),
+        (["baseline=magic"], "unknown baseline 'magic'"),
+    ],
+)
+def test_config_errors(dataset, tmp_path, overrides, match):
+    with pytest.raises(ConfigError, match=match):
+        run_evaluation(_cfg([*overrides, *_data(dataset)]), tmp_path / "never")
+    assert not (tmp_path / "never").exists()
+
+
+def test_missing_name_missing_gt_and_single_shape(dataset, tmp_path):
+    cfg = _cfg(["baseline=gt", "data=generic", f"data.root={dataset.parent}", *SMALL_K])
+    with pytest.raises(ConfigError, match="data.name is not set"):
+        run_evaluation(cfg, tmp_path / "a")
+    (dataset / "corres" / "shape_002.vts").unlink()
+    with pytest.raises(ConfigError, match="needs ground truth"):
+        run_evaluation(_cfg(["baseline=gt", *_data(dataset)]), tmp_path / "b")
+    one = _cfg(["baseline=gt", "data.test_split=[shape_000]", *_data(dataset)])
+    with pytest.raises(ConfigError, match="no test pairs"):
+        run_evaluation(one, tmp_path / "c")
+
+
+def test_eval_entry_point_subprocess(dataset, tmp_path):
+    run_dir = tmp_path / "hydra_run"
+    cmd = [sys.executable, "eval.py", "baseline=gt", "progress=false", *_data(dataset)]
+    cmd.append(f"hydra.run.dir={run_dir}")
+    env = {**os.environ, "RFMNET_CACHE": str(tmp_path / "cache")}
+    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["method"] == "gt" and summary["n_pairs"] == N_SHAPES * (N_SHAPES - 1)
+    assert summary["geo_err_mean"] < 1e-6
+    assert (run_dir / "pairs.csv").is_file() and (run_dir / "pck.png").is_file()
