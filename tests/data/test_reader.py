@@ -311,12 +311,6 @@ def test_bad_vts_files(tmp_path, content, match):
     assert "bad.vts" in str(info.value)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="rfmnet/data/vts.py casts to int64 before the range check: an entry like 1e40 "
-    "raises a RuntimeWarning ('invalid value encountered in cast') and the message shows the "
-    "garbage range [-9223372036854775808, 1]; check the range on the float values first",
-)
 def test_huge_vts_entry_is_reported_cleanly(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")

@@ -39,15 +39,15 @@ def read_vts(path: str | os.PathLike, n_verts: int) -> np.ndarray:
         raise CorrespondenceError(f"{path}: empty correspondence file")
     if not np.all(np.isfinite(values)) or np.any(values != np.round(values)):
         raise CorrespondenceError(f"{path}: entries must be integers (1-based vertex indices)")
-    idx = values.astype(np.int64)
-    lo, hi = int(idx.min()), int(idx.max())
-    if lo < 1 or hi > n_verts:
-        hint = " (the file looks 0-based; .vts files are 1-based)" if lo == 0 else ""
+    lo_f, hi_f = float(values.min()), float(values.max())  # check before any integer cast
+    if lo_f < 1 or hi_f > n_verts:
+        lo, hi = f"{lo_f:.15g}", f"{hi_f:.15g}"
+        hint = " (the file looks 0-based; .vts files are 1-based)" if lo_f == 0 else ""
         raise CorrespondenceError(
             f"{path}: indices range over [{lo}, {hi}] but the shape has {n_verts} vertices; "
             f"expected 1-based indices in [1, {n_verts}]{hint}"
         )
-    return idx - 1
+    return values.astype(np.int64) - 1
 
 
 def check_row_counts(corres: dict[str, np.ndarray], dataset: str) -> None:
