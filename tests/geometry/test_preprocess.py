@@ -122,3 +122,22 @@ def test_point_cloud_preprocessing():
     assert s.mass.sum() == pytest.approx(1.0, rel=1e-5)
     assert s.gradX.shape == (len(v), len(v))
     assert np.isfinite(s.evals).all() and abs(s.evals[0]) < 1e-4
+
+
+def test_noise_option_is_seeded_scaled_and_keeps_vertex_indices():
+    import trimesh
+
+    from rfmnet.geometry.preprocess import PreprocessConfig, preprocess_arrays
+
+    m = trimesh.creation.icosphere(3)
+    v = np.asarray(m.vertices) * np.array([1.5, 1.0, 0.7])
+    clean = preprocess_arrays(v, m.faces, PreprocessConfig(k=8, gradients=False), name="a")
+    cfg = PreprocessConfig(k=8, gradients=False, noise=0.01)
+    a = preprocess_arrays(v, m.faces, cfg, name="a")
+    b = preprocess_arrays(v, m.faces, cfg, name="a")
+    np.testing.assert_array_equal(a.verts, b.verts)  # seeded by name
+    d = a.verts - clean.verts
+    assert a.n_verts == clean.n_verts
+    assert 0.008 < d.std() < 0.012  # sigma = 0.01 sqrt(area) on the unit-area shape
+    cloud = preprocess_arrays(v, m.faces, PreprocessConfig(k=8, as_cloud=True), name="a")
+    assert cloud.is_cloud and cloud.n_verts == clean.n_verts

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import logging
 import os
+import zlib
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -18,7 +19,7 @@ from rfmnet.geometry.checks import clean_shape
 from rfmnet.geometry.eigen import eigendecomposition
 from rfmnet.geometry.io import read_shape
 from rfmnet.geometry.laplacian import laplacian_and_mass
-from rfmnet.geometry.normalize import normalize
+from rfmnet.geometry.normalize import normalize, surface_area
 from rfmnet.geometry.shape import SpectralShape
 
 log = logging.getLogger(__name__)
@@ -36,6 +37,13 @@ class PreprocessConfig:
         shot_radius: SHOT support radius on the unit-area shape.
         cloud_neighbors: neighbourhood size of point-cloud Laplacians and gradients.
         normalize: centre and scale to unit area (SPEC); off only for already normalized data.
+        noise: robustness studies: Gaussian noise of standard deviation ``noise * sqrt(area)``
+            added to every coordinate after normalization (seeded by the shape name and
+            ``noise_seed``, so every run perturbs a shape the same way). Ground truth is
+            unchanged (the vertices move, their indices do not).
+        noise_seed: seed of that noise.
+        as_cloud: drop the faces after normalization and treat the vertices as a point cloud
+            (point-cloud targets for robustness studies).
     """
 
     k: int = 128
@@ -45,6 +53,9 @@ class PreprocessConfig:
     shot_radius: float = 0.06
     cloud_neighbors: int = 30
     normalize: bool = True
+    noise: float = 0.0
+    noise_seed: int = 0
+    as_cloud: bool = False
 
 
 def preprocess_arrays(
@@ -75,6 +86,14 @@ def preprocess_arrays(
     area = 1.0
     if cfg.normalize:
         v, area, _ = normalize(v, f, n_neighbors=cfg.cloud_neighbors)
+    if cfg.noise < 0:
+        raise ShapeError(f"preprocess.noise={cfg.noise}: must be >= 0")
+    if cfg.noise > 0:
+        rng = np.random.default_rng([zlib.crc32(name.encode()), int(cfg.noise_seed)])
+        scale = 1.0 if cfg.normalize else np.sqrt(surface_area(v, f))
+        v = v + cfg.noise * scale * rng.standard_normal(v.shape)
+    if cfg.as_cloud:
+        f = np.zeros((0, 3), np.int64)
     L, mass = laplacian_and_mass(v, f, robust=clean.nonmanifold, n_neighbors=cfg.cloud_neighbors)
     evals, evecs = eigendecomposition(L, mass, cfg.k, name=name)
     grad_x = grad_y = None
