@@ -11,8 +11,10 @@ defaults:
   - trainer: default
   - callbacks: default
   - logger: csv
-  - debug: null
   - experiment: null
+  - sweep: null
+  - launcher: null
+  - debug: null
 
 seed: 0
 k: 128                          # eigenpairs used by the functional map
@@ -20,6 +22,9 @@ ckpt_path: null                 # resume: a checkpoint path, or "last" (this run
 test_after_fit: true            # evaluate the best checkpoint on the test pairs when done
 nonfinite_policy: skip          # skip | raise: what a NaN/Inf loss or gradient does
 refine: null                    # test-time refinement: null | zoomout | mwp
+zoomout:                        # with refine=zoomout: start size and step up to k
+  k_start: 32
+  step: 1
 torch_threads: null             # null: all cores
 
 hydra:

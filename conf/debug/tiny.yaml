@@ -1,6 +1,7 @@
 # @package _global_
 # A few steps at small k (for smoke tests of experiment files).
 k: 16
+torch_threads: 1            # tiny runs are faster on one thread
 trainer:
   max_steps: 2
   val_check_interval: 2

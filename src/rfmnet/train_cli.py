@@ -31,6 +31,7 @@ def build_model(cfg: DictConfig) -> RFMNetModule:
         k=c["k"],
         partial=c["data"].get("pairs") == "partial",
         refine=c.get("refine"),
+        zoomout=c.get("zoomout"),
         nonfinite_policy=c.get("nonfinite_policy", "skip"),
         config=c,
     )
