@@ -20,6 +20,9 @@ preprocess:
   shot: false
   shot_radius: 0.06
   cloud_neighbors: 30
+  noise: 0.0               # robustness: Gaussian vertex noise, fraction of sqrt(area)
+  noise_seed: 0
+  as_cloud: false          # robustness: drop the faces (point-cloud shapes)
 geodesic_method: heat      # when dist/*.mat is absent
 cache_dir: ${paths.cache_dir}
 n_workers: null            # preprocessing processes (null: all cores)
