@@ -1,0 +1,99 @@
+"""``python -m rfmnet.data.humans``: generate the embedded human dataset, or preview it."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from rfmnet.data.humans.config import HumansConfig, small_config
+from rfmnet.data.humans.generate import ensure_humans
+from rfmnet.data.layout import default_data_root
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command-line interface."""
+    defaults = HumansConfig()
+    p = argparse.ArgumentParser(
+        prog="python -m rfmnet.data.humans",
+        description=(
+            "Generate FAUST-like human bodies with the anny body model (N subjects x M poses, "
+            "remeshed, exact ground truth, disjoint train/test subjects and poses) in the "
+            "community layout, plus re-discretized test sets. A complete folder is reused. "
+            "The first run builds anny's model (~3 min, ~1.8 GB RAM, ~760 MB in "
+            "$ANNY_CACHE_DIR, default ~/.cache/rfmnet/anny)."
+        ),
+    )
+    p.add_argument(
+        "--root",
+        type=Path,
+        default=default_data_root(),
+        help="data root (default: $RFMNET_DATA or ./data)",
+    )
+    p.add_argument("--name", default=None, help="dataset folder name (default: HUMANS)")
+    p.add_argument(
+        "--small",
+        action="store_true",
+        help="tiny test-size dataset (5 shapes of ~1,000 vertices, named HUMANS_small)",
+    )
+    p.add_argument("--workers", type=int, default=None, help="remeshing processes (default 2)")
+    p.add_argument("--seed", type=int, default=defaults.seed, help="random seed (default: 0)")
+    for flag, key in (
+        ("--train-subjects", "n_train_subjects"),
+        ("--test-subjects", "n_test_subjects"),
+        ("--train-poses", "n_train_poses"),
+        ("--test-poses", "n_test_poses"),
+    ):
+        p.add_argument(flag, type=int, default=None, help=f"default: {getattr(defaults, key)}")
+    p.add_argument("--vertices", type=int, default=None, help="remeshing target (default: 5000)")
+    p.add_argument("--no-variants", action="store_true", help="skip the re-discretized test sets")
+    p.add_argument(
+        "--preview",
+        action="store_true",
+        help="render a PNG grid of generated bodies (generates the dataset first if needed)",
+    )
+    p.add_argument(
+        "--out", type=Path, default=None, help="preview PNG (default <root>/<name>_preview.png)"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar, warnings only")
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> HumansConfig:
+    """The ``HumansConfig`` the arguments ask for."""
+    overrides = {
+        "seed": args.seed,
+        "n_train_subjects": args.train_subjects,
+        "n_test_subjects": args.test_subjects,
+        "n_train_poses": args.train_poses,
+        "n_test_poses": args.test_poses,
+        "target_vertices": args.vertices,
+        "name": args.name,
+    }
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    if args.no_variants:
+        overrides["variants"] = ()
+    return small_config(**overrides) if args.small else HumansConfig(**overrides)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(
+        level=logging.WARNING if args.quiet else logging.INFO,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    config = config_from_args(args)
+    folder = ensure_humans(args.root, config, n_workers=args.workers, progress=not args.quiet)
+    print(folder)
+    if args.preview:
+        from rfmnet.data.humans.preview import preview_dataset
+
+        out = args.out or args.root / f"{config.name.lower()}_preview.png"
+        print(preview_dataset(folder, out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

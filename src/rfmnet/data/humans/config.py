@@ -1,0 +1,228 @@
+"""What to generate: the dataset size, resolution, variants and seed, as plain dataclasses.
+
+A config is plain data (ints, floats, strings, tuples), so it round-trips through JSON: the
+manifest of a generated folder records it, and a folder is reused only if its recorded config
+equals the requested one (``HumansConfig.to_dict`` is the comparison key).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from rfmnet.errors import ConfigError
+
+#: Bumped whenever a change in the generator changes the files it writes for a given config.
+GENERATOR_VERSION = 1
+
+VARIANT_KINDS = ("iso", "dense", "qes", "mc", "cloud")
+
+#: Topologies of anny's alternative meshes that are watertight and usable here.
+#: ``legacy_default`` fails to build in anny 0.6.2; the collapsed ones are coarser ``notoes``.
+KNOWN_TOPOLOGIES = ("notoes", "notoes_collapse3pc", "notoes_collapse5pc", "notoes_collapse10pc")
+
+
+@dataclass(frozen=True)
+class VariantConfig:
+    """One re-discretization of the test split, written to the sibling dataset ``<name><suffix>``.
+
+    Kinds (as in Table 2 of the paper, after the FAUST discretization benchmark):
+
+    - ``iso``: isotropic remeshing to ``target_vertices`` (another density than the base one).
+    - ``dense``: the base remeshing, refined (midpoint subdivision, ``refine_levels`` times)
+      inside ``n_regions`` random balls covering about ``region_fraction`` of the area each.
+    - ``qes``: the template refined once, then quadric-error simplification to
+      ``target_vertices``.
+    - ``mc``: marching cubes on a signed-distance grid whose cells give about
+      ``target_vertices`` vertices (largest component kept).
+    - ``cloud``: ``target_vertices`` points sampled uniformly by area on the posed surface
+      (an OFF file with no faces).
+
+    Attributes:
+        suffix: folder suffix, e.g. ``"_iso2k"`` gives ``HUMANS_iso2k``.
+        kind: one of ``VARIANT_KINDS``.
+        target_vertices: vertex (or point) count aimed at; ``None`` uses the base target.
+        n_regions: ``dense`` only: number of refined regions.
+        region_fraction: ``dense`` only: area fraction of each region.
+        refine_levels: ``dense`` only: midpoint subdivisions inside the regions.
+    """
+
+    suffix: str
+    kind: str
+    target_vertices: int | None = None
+    n_regions: int = 3
+    region_fraction: float = 0.02
+    refine_levels: int = 2
+
+    def validate(self) -> None:
+        """Raise ``ConfigError`` when the variant cannot work."""
+        if self.kind not in VARIANT_KINDS:
+            raise ConfigError(
+                f"variant {self.suffix!r}: unknown kind {self.kind!r}; use one of {VARIANT_KINDS}"
+            )
+        if not self.suffix or "/" in self.suffix or self.suffix.strip() != self.suffix:
+            raise ConfigError(f"variant suffix {self.suffix!r} must be a non-empty folder suffix")
+        if self.target_vertices is not None and self.target_vertices < 200:
+            raise ConfigError(
+                f"variant {self.suffix!r}: target_vertices={self.target_vertices} is too low "
+                "(use at least 200)"
+            )
+        if self.n_regions < 1 or not 0 < self.region_fraction < 0.5 or self.refine_levels < 1:
+            raise ConfigError(
+                f"variant {self.suffix!r}: dense refinement needs n_regions >= 1, "
+                "0 < region_fraction < 0.5 and refine_levels >= 1"
+            )
+
+
+DEFAULT_VARIANTS: tuple[VariantConfig, ...] = (
+    VariantConfig("_iso2k", "iso", 2000),
+    VariantConfig("_iso8k", "iso", 8000),
+    VariantConfig("_dense", "dense"),
+    VariantConfig("_qes", "qes"),
+    VariantConfig("_mc", "mc"),
+    VariantConfig("_cloud", "cloud"),
+)
+
+
+@dataclass(frozen=True)
+class HumansConfig:
+    """Size, resolution and randomness of a generated human dataset.
+
+    Shapes are ``s{subject:02d}_p{pose:02d}``: training subjects come first, then test subjects;
+    training poses first, then test poses. The training split is every training subject in every
+    training pose, the test split every test subject in every test pose, so test subjects and
+    test poses are both unseen in training.
+
+    Attributes:
+        n_train_subjects: number of training bodies.
+        n_test_subjects: number of test bodies.
+        n_train_poses: number of training poses (each worn by every training subject).
+        n_test_poses: number of test poses (each worn by every test subject).
+        target_vertices: vertex count aimed at by the isotropic remeshing (within ~10%).
+        variants: re-discretizations of the test split (sibling datasets).
+        seed: every random choice (bodies, poses, jitter, variants) derives from it.
+        topology: anny mesh topology of the template (``"notoes"``: 12,272 vertices).
+        name: dataset folder name under the data root.
+        min_age: youngest morphological age of the sampled adults (years).
+        max_age: oldest morphological age (years).
+        remesh_iterations: iterations of the isotropic remeshing.
+        max_surface_distance: the remeshing rejects edits that move the surface further than
+            this fraction of the target edge length.
+        max_attempts: per shape, how many poses (each re-jittered and more spread) to try before
+            giving up when poses self-intersect or a remeshing is not watertight.
+    """
+
+    n_train_subjects: int = 8
+    n_test_subjects: int = 4
+    n_train_poses: int = 10
+    n_test_poses: int = 5
+    target_vertices: int = 5000
+    variants: tuple[VariantConfig, ...] = field(default=DEFAULT_VARIANTS)
+    seed: int = 0
+    topology: str = "notoes"
+    name: str = "HUMANS"
+    min_age: float = 18.0
+    max_age: float = 70.0
+    remesh_iterations: int = 10
+    max_surface_distance: float = 0.5
+    max_attempts: int = 8
+
+    def __post_init__(self) -> None:
+        # JSON gives lists and dicts back; store tuples of VariantConfig so configs compare equal.
+        variants = tuple(
+            v if isinstance(v, VariantConfig) else VariantConfig(**v) for v in self.variants
+        )
+        object.__setattr__(self, "variants", variants)
+
+    @property
+    def n_subjects(self) -> int:
+        """Training plus test subjects."""
+        return self.n_train_subjects + self.n_test_subjects
+
+    @property
+    def n_poses(self) -> int:
+        """Training plus test poses."""
+        return self.n_train_poses + self.n_test_poses
+
+    def validate(self) -> None:
+        """Raise ``ConfigError`` (before any heavy work) when the config cannot work."""
+        for key in ("n_train_subjects", "n_test_subjects", "n_train_poses", "n_test_poses"):
+            if getattr(self, key) < 1:
+                raise ConfigError(f"HumansConfig.{key}={getattr(self, key)} must be at least 1")
+        if self.n_subjects > 100 or self.n_poses > 100:
+            raise ConfigError(
+                "at most 100 subjects and 100 poses (shape names use two digits); got "
+                f"{self.n_subjects} subjects and {self.n_poses} poses"
+            )
+        if self.target_vertices < 200:
+            raise ConfigError(
+                f"target_vertices={self.target_vertices} is too low (use at least 200)"
+            )
+        if self.topology not in KNOWN_TOPOLOGIES:
+            raise ConfigError(
+                f"topology {self.topology!r} is not supported; use one of {KNOWN_TOPOLOGIES} "
+                "(legacy_default fails to build in anny 0.6.2)"
+            )
+        if not self.name or "/" in self.name:
+            raise ConfigError(f"dataset name {self.name!r} must be a plain folder name")
+        if not 0 <= self.min_age < self.max_age <= 90:
+            raise ConfigError(
+                f"ages must satisfy 0 <= min_age < max_age <= 90, got {self.min_age}, "
+                f"{self.max_age}"
+            )
+        if self.remesh_iterations < 1 or self.max_attempts < 1 or self.max_surface_distance <= 0:
+            raise ConfigError(
+                "remesh_iterations and max_attempts must be >= 1, max_surface_distance > 0"
+            )
+        suffixes = [v.suffix for v in self.variants]
+        if len(set(suffixes)) != len(suffixes):
+            raise ConfigError(f"variant suffixes must be unique, got {suffixes}")
+        for variant in self.variants:
+            variant.validate()
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict (the key a manifest is compared with)."""
+        out = dataclasses.asdict(self)
+        out["variants"] = [dataclasses.asdict(v) for v in self.variants]
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> HumansConfig:
+        """Inverse of ``to_dict``; unknown keys raise ``ConfigError``."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - names
+        if unknown:
+            raise ConfigError(
+                f"unknown HumansConfig keys {sorted(unknown)}; known: {sorted(names)}"
+            )
+        return cls(**data)
+
+    def variant_name(self, variant: VariantConfig) -> str:
+        """Folder name of a variant dataset, e.g. ``HUMANS_cloud``."""
+        return f"{self.name}{variant.suffix}"
+
+
+def small_config(**overrides: Any) -> HumansConfig:
+    """A tiny, low-resolution config for tests and smoke runs: 2+1 subjects x 2+1 poses, so 4
+    training and 1 test shape of ~1,000 vertices, and three variants of the test shape.
+
+    Args:
+        **overrides: fields to change.
+    """
+    base = dict(
+        n_train_subjects=2,
+        n_test_subjects=1,
+        n_train_poses=2,
+        n_test_poses=1,
+        target_vertices=1000,
+        variants=(
+            VariantConfig("_iso2k", "iso", 2000),
+            VariantConfig("_dense", "dense", n_regions=2, refine_levels=1),
+            VariantConfig("_cloud", "cloud"),
+        ),
+        name="HUMANS_small",
+        remesh_iterations=5,
+    )
+    base.update(overrides)
+    return HumansConfig(**base)

@@ -1,0 +1,677 @@
+"""Generating the dataset: subjects x poses, remeshing in worker processes, the manifest.
+
+Pipeline (``generate_humans``):
+
+1. The parent builds (or loads) the anny model once, draws the subjects and the poses.
+2. For every shape it poses the template (cheap torch) and rejects self-intersecting poses
+   (anny's ``SelfInterpenetrationModule``), re-drawing the pose with more spread limbs.
+3. Workers (``concurrent.futures``, spawn start method: they never import torch) remesh each
+   posed template independently, check that the result is one watertight component, compute the
+   ground truth (nearest remeshed vertex of every template vertex), normalize (area-weighted
+   centroid at the origin, unit area) and write ``off/NAME.off`` and ``corres/NAME.vts``. Test
+   shapes also get their re-discretizations (sibling datasets ``<name><suffix>``). A failed
+   check sends the shape back to step 2 with the next attempt (bounded by ``max_attempts``).
+4. ``train.txt``, ``test.txt``, one manifest per variant folder, then the main manifest
+   (config, versions, every file with its SHA-256), written last and atomically: a folder
+   counts as complete only when its manifest matches the requested config and its files exist.
+
+Every random draw derives from ``(config.seed, what, indices)`` through
+``numpy.random.SeedSequence``, never from the order in which workers finish, so the same config
+gives byte-identical files whatever the number of workers.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import dataclasses
+import hashlib
+import importlib.metadata
+import json
+import logging
+import multiprocessing
+import os
+import re
+import time
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rfmnet.data.humans import poses as P
+from rfmnet.data.humans import remesh as R
+from rfmnet.data.humans.config import GENERATOR_VERSION, HumansConfig, VariantConfig
+from rfmnet.errors import ConfigError, ShapeError
+from rfmnet.geometry.io import atomic_write_text, write_off
+from rfmnet.geometry.normalize import normalize
+
+logger = logging.getLogger(__name__)
+
+MANIFEST = "manifest.json"
+_SHAPE_FILE = re.compile(r"^s\d\d_p\d\d\.(off|vts)$")
+
+#: Per retry: degrees of extra limb spread, fraction of the way back to the neutral pose.
+_RETRY_SPREAD, _RETRY_RELAX = 5.0, 0.08
+
+#: Remeshings per shape (each slightly different) before the pose is re-drawn.
+_TRIES = 3
+
+# Seed streams: SeedSequence([seed, STREAM, ...indices]).
+_FAMILIES, _POSE, _RETRY, _VARIANT = 2, 3, 4, 5
+
+#: Rough CPU costs (seconds on one core; measured on 5k-vertex bodies) for the log line only.
+_SECONDS_PER_SHAPE = 0.35  # posing, ground truth, writing
+_SECONDS_PER_1K_ISO = 0.55  # isotropic remeshing, per 1,000 target vertices
+_SECONDS_PER_VARIANT = {"dense": 0.2, "qes": 1.6, "mc": 1.0, "cloud": 0.1}
+_SECONDS_MODEL_BUILD = 180.0
+
+
+def shape_name(subject: int, pose: int) -> str:
+    """``s03_p07``."""
+    return f"s{subject:02d}_p{pose:02d}"
+
+
+def _rng(seed: int, *indices: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([seed, *indices]))
+
+
+def split_names(config: HumansConfig) -> tuple[list[str], list[str]]:
+    """Names of the training and test shapes (training subjects x training poses, test
+    subjects x test poses)."""
+    n_s, n_p = config.n_train_subjects, config.n_train_poses
+    train = [shape_name(s, p) for s in range(n_s) for p in range(n_p)]
+    test = [
+        shape_name(s, p) for s in range(n_s, config.n_subjects) for p in range(n_p, config.n_poses)
+    ]
+    return train, test
+
+
+# ------------------------------------------------------------------------------------------
+# Work units (plain data: pickled to the workers).
+
+
+@dataclass
+class ShapeJob:
+    """One shape to remesh and write. Arrays: ``verts [V, 3]`` posed template, ``faces [F, 3]``."""
+
+    name: str
+    split: str
+    attempt: int
+    verts: np.ndarray
+    faces: np.ndarray
+    seed: int
+    index: int
+    target_vertices: int
+    iterations: int
+    max_surface_distance: float
+    folders: dict[str, str]  # dataset name -> folder (the base one and, for test shapes, variants)
+    base_name: str
+    variants: tuple[VariantConfig, ...] = ()
+
+
+@dataclass
+class ShapeResult:
+    """What a worker reports: the files written (relative to the data root) and their hashes,
+    or the reason the shape was rejected."""
+
+    name: str
+    attempt: int
+    ok: bool
+    reason: str = ""
+    files: dict[str, str] = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)
+
+
+def _write_shape(
+    folder: Path, name: str, verts: np.ndarray, faces: np.ndarray | None, corres: np.ndarray
+) -> dict[str, str]:
+    """Normalize and write ``off/NAME.off`` and ``corres/NAME.vts`` (1-based); return
+    ``{path relative to the data root: sha256}``."""
+    vn, _, _ = normalize(verts, np.zeros((0, 3), np.int64) if faces is None else faces)
+    off, vts = folder / "off" / f"{name}.off", folder / "corres" / f"{name}.vts"
+    write_off(off, vn, faces)
+    atomic_write_text(vts, "\n".join(str(int(i) + 1) for i in corres) + "\n")
+    root = folder.parent
+    return {str(p.relative_to(root)): _sha256(p) for p in (off, vts)}
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _variant_shape(
+    job: ShapeJob, variant: VariantConfig, base: tuple[np.ndarray, np.ndarray], k: int
+) -> tuple[np.ndarray, np.ndarray | None]:
+    target = variant.target_vertices or job.target_vertices
+    rng = _rng(job.seed, _VARIANT, job.index, zlib.crc32(variant.suffix.encode()), k)
+    if variant.kind == "iso":
+        return _remesh(job, target, k)
+    if variant.kind == "dense":
+        return R.refine_regions(
+            *base, rng, variant.n_regions, variant.region_fraction, variant.refine_levels
+        )
+    if variant.kind == "qes":
+        return R.quadric_simplify(job.verts, job.faces, target + 10 * k)
+    if variant.kind == "mc":
+        return R.marching_cubes(job.verts, job.faces, target, scale=1.0 + 0.04 * k)
+    if variant.kind == "cloud":
+        return R.sample_cloud(job.verts, job.faces, target, rng), None
+    raise ConfigError(f"unknown variant kind {variant.kind!r}")
+
+
+def _remesh(job: ShapeJob, target: int, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Isotropic remeshing; retry ``k`` aims 10 vertices higher per retry (another mesh)."""
+    return R.isotropic_remesh(
+        job.verts, job.faces, target + 10 * k, job.iterations, job.max_surface_distance
+    )
+
+
+def _first_valid(make, what: str, tries: int = _TRIES) -> tuple[np.ndarray, np.ndarray | None]:
+    """``make(k)`` for ``k = 0, 1, ...`` until the mesh passes ``mesh_problems`` (clouds,
+    ``faces is None``, always pass); raise ``ShapeError`` after ``tries``."""
+    problems: list[str] = []
+    for k in range(tries):
+        v, f = make(k)
+        problems = [] if f is None else R.mesh_problems(v, f)
+        if not problems:
+            return v, f
+    raise ShapeError(f"{what}: {', '.join(problems)} (after {tries} tries)")
+
+
+def process_shape(job: ShapeJob) -> ShapeResult:
+    """Remesh, check, compute ground truth, normalize and write one shape (and its variants).
+
+    Runs in a worker. A remeshing that fails the checks is retried with a slightly different
+    target (or grid, or random draw); nothing is written unless the base remeshing and every
+    variant pass, else the shape comes back with ``ok=False`` and the reason (and the parent
+    re-poses it).
+    """
+    try:
+        base = _first_valid(lambda k: _remesh(job, job.target_vertices, k), f"{job.name} remeshed")
+        outputs = {job.base_name: (base, R.nearest_vertices(job.verts, base[0]))}
+        for variant in job.variants:
+            shape = _first_valid(
+                lambda k, variant=variant: _variant_shape(job, variant, base, k),
+                f"{job.name} {variant.kind} variant",
+            )
+            outputs[f"{job.base_name}{variant.suffix}"] = (
+                shape,
+                R.nearest_vertices(job.verts, shape[0]),
+            )
+    except ShapeError as exc:
+        return ShapeResult(job.name, job.attempt, ok=False, reason=str(exc))
+    result = ShapeResult(job.name, job.attempt, ok=True)
+    for dataset, ((v, f), corres) in outputs.items():
+        result.files.update(_write_shape(Path(job.folders[dataset]), job.name, v, f, corres))
+        result.counts[dataset] = len(v)
+    return result
+
+
+def _init_worker() -> None:
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = "1"
+
+
+# ------------------------------------------------------------------------------------------
+# Manifest and completeness.
+
+
+def _versions() -> dict[str, str]:
+    out = {}
+    for pkg in ("rfmnet", "anny", "pymeshlab", "numpy", "scipy", "torch", "trimesh"):
+        try:
+            out[pkg] = importlib.metadata.version(pkg)
+        except importlib.metadata.PackageNotFoundError:
+            out[pkg] = "unknown"
+    return out
+
+
+def _dataset_names(config: HumansConfig) -> list[str]:
+    return [config.name] + [config.variant_name(v) for v in config.variants]
+
+
+def read_manifest(folder: Path) -> dict | None:
+    """The manifest of a generated folder, or ``None`` when absent or unreadable."""
+    path = Path(folder) / MANIFEST
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def is_complete(folder: Path, config: HumansConfig, verify_hashes: bool = False) -> bool:
+    """Whether ``folder`` (``root/<config.name>``) holds a finished generation of ``config``.
+
+    True when its manifest was written by this generator version for an equal config and every
+    file it lists (in the folder and in the variant folders beside it) exists.
+
+    Args:
+        folder: the dataset folder.
+        config: the requested config.
+        verify_hashes: also re-hash every file (slower) instead of only checking existence.
+    """
+    folder = Path(folder)
+    manifest = read_manifest(folder)
+    if manifest is None:
+        return False
+    if manifest.get("generator_version") != GENERATOR_VERSION:
+        return False
+    if manifest.get("config") != config.to_dict():
+        return False
+    root = folder.parent
+    files = manifest.get("files", {})
+    if not files:
+        return False
+    for rel, digest in files.items():
+        path = root / rel
+        if not path.is_file():
+            return False
+        if verify_hashes and _sha256(path) != digest:
+            return False
+    return True
+
+
+def _clear_generated(folder: Path) -> None:
+    """Remove what an earlier generation wrote in ``folder`` (its manifest first, so an
+    interrupted run is never mistaken for a complete one); other files are left alone."""
+    (folder / MANIFEST).unlink(missing_ok=True)
+    for sub in ("off", "corres"):
+        if (folder / sub).is_dir():
+            for path in (folder / sub).iterdir():
+                if _SHAPE_FILE.match(path.name):
+                    path.unlink()
+    for split in ("train.txt", "test.txt"):
+        (folder / split).unlink(missing_ok=True)
+
+
+def estimate_seconds(config: HumansConfig, n_workers: int, model_cached: bool) -> float:
+    """Rough wall time of a generation on idle cores (for the log line only)."""
+    train, test = split_names(config)
+    per_shape = _SECONDS_PER_SHAPE + _SECONDS_PER_1K_ISO * config.target_vertices / 1000
+    per_test = sum(
+        _SECONDS_PER_1K_ISO * (v.target_vertices or config.target_vertices) / 1000
+        if v.kind == "iso"
+        else _SECONDS_PER_VARIANT[v.kind]
+        for v in config.variants
+    )
+    work = per_shape * (len(train) + len(test)) + per_test * len(test)
+    seconds = work / max(n_workers, 1) + 15.0  # + model loading and worker start-up
+    return seconds + (0.0 if model_cached else _SECONDS_MODEL_BUILD)
+
+
+# ------------------------------------------------------------------------------------------
+# Posing (parent process).
+
+
+class _Poser:
+    """Poses subjects in the parent, re-drawing self-intersecting poses."""
+
+    def __init__(self, config: HumansConfig, model) -> None:
+        self.config = config
+        self.model = model
+        self.subjects = [
+            model.sample_subject(i, config.seed, config.min_age, config.max_age)
+            for i in range(config.n_subjects)
+        ]
+        families = P.pose_families(
+            config.n_train_poses, config.n_test_poses, _rng(config.seed, _FAMILIES)
+        )
+        self.poses = [
+            P.sample_pose(fam, _rng(config.seed, _POSE, j)) for j, fam in enumerate(families)
+        ]
+        self._heads = {}
+        self.rejected = 0
+
+    def heads(self, subject: int) -> dict[str, np.ndarray]:
+        if subject not in self._heads:
+            self._heads[subject] = self.model.rest_heads(self.subjects[subject].phenotype)
+        return self._heads[subject]
+
+    def pose_for(self, subject: int, pose: int, attempt: int) -> P.Pose:
+        """The pose actually used: the shared pose first, then re-jittered ones, each softer
+        (closer to neutral) and with limbs further from the body than the last."""
+        if attempt == 0:
+            return self.poses[pose]
+        rng = _rng(self.config.seed, _RETRY, subject, pose, attempt)
+        return P.sample_pose(
+            self.poses[pose].family,
+            rng,
+            spread=_RETRY_SPREAD * attempt,
+            relax=min(_RETRY_RELAX * attempt, 0.9),
+        )
+
+    def posed(self, subject: int, pose: int, start: int) -> tuple[int, P.Pose, np.ndarray]:
+        """First attempt ``>= start`` whose pose does not self-intersect."""
+        for attempt in range(start, self.config.max_attempts):
+            chosen = self.pose_for(subject, pose, attempt)
+            rots = P.bone_rotations(chosen.angles, self.heads(subject))
+            verts = self.model.posed_vertices(self.subjects[subject].phenotype, rots)
+            hits = self.model.self_intersections(verts)
+            if hits == 0:
+                return attempt, chosen, verts
+            self.rejected += 1
+            logger.debug(
+                "%s attempt %d: %d self-intersecting faces",
+                shape_name(subject, pose),
+                attempt,
+                hits,
+            )
+        raise ShapeError(
+            f"{shape_name(subject, pose)}: no self-intersection-free pose in "
+            f"{self.config.max_attempts} attempts; raise HumansConfig.max_attempts or change "
+            "the seed"
+        )
+
+
+# ------------------------------------------------------------------------------------------
+# Entry points.
+
+
+def generate_humans(
+    root: Path,
+    config: HumansConfig | None = None,
+    n_workers: int | None = None,
+    progress: bool = True,
+) -> Path:
+    """Generate (or regenerate) a human dataset and its variants under ``root``.
+
+    Skips all work when ``root/<config.name>`` is already complete for ``config``.
+
+    Args:
+        root: data root (the dataset goes to ``root/<config.name>``, variants beside it).
+        config: what to generate (default ``HumansConfig()``).
+        n_workers: remeshing processes (default ``min(2, cpu count)``; 0 runs in this process).
+        progress: show a progress bar.
+
+    Returns:
+        The dataset folder ``root/<config.name>``.
+    """
+    config = HumansConfig() if config is None else config
+    config.validate()
+    root = Path(root)
+    folder = root / config.name
+    if is_complete(folder, config):
+        logger.info("%s is complete for this config; nothing to generate", folder)
+        return folder
+    if n_workers is None:
+        n_workers = min(2, os.cpu_count() or 1)
+    if n_workers < 0:
+        raise ConfigError(f"n_workers={n_workers} must be >= 0")
+    start = time.perf_counter()
+
+    from rfmnet.data.humans.model import load_body_model
+
+    model = load_body_model(config.topology)
+    folders = {name: root / name for name in _dataset_names(config)}
+    for f in folders.values():
+        f.mkdir(parents=True, exist_ok=True)
+        _clear_generated(f)
+        (f / "off").mkdir(exist_ok=True)
+        (f / "corres").mkdir(exist_ok=True)
+
+    # One torch thread: posing sums in a fixed order (so the bytes written do not depend on
+    # the machine's core count) and leaves the cores to the remeshing workers.
+    torch_threads = model.torch_threads(1)
+    try:
+        poser = _Poser(config, model)
+        train, test = split_names(config)
+        used, results, failures = _run(config, model, poser, folders, n_workers, progress)
+    finally:
+        model.torch_threads(torch_threads)
+    _write_splits_and_manifests(config, root, folders, poser, used, results, train, test)
+    logger.info(
+        "generated %s: %d shapes (+%d variant datasets) in %.0f s with %d worker(s); "
+        "%d self-intersecting poses and %d failed remeshings re-drawn",
+        folder,
+        len(train) + len(test),
+        len(config.variants),
+        time.perf_counter() - start,
+        n_workers,
+        poser.rejected,
+        failures,
+    )
+    return folder
+
+
+def _run(
+    config: HumansConfig,
+    model,
+    poser: _Poser,
+    folders: dict[str, Path],
+    n_workers: int,
+    progress: bool,
+) -> tuple[dict[str, tuple[int, P.Pose]], dict[str, ShapeResult], int]:
+    """Pose every shape, remesh it in the pool, re-pose the rejected ones.
+
+    Returns:
+        ``(pose used per shape, worker result per shape, number of rejected remeshings)``.
+    """
+    train, test = split_names(config)
+    order = train + test
+    index_of = {n: i for i, n in enumerate(order)}
+    used: dict[str, tuple[int, P.Pose]] = {}
+    results: dict[str, ShapeResult] = {}
+    failures = 0
+
+    def make_job(name: str, start_attempt: int) -> ShapeJob:
+        s, p = int(name[1:3]), int(name[5:7])
+        attempt, chosen, verts = poser.posed(s, p, start_attempt)
+        used[name] = (attempt, chosen)
+        is_test = index_of[name] >= len(train)
+        variants = config.variants if is_test else ()
+        names = [config.name] + [config.variant_name(v) for v in variants]
+        return ShapeJob(
+            name=name,
+            split="test" if is_test else "train",
+            attempt=attempt,
+            verts=verts,
+            faces=model.faces,
+            seed=config.seed,
+            index=index_of[name],
+            target_vertices=config.target_vertices,
+            iterations=config.remesh_iterations,
+            max_surface_distance=config.max_surface_distance,
+            folders={n: str(folders[n]) for n in names},
+            base_name=config.name,
+            variants=variants,
+        )
+
+    bar = _progress(len(order), config.name, progress)
+    executor = _executor(n_workers)
+    pending: dict = {}
+
+    def submit(job: ShapeJob) -> None:
+        if executor is None:
+            pending[job.name] = process_shape(job)
+        else:
+            pending[job.name] = executor.submit(process_shape, job)
+
+    try:
+        for name in order:
+            submit(make_job(name, 0))
+        while pending:
+            name, result = _next_done(pending)
+            if result.ok:
+                results[name] = result
+                bar.update(1)
+                continue
+            failures += 1
+            logger.info("%s attempt %d rejected: %s", name, result.attempt, result.reason)
+            if result.attempt + 1 >= config.max_attempts:
+                raise ShapeError(
+                    f"{name}: every attempt failed (last: {result.reason}); raise "
+                    "HumansConfig.max_attempts or change the seed"
+                )
+            submit(make_job(name, result.attempt + 1))
+    finally:
+        bar.close()
+        if executor is not None:
+            executor.shutdown(wait=True, cancel_futures=True)
+    return used, results, failures
+
+
+def _executor(n_workers: int) -> cf.ProcessPoolExecutor | None:
+    if n_workers == 0:
+        return None
+    # spawn: workers start clean (no inherited torch / OpenMP / warp state) and import only
+    # numpy, scipy, trimesh and pymeshlab.
+    return cf.ProcessPoolExecutor(
+        max_workers=n_workers,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=_init_worker,
+    )
+
+
+def _next_done(pending: dict) -> tuple[str, ShapeResult]:
+    """Pop one finished entry of ``{name: Future | ShapeResult}``."""
+    for name, item in pending.items():
+        if isinstance(item, ShapeResult):
+            return name, pending.pop(name)
+    done, _ = cf.wait(list(pending.values()), return_when=cf.FIRST_COMPLETED)
+    future = next(iter(done))
+    name = next(n for n, f in pending.items() if f is future)
+    pending.pop(name)
+    return name, future.result()
+
+
+class _NoBar:
+    def update(self, n: int = 1) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _progress(total: int, name: str, enabled: bool):
+    if not enabled:
+        return _NoBar()
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=f"generating {name}", unit="shape")
+
+
+def _write_splits_and_manifests(
+    config: HumansConfig,
+    root: Path,
+    folders: dict[str, Path],
+    poser: _Poser,
+    used: dict[str, tuple[int, P.Pose]],
+    results: dict[str, ShapeResult],
+    train: list[str],
+    test: list[str],
+) -> None:
+    base = folders[config.name]
+    atomic_write_text(base / "train.txt", "\n".join(train) + "\n")
+    atomic_write_text(base / "test.txt", "\n".join(test) + "\n")
+    files: dict[str, str] = {}
+    for name in train + test:
+        files.update(results[name].files)
+    for split_file in ("train.txt", "test.txt"):
+        files[f"{config.name}/{split_file}"] = _sha256(base / split_file)
+    for variant in config.variants:
+        vname = config.variant_name(variant)
+        atomic_write_text(folders[vname] / "test.txt", "\n".join(test) + "\n")
+        files[f"{vname}/test.txt"] = _sha256(folders[vname] / "test.txt")
+        vfiles = {k: v for k, v in files.items() if k.startswith(f"{vname}/")}
+        vmanifest = {
+            "generator": "rfmnet.data.humans",
+            "generator_version": GENERATOR_VERSION,
+            "parent": config.name,
+            "variant": dataclasses.asdict(variant),
+            "config": config.to_dict(),
+            "files": dict(sorted(vfiles.items())),
+        }
+        atomic_write_text(folders[vname] / MANIFEST, json.dumps(vmanifest, indent=1) + "\n")
+    shapes = []
+    for name in train + test:
+        attempt, pose = used[name]
+        s, p = int(name[1:3]), int(name[5:7])
+        shapes.append(
+            {
+                "name": name,
+                "split": "train" if name in set(train) else "test",
+                "subject": f"s{s:02d}",
+                "pose": f"p{p:02d}",
+                "family": pose.family,
+                "attempt": attempt,
+                "n_vertices": results[name].counts,
+                "angles": pose.as_dict(),
+            }
+        )
+    manifest = {
+        "generator": "rfmnet.data.humans",
+        "generator_version": GENERATOR_VERSION,
+        "config": config.to_dict(),
+        "versions": _versions(),
+        "template": {
+            "topology": config.topology,
+            "n_vertices": poser.model.n_vertices,
+            "n_faces": len(poser.model.faces),
+        },
+        "corres": "row r of every .vts is template vertex r (1-based index of the nearest "
+        "vertex / point of the shape to that template vertex's posed position)",
+        "datasets": _dataset_names(config),
+        "subjects": [
+            {**s.as_dict(), "split": "train" if s.index < config.n_train_subjects else "test"}
+            for s in poser.subjects
+        ],
+        "poses": [
+            {
+                "id": f"p{j:02d}",
+                "split": "train" if j < config.n_train_poses else "test",
+                "family": pose.family,
+                "angles": pose.as_dict(),
+            }
+            for j, pose in enumerate(poser.poses)
+        ],
+        "shapes": shapes,
+        "files": dict(sorted(files.items())),
+    }
+    atomic_write_text(base / MANIFEST, json.dumps(manifest, indent=1) + "\n")
+
+
+def ensure_humans(
+    root: Path,
+    config: HumansConfig | None = None,
+    n_workers: int | None = None,
+    progress: bool = True,
+) -> Path:
+    """The dataset folder ``root/<config.name>``, generated first if absent or incomplete.
+
+    Logs one line when it has to generate (what, where, roughly how long); nothing else when
+    the folder is already complete.
+
+    Args:
+        root: data root.
+        config: what to generate (default ``HumansConfig()``).
+        n_workers: remeshing processes (default ``min(2, cpu count)``).
+        progress: show a progress bar while generating.
+
+    Returns:
+        The dataset folder.
+    """
+    config = HumansConfig() if config is None else config
+    config.validate()
+    folder = Path(root) / config.name
+    if is_complete(folder, config):
+        return folder
+    from rfmnet.data.humans.model import anny_cache_dir, model_is_cached
+
+    workers = min(2, os.cpu_count() or 1) if n_workers is None else n_workers
+    cached = model_is_cached()
+    train, test = split_names(config)
+    minutes = estimate_seconds(config, workers, cached) / 60
+    logger.warning(
+        "generating the %s dataset (%d shapes + %d variant datasets) in %s with %d worker(s); "
+        "this takes about %.0f min on idle cores%s",
+        config.name,
+        len(train) + len(test),
+        len(config.variants),
+        folder,
+        workers,
+        max(minutes, 1),
+        ""
+        if cached
+        else f", including a one-time ~3 min anny model build (cached in {anny_cache_dir()})",
+    )
+    return generate_humans(root, config, n_workers=n_workers, progress=progress)
