@@ -1,9 +1,9 @@
 """Train a deep functional map model.
 
-    python train.py                                   # DiffusionNet + wavelet fmap, embedded data
-    python train.py backbone=diffusionnet fmap=wavelet data=faust_r trainer=gpu
-    python train.py -m sweep=k_study                  # a multirun sweep
-    python train.py hydra.run.dir=RUN ckpt_path=last  # resume a killed run
+python train.py                                   # DiffusionNet + wavelet fmap, embedded data
+python train.py backbone=diffusionnet fmap=wavelet data=faust_r trainer=gpu
+python train.py -m sweep=k_study                  # a multirun sweep
+python train.py hydra.run.dir=RUN ckpt_path=last  # resume a killed run
 """
 
 from __future__ import annotations
