@@ -4,6 +4,7 @@ Pure functions live in :mod:`rfmnet.fmap.functional`; :mod:`rfmnet.fmap.modules`
 ``nn.Module`` per ``fmap=`` config choice (:func:`build_fmap`).
 """
 
+from rfmnet.fmap.lean import SoftMap
 from rfmnet.fmap.modules import (
     FMAP_REGISTRY,
     FmapModule,
@@ -20,6 +21,7 @@ __all__ = [
     "FmapOutput",
     "LstsqFmap",
     "OTFmap",
+    "SoftMap",
     "WaveletFmap",
     "build_fmap",
 ]

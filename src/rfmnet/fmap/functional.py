@@ -5,6 +5,7 @@ Notation: source M (``*_x``, ``m`` vertices), target N (``*_y``, ``n`` vertices)
 maps spectral coefficients on N to coefficients on M, ``C ~ Phi_M^T A_M Pi Phi_N``.
 """
 
+from rfmnet.fmap.lean import SoftMap, sinkhorn_lean, soft_fmap_chain, soft_map
 from rfmnet.fmap.lstsq import fmap_lstsq
 from rfmnet.fmap.meyer import meyer_filters, meyer_g, meyer_h, meyer_scales, meyer_v
 from rfmnet.fmap.mwp import mwp_refine
@@ -22,6 +23,7 @@ from rfmnet.fmap.wavelet import wavelet_filter, wavelet_weights
 from rfmnet.fmap.zoomout import zoomout
 
 __all__ = [
+    "SoftMap",
     "fmap_from_p2p",
     "fmap_from_soft_map",
     "fmap_lstsq",
@@ -38,7 +40,10 @@ __all__ = [
     "pairwise_sq_dist",
     "partial_k",
     "sinkhorn",
+    "sinkhorn_lean",
     "sinkhorn_naive",
+    "soft_fmap_chain",
+    "soft_map",
     "spectral_project",
     "wavelet_filter",
     "wavelet_weights",

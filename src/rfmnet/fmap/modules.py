@@ -9,6 +9,10 @@ All modules share one call signature and return a :class:`FmapOutput`:
 - ``lstsq``: Eq. (2), optionally Laplacian-commutativity regularized.
 - ``ot``: Sinkhorn soft map (Eq. 3) and its functional map (Eq. 4).
 - ``wavelet``: the ``ot`` map filtered by the Meyer wavelet weights (Eq. 6), RFMNet's default.
+
+``ot`` and ``wavelet`` take ``mode`` (see :mod:`rfmnet.fmap.lean`): ``dense`` (default, ``P`` a
+tensor with the memory-lean backward), ``lean`` / ``online`` (``P`` a :class:`SoftMap` operator,
+one ``[m, n]`` buffer / none), ``naive`` (plain autograd reference).
 """
 
 from __future__ import annotations
@@ -20,9 +24,10 @@ import torch
 from torch import nn
 
 from rfmnet.errors import ConfigError
+from rfmnet.fmap.lean import FMAP_MODES, SoftMap, build_soft_map
 from rfmnet.fmap.lstsq import fmap_lstsq
 from rfmnet.fmap.meyer import DEFAULT_N_SCALES
-from rfmnet.fmap.sinkhorn import DEFAULT_N_ITER, DEFAULT_SIGMA, sinkhorn
+from rfmnet.fmap.sinkhorn import DEFAULT_N_ITER, DEFAULT_SIGMA
 from rfmnet.fmap.spectral import fmap_from_soft_map
 from rfmnet.fmap.wavelet import wavelet_filter
 
@@ -34,12 +39,13 @@ class FmapOutput:
     Attributes:
         C: ``[B, kx, ky]`` (or ``[kx, ky]``) the map to use downstream (filtered for ``wavelet``).
         C_raw: the map before wavelet filtering (the same tensor as ``C`` for ``lstsq``, ``ot``).
-        P: ``[B, m, n]`` (or ``[m, n]``) Sinkhorn soft map, ``None`` for ``lstsq``.
+        P: ``[B, m, n]`` (or ``[m, n]``) Sinkhorn soft map, ``None`` for ``lstsq``; a
+            :class:`SoftMap` operator (``P @ Z``, ``.dense()``) in modes ``lean`` and ``online``.
     """
 
     C: torch.Tensor
     C_raw: torch.Tensor
-    P: torch.Tensor | None = None
+    P: torch.Tensor | SoftMap | None = None
 
 
 class FmapModule(nn.Module):
@@ -129,6 +135,7 @@ class OTFmap(FmapModule):
         sigma: Sinkhorn temperature.
         n_iter: Sinkhorn rounds.
         k: eigenpairs to use, an int or ``(kx, ky)``; ``None`` uses all given.
+        mode: how ``P`` is computed and stored: ``dense``, ``lean``, ``online`` or ``naive``.
     """
 
     def __init__(
@@ -136,15 +143,19 @@ class OTFmap(FmapModule):
         sigma: float = DEFAULT_SIGMA,
         n_iter: int = DEFAULT_N_ITER,
         k: int | tuple[int, int] | None = None,
+        mode: str = "dense",
     ) -> None:
         super().__init__(k)
         if sigma <= 0 or n_iter < 0:
             raise ConfigError(f"ot needs sigma > 0 and n_iter >= 0, got {sigma}, {n_iter}")
+        if mode not in FMAP_MODES:
+            raise ConfigError(f"unknown fmap mode {mode!r}; valid choices: {', '.join(FMAP_MODES)}")
         self.sigma = float(sigma)
         self.n_iter = int(n_iter)
+        self.mode = mode
 
     def _soft(self, feat_x, feat_y, evecs_x, evecs_y, mass_x):
-        P = sinkhorn(feat_x, feat_y, sigma=self.sigma, n_iter=self.n_iter)
+        P = build_soft_map(feat_x, feat_y, sigma=self.sigma, n_iter=self.n_iter, mode=self.mode)
         return P, fmap_from_soft_map(P, evecs_x, evecs_y, mass_x)
 
     def _compute(self, feat_x, feat_y, evecs_x, evecs_y, mass_x, mass_y, evals_x, evals_y):
@@ -152,7 +163,7 @@ class OTFmap(FmapModule):
         return FmapOutput(C=C, C_raw=C, P=P)
 
     def extra_repr(self) -> str:
-        return f"sigma={self.sigma}, n_iter={self.n_iter}, k={self.k}"
+        return f"sigma={self.sigma}, n_iter={self.n_iter}, k={self.k}, mode={self.mode}"
 
 
 class WaveletFmap(OTFmap):
@@ -164,6 +175,7 @@ class WaveletFmap(OTFmap):
         n_scales: ``L``, number of wavelets (the bank has ``L + 1`` filters).
         include_scaling: include the scaling function (SPEC) or only the wavelets (paper Eq. 6).
         k: eigenpairs to use, an int or ``(kx, ky)``; ``None`` uses all given.
+        mode: how ``P`` is computed and stored: ``dense``, ``lean``, ``online`` or ``naive``.
     """
 
     def __init__(
@@ -173,8 +185,9 @@ class WaveletFmap(OTFmap):
         n_scales: int = DEFAULT_N_SCALES,
         include_scaling: bool = True,
         k: int | tuple[int, int] | None = None,
+        mode: str = "dense",
     ) -> None:
-        super().__init__(sigma=sigma, n_iter=n_iter, k=k)
+        super().__init__(sigma=sigma, n_iter=n_iter, k=k, mode=mode)
         if n_scales < 1:
             raise ConfigError(f"wavelet n_scales must be >= 1, got {n_scales}; the paper uses 5")
         self.n_scales = int(n_scales)

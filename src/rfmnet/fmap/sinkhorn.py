@@ -18,8 +18,8 @@ rounding noise into an arbitrary map, or give NaN); the raw costs, all ~0, are u
 ``P`` is close to uniform (``1/n`` per entry) and gradients stay finite.
 
 ``sinkhorn_naive`` keeps every iterate for autograd (memory ``O(n_iter * m * n)``); it is the
-reference that a memory-lean implementation must match. ``sinkhorn`` is the entry point the rest
-of the code calls.
+reference. ``sinkhorn``, the entry point the rest of the code calls, gives the same values and
+gradients with the memory-lean implementation of :mod:`rfmnet.fmap.lean`.
 """
 
 from __future__ import annotations
@@ -136,7 +136,15 @@ def sinkhorn(
 
     Returns:
         ``P`` ``[B, m, n]`` (or ``[m, n]``), every row sums to 1.
+
+    Same values and gradients as :func:`sinkhorn_naive`, computed by the memory-lean custom
+    autograd nodes of :mod:`rfmnet.fmap.lean` (only the dual potentials of each iteration are
+    kept; peak extra memory about ``P`` plus its gradient). CPU tensors only.
     """
     if sigma <= 0:
         raise ConfigError(f"sinkhorn sigma must be > 0, got {sigma}; the default is 0.1")
-    return sinkhorn_naive(feat_x, feat_y, sigma=sigma, n_iter=n_iter, eps=eps)
+    if feat_x.device.type != "cpu":
+        return sinkhorn_naive(feat_x, feat_y, sigma=sigma, n_iter=n_iter, eps=eps)
+    from rfmnet.fmap.lean import sinkhorn_lean  # lean.py imports this module's constants
+
+    return sinkhorn_lean(feat_x, feat_y, sigma=sigma, n_iter=n_iter, eps=eps)

@@ -1,0 +1,395 @@
+"""``make bench``: Sinkhorn, fmap chain, training step and preprocessing, naive vs optimized.
+
+Every measurement (one op, one size ``V``, one fmap mode) runs in a fresh subprocess, so peak
+memory is measured without the allocator state of earlier runs; modes alternate round by round so
+that a change in machine load hits them alike. See ``benchmarks/README.md`` for how to read the
+table. This is a benchmark, never a test: it asserts nothing.
+
+Ops (``m = n = V``, features ``q = 256``, ``k = 128`` eigenpairs, sigma 0.1, 10 iterations):
+
+- ``sinkhorn``: ``P = sinkhorn(x, y)``, ``P.backward(G)`` with a fixed ``G [V, V]`` allocated
+  before the measurement (modes ``naive`` and ``dense``: the two that return ``P``);
+- ``chain``: Eq. 3 -> 4 -> 6 -> 7 (``WaveletFmap(mode)`` + ``rfm_unsup_loss``) forward + backward
+  from fixed features (all modes);
+- ``step``: one training step: DiffusionNet on both shapes (HKS in) + ``chain`` + Adam (all modes);
+- ``preprocess``: ``preprocess_arrays`` throughput on a synthetic ~5K-vertex mesh, ``k = 128``.
+
+Usage::
+
+    python benchmarks/bench.py                       # V = 2K, 5K, 10K, 20K
+    python benchmarks/bench.py --quick               # V = 2K, 5K, one round
+    python benchmarks/bench.py --sizes 5000 --ops sinkhorn --rounds 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+MODES = ("naive", "dense", "lean", "online")
+OPS = ("sinkhorn", "chain", "step", "preprocess")
+OP_MODES = {"sinkhorn": ("naive", "dense"), "chain": MODES, "step": MODES}
+Q, K = 256, 128
+# Peak extra bytes per entry of P (m * n) assumed before a smaller size has been measured.
+DEFAULT_BYTES_PER_ENTRY = {"naive": 200.0, "dense": 16.0, "lean": 8.0, "online": 1.0}
+PAGE = os.sysconf("SC_PAGE_SIZE")
+
+
+# --------------------------------------------------------------------------------- meshes
+def torus(n_verts: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """A bumpy torus with about ``n_verts`` vertices (a ``nu x nv`` grid); ``seed`` deforms it."""
+    nv = max(3, round(np.sqrt(n_verts / 2.0)))
+    nu = max(3, n_verts // nv)
+    u, v = np.meshgrid(
+        np.arange(nu) * 2 * np.pi / nu, np.arange(nv) * 2 * np.pi / nv, indexing="ij"
+    )
+    a, b, c = np.random.default_rng(seed).uniform(0.05, 0.15, 3)
+    big = 1.0 + a * np.sin(3 * u + 1.0) + b * np.cos(2 * v)
+    small = 0.35 + c * np.sin(u + 2 * v)
+    xyz = np.stack(
+        [
+            (big + small * np.cos(v)) * np.cos(u),
+            (big + small * np.cos(v)) * np.sin(u),
+            small * np.sin(v) * (1 + 0.2 * np.cos(u)),
+        ],
+        axis=-1,
+    ).reshape(-1, 3)
+    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
+    p00, p10 = i * nv + j, ((i + 1) % nu) * nv + j
+    p01, p11 = i * nv + (j + 1) % nv, ((i + 1) % nu) * nv + (j + 1) % nv
+    faces = np.concatenate(
+        [np.stack([p00, p10, p11], -1).reshape(-1, 3), np.stack([p00, p11, p01], -1).reshape(-1, 3)]
+    )
+    return xyz, faces.astype(np.int64)
+
+
+def preprocess_pair(n_verts: int, path: Path) -> None:
+    """Preprocess two deformed tori and save the fields a training step needs."""
+    import torch
+
+    from rfmnet.geometry.preprocess import PreprocessConfig, preprocess_arrays
+
+    shapes = []
+    for seed in (0, 1):
+        shape = preprocess_arrays(*torus(n_verts, seed), PreprocessConfig(k=K), name=f"t{seed}")
+        shapes.append(
+            {
+                "hks": torch.from_numpy(shape.descriptor("hks")),
+                "mass": torch.from_numpy(shape.mass),
+                "evals": torch.from_numpy(shape.evals),
+                "evecs": torch.from_numpy(shape.evecs),
+                "gradX": shape.gradX,
+                "gradY": shape.gradY,
+            }
+        )
+    torch.save(shapes, path)
+
+
+# ------------------------------------------------------------------------- measurement
+def rss_bytes() -> int:
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * PAGE
+
+
+class PeakSampler(threading.Thread):
+    """Samples the resident set size every millisecond until stopped."""
+
+    def __init__(self) -> None:
+        super().__init__(daemon=True)
+        self.peak = rss_bytes()
+        self._stop_event = threading.Event()
+
+    def run(self) -> None:
+        while not self._stop_event.is_set():
+            self.peak = max(self.peak, rss_bytes())
+            time.sleep(0.001)
+
+    def stop(self) -> int:
+        self._stop_event.set()
+        self.join()
+        return max(self.peak, rss_bytes())
+
+
+def measure(fn) -> tuple[float, int, int]:
+    """Wall time of ``fn()``, growth of resident memory above the level before it, peak RSS.
+
+    The peak is the larger of a 1 ms sampler and the kernel's high-water mark (``ru_maxrss``)
+    when the latter rose during the call.
+    """
+    gc.collect()
+    base = rss_bytes()
+    hw_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    sampler = PeakSampler()
+    sampler.start()
+    t0 = time.perf_counter()
+    fn()
+    elapsed = time.perf_counter() - t0
+    peak = sampler.stop()
+    hw_after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    if hw_after > hw_before:
+        peak = max(peak, hw_after)
+    return elapsed, max(0, peak - base), peak
+
+
+# -------------------------------------------------------------------------------- worker
+def _features(n: int, seed: int, torch):
+    g = torch.Generator().manual_seed(seed)
+    return torch.randn(n, Q, generator=g).requires_grad_()
+
+
+def _spectral(n: int, seed: int, torch):
+    g = torch.Generator().manual_seed(seed)
+    evecs = torch.linalg.qr(torch.randn(n, K, generator=g))[0] * (n**0.5)
+    mass = torch.full((n,), 1.0 / n)
+    evals = torch.sort(torch.rand(K, generator=g) * 200).values
+    evals[0] = 0.0
+    return evecs, mass, evals
+
+
+def make_op(op: str, mode: str, n: int, data: str | None):
+    """Return a zero-argument function that runs one forward + backward of ``op``."""
+    import torch
+
+    from rfmnet.fmap.modules import WaveletFmap
+    from rfmnet.fmap.sinkhorn import sinkhorn, sinkhorn_naive
+    from rfmnet.losses.unsupervised import rfm_unsup_loss
+
+    if op == "sinkhorn":
+        x, y = _features(n, 0, torch), _features(n, 1, torch)
+        grad = torch.randn(n, n, generator=torch.Generator().manual_seed(2))
+        fn = sinkhorn_naive if mode == "naive" else sinkhorn
+
+        def run():
+            fn(x, y).backward(grad)
+            x.grad = y.grad = None
+
+        return run
+    fmap = WaveletFmap(mode=mode)
+    if op == "chain":
+        x, y = _features(n, 0, torch), _features(n, 1, torch)
+        (ex, mx, lx), (ey, my, ly) = _spectral(n, 3, torch), _spectral(n, 4, torch)
+
+        def run():
+            out = fmap(x, y, ex, ey, mx, my, lx, ly)
+            rfm_unsup_loss(out.P, ex, ey, out.C).backward()
+            x.grad = y.grad = None
+
+        return run
+    from rfmnet.backbones.diffusionnet import DiffusionNet, to_torch_sparse
+
+    sx, sy = torch.load(data, weights_only=False)
+    for s in (sx, sy):
+        s["gradX"], s["gradY"] = to_torch_sparse(s["gradX"]), to_torch_sparse(s["gradY"])
+    torch.manual_seed(0)
+    net = DiffusionNet(in_channels=16, out_channels=Q)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+
+    def run():
+        opt.zero_grad(set_to_none=True)
+        fx = net(sx["hks"], **{k: v for k, v in sx.items() if k != "hks"})
+        fy = net(sy["hks"], **{k: v for k, v in sy.items() if k != "hks"})
+        ev_x, ev_y = sx["evecs"], sy["evecs"]
+        out = fmap(fx, fy, ev_x, ev_y, sx["mass"], sy["mass"], sx["evals"], sy["evals"])
+        rfm_unsup_loss(out.P, ev_x, ev_y, out.C).backward()
+        opt.step()
+
+    return run
+
+
+def worker(spec: dict) -> dict:
+    import torch
+
+    torch.set_num_threads(spec["threads"])
+    if spec["op"] != "step":  # warm up the same code path on a tiny problem (lazy inits)
+        make_op(spec["op"], spec["mode"], 300, None)()
+    else:
+        make_op("chain", spec["mode"], 300, None)()
+    run = make_op(spec["op"], spec["mode"], spec["n"], spec.get("data"))
+    if spec["op"] == "step":  # the first step allocates Adam's state: not what we measure
+        run()
+    elapsed, peak, rss = measure(run)
+    return {"time": elapsed, "peak": peak, "rss": rss}
+
+
+def run_worker(spec: dict, timeout: float) -> dict:
+    cmd = [sys.executable, os.path.abspath(__file__), "--worker", json.dumps(spec)]
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
+    except subprocess.TimeoutExpired:
+        return {"error": f"timeout after {timeout:.0f} s"}
+    for line in res.stdout.splitlines():
+        if line.startswith("RESULT "):
+            return json.loads(line[7:])
+    tail = (res.stderr or res.stdout).strip().splitlines()[-1:] or ["no output"]
+    return {"error": f"exit {res.returncode}: {tail[0][:120]}"}
+
+
+# ------------------------------------------------------------------------------- driver
+def mem_available() -> int:
+    with open("/proc/meminfo") as fh:
+        for line in fh:
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    return 0
+
+
+def bench_preprocess(n_meshes: int) -> dict:
+    from rfmnet.geometry.preprocess import PreprocessConfig, preprocess_arrays
+
+    meshes = [torus(5000, seed) for seed in range(n_meshes)]
+    preprocess_arrays(*torus(500, 99), PreprocessConfig(k=K))  # warm-up
+    t0 = time.perf_counter()
+    for v, f in meshes:
+        preprocess_arrays(v, f, PreprocessConfig(k=K))
+    elapsed = time.perf_counter() - t0
+    return {"meshes": n_meshes, "verts": len(meshes[0][0]), "time": elapsed}
+
+
+def fmt_row(cells, widths) -> str:
+    pairs = enumerate(zip(cells, widths, strict=True))
+    return "  ".join(str(c).rjust(w) if i else str(c).ljust(w) for i, (c, w) in pairs)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--sizes", type=int, nargs="+", help="vertex counts V (default 2K 5K 10K 20K)")
+    ap.add_argument("--quick", action="store_true", help="V = 2K, 5K; one round; 1 mesh")
+    ap.add_argument("--ops", nargs="+", choices=OPS, default=list(OPS))
+    ap.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES))
+    ap.add_argument("--rounds", type=int, help="repetitions (default 3 up to 5K, then 1)")
+    ap.add_argument("--threads", type=int, default=os.cpu_count(), help="torch threads")
+    ap.add_argument("--mem-limit-gb", type=float, default=20.0, help="skip configs above this")
+    ap.add_argument("--max-seconds", type=float, default=900.0, help="skip configs above this")
+    ap.add_argument("--meshes", type=int, help="meshes for the preprocessing throughput (3)")
+    ap.add_argument("--json", type=Path, help="also write the results here")
+    ap.add_argument("--worker", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.worker:
+        print("RESULT " + json.dumps(worker(json.loads(args.worker))), flush=True)
+        return 0
+
+    sizes = args.sizes or ([2000, 5000] if args.quick else [2000, 5000, 10000, 20000])
+    limit = min(args.mem_limit_gb * 2**30, 0.85 * mem_available())
+    import torch
+
+    print(
+        f"# rfmnet bench: torch {torch.__version__}, {args.threads} threads, "
+        f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}, "
+        f"memory limit {limit / 2**30:.1f} GB",
+        flush=True,
+    )
+    results: list[dict] = []
+    tmp = tempfile.TemporaryDirectory(prefix="rfmnet-bench-")
+    per_entry: dict[tuple[str, str], float] = {}
+    per_time: dict[tuple[str, str], tuple[int, float]] = {}
+    for op in [o for o in args.ops if o != "preprocess"]:
+        for n in sizes:
+            data = None
+            if op == "step":
+                data = str(Path(tmp.name) / f"pair{n}.pt")
+                t0 = time.perf_counter()
+                preprocess_pair(n, Path(data))
+                took = time.perf_counter() - t0
+                print(f"# preprocessed the V={n} pair in {took:.1f} s", flush=True)
+            modes = [m for m in args.modes if m in OP_MODES[op]]
+            rounds = args.rounds or (1 if args.quick or n > 5000 else 3)
+            runs: dict[str, list[dict]] = {m: [] for m in modes}
+            skip: dict[str, str] = {}
+            for mode in modes:
+                est_mem = per_entry.get((op, mode), DEFAULT_BYTES_PER_ENTRY[mode]) * n * n
+                if est_mem > limit:
+                    gb, lim = est_mem / 2**30, limit / 2**30
+                    skip[mode] = f"skipped: needs ~{gb:.0f} GB > {lim:.0f} GB"
+                elif (op, mode) in per_time:
+                    n0, t0 = per_time[(op, mode)]
+                    est_t = t0 * (n / n0) ** 2
+                    if est_t > args.max_seconds:
+                        skip[mode] = f"skipped: needs ~{est_t:.0f} s > {args.max_seconds:.0f} s"
+            for _ in range(rounds):
+                for mode in modes:
+                    if mode in skip:
+                        continue
+                    spec = {"op": op, "mode": mode, "n": n, "threads": args.threads, "data": data}
+                    res = run_worker(spec, timeout=args.max_seconds * 2 + 120)
+                    if "error" in res:
+                        skip[mode] = res["error"]
+                        continue
+                    runs[mode].append(res)
+            for mode in modes:
+                row = {"op": op, "n": n, "mode": mode}
+                if runs[mode] and mode not in skip:
+                    row["time"] = statistics.median(r["time"] for r in runs[mode])
+                    row["peak"] = statistics.median(r["peak"] for r in runs[mode])
+                    row["rss"] = max(r["rss"] for r in runs[mode])
+                    row["rounds"] = len(runs[mode])
+                    per_entry[(op, mode)] = 1.2 * max(row["peak"] / (n * n), 1.0)
+                    per_time[(op, mode)] = (n, row["time"])
+                else:
+                    row["note"] = skip.get(mode, "no result")
+                results.append(row)
+                print(f"# {op} V={n} {mode}: {row.get('time', row.get('note'))}", flush=True)
+    prep = None
+    if "preprocess" in args.ops:
+        prep = bench_preprocess(args.meshes or (1 if args.quick else 3))
+    print_table(results, prep)
+    if args.json:
+        args.json.write_text(json.dumps({"results": results, "preprocess": prep}, indent=2))
+    print(f"# load average at the end: {os.getloadavg()[0]:.1f}")
+    return 0
+
+
+def print_table(results: list[dict], prep: dict | None) -> None:
+    head = ["op", "V", "mode", "time [s]", "x naive", "peak [MB]", "peak/(mn*4)", "mem / naive"]
+    head.append("RSS [GB]")
+    widths = [8, 6, 6, 9, 8, 10, 11, 11, 8]
+    print()
+    print(fmt_row(head, widths))
+    print(fmt_row(["-" * w for w in widths], widths))
+    naive = {(r["op"], r["n"]): r for r in results if r["mode"] == "naive" and "time" in r}
+    for r in results:
+        mn4 = r["n"] * r["n"] * 4
+        if "time" not in r:
+            cells = [r["op"], r["n"], r["mode"], "-", "-", "-", "-", "-", "-"]
+            print(fmt_row(cells, widths), r["note"])
+            continue
+        ref = naive.get((r["op"], r["n"]))
+        speed = f"{ref['time'] / r['time']:.1f}x" if ref else "n/a"
+        mem = f"{r['peak'] / ref['peak']:.3f}" if ref and ref["peak"] else "n/a"
+        print(
+            fmt_row(
+                [
+                    r["op"],
+                    r["n"],
+                    r["mode"],
+                    f"{r['time']:.2f}",
+                    speed,
+                    f"{r['peak'] / 2**20:.0f}",
+                    f"{r['peak'] / mn4:.2f}",
+                    mem,
+                    f"{r['rss'] / 2**30:.2f}",
+                ],
+                widths,
+            )
+        )
+    if prep:
+        rate = prep["meshes"] / prep["time"]
+        print(
+            f"\npreprocess: {prep['meshes']} meshes of {prep['verts']} vertices (k={K}) in "
+            f"{prep['time']:.1f} s = {rate:.3f} meshes/s (one process)"
+        )
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,904 @@
+"""Memory-lean Sinkhorn soft maps: exact unrolled gradients without storing the iterates.
+
+Same algorithm as :func:`rfmnet.fmap.sinkhorn.sinkhorn_naive` (SPEC "Sinkhorn as in the authors'
+code"), same values and gradients, but autograd never sees an ``[m, n]`` matrix.
+
+Potentials. A log-domain row or column normalization only adds a vector to the log kernel, so
+every iterate is ``L0 + f 1^T + 1 g^T`` with ``L0 = log K [m, n]`` and potentials ``f [m]``,
+``g [n]``::
+
+    f_t = -LSE_j(L0 + g_{t-1}),  g_t = -LSE_i(L0 + f_t),   t = 1..T,  g_0 = 0
+    f_* = -LSE_j(L0 + g_T),      P   = exp(L0 + f_* + g_T)
+
+The forward pass keeps only these ``2T + 1`` vectors. The backward pass is reverse mode through
+this vector recursion: the Jacobian of an LSE is the normalized matrix of that stage, so each
+normalization costs one matrix-vector product, and the gradient w.r.t. ``L0`` is a sum of stage
+matrices times rank-one factors, contracted with the features in one blocked pass at the end.
+This is the exact gradient of the unrolled iteration (no implicit differentiation, no
+convergence assumption), equal to plain autograd through ``sinkhorn_naive``.
+
+Stabilized kernel. Stage matrices differ only by diagonal scalings,
+``exp(L0 + f + g) = diag(a) Kr diag(b)`` with ``Kr = exp(L0 + f_r + g_r)`` for a reference stage
+``(f_r, g_r)``, ``a = exp(f - f_r)``, ``b = exp(g - g_r)``. With ``Kr`` stored (its entries are
+<= 1: the reference stage is normalized) a normalization is a plain matrix-vector product, with no
+exponential. This is exact in floating point as long as the scalings stay in range: every stage
+must satisfy ``max log a + max log b <= 55`` (and each ``<= 55``; ``RANGE_LIMIT``, for float32,
+whose normal range ends at ``e^-87``; 12x that for float64). Then every entry that is significant
+(``> e^-30``) in some stage is a normal float in ``Kr``, and nothing overflows. The check is
+made on every stage. The fast path stores ``exp(L0 - rowmax)``; when a stage leaves its range
+(columns far from every row, e.g. the parts of a full shape missing from a partial one), the
+kernel is rebuilt as the first column-normalized iterate ``B_1`` (computed in the log domain, so
+no column is lost), and if that fails too it works in the log domain (one exponential per stage
+and entry; still lean, only slower). When ``P`` itself is requested the buffer is rescaled in
+place to the final stage, so the dense path returns the buffer without a copy.
+
+Storage (``storage=``) and the fmap modes built on it (:func:`build_soft_map`):
+
+- ``"lean"``: one ``[m, n]`` buffer per pair. Forward: one GEMM for the cost and one exponential
+  pass, then ``2T`` matrix-vector products; backward: ``2T`` matrix-vector products and one
+  blocked contraction pass (two GEMMs against the features). fmap mode ``dense`` (the default:
+  :func:`sinkhorn_lean`, ``P`` returned as the buffer itself) and mode ``lean`` (``P`` only as a
+  :class:`SoftMap`).
+- ``"online"``: nothing ``[m, n]`` is ever allocated (two reusable blocks of ``block_elems``
+  entries); the cost is recomputed from the features in row blocks for every pass (one GEMM per
+  pass, about ``4T + 4`` passes plus two per product with ``P``), so it is several times slower.
+  Memory ``O((m + n) q + block)``, for pairs beyond what a dense buffer allows. fmap mode
+  ``online``.
+
+CPU tensors only (fmap mode ``dense`` falls back to ``sinkhorn_naive`` on a GPU).
+
+Lazy soft map. :class:`SoftMap` is ``P`` as an operator: ``P @ Z`` and ``P.dense()`` are autograd
+nodes on top of the potentials. Every product folds its contribution to the feature gradient into
+the potentials' backward pass, so any number of products costs one backward sweep and one
+contraction pass. The downstream functional-map chain only needs ``P @ Phi_N``
+(Eq. 7: ``P Phi_N C_w^T = (P Phi_N) C_w^T``), see :func:`soft_fmap_chain`.
+
+Cost normalization. ``mean(d)`` has a closed form from the features
+(``mean|x - xbar|^2 + mean|y - ybar|^2 + |xbar - ybar|^2``), differentiated by plain autograd; so
+``log K = -scale * d`` with ``scale = 1 / (2 sigma^2 mean(d))`` and the custom nodes only see
+``(x, y, scale)``. The clamp ``d >= 0`` is applied to the values; its derivative (zero where
+rounding made ``d`` negative, i.e. where ``x_i = y_j`` numerically) is not reproduced, which
+changes the gradient by rounding-level amounts only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import torch
+from torch.autograd.function import once_differentiable
+
+from rfmnet.errors import ConfigError, ShapeError
+from rfmnet.fmap._batch import add_batch, drop_batch
+from rfmnet.fmap.meyer import DEFAULT_N_SCALES
+from rfmnet.fmap.sinkhorn import DEFAULT_COLLAPSE_EPS, DEFAULT_N_ITER, DEFAULT_SIGMA
+from rfmnet.fmap.spectral import spectral_project
+from rfmnet.fmap.wavelet import wavelet_filter
+
+STORAGES = ("lean", "online")
+FMAP_MODES = ("naive", "dense", "lean", "online")
+DEFAULT_BLOCK_ELEMS = 1 << 22  # entries per temporary block (16 MiB in float32)
+RANGE_LIMIT = 55.0  # float32; float64 gets 12x (see _limit)
+
+
+class _OutOfRange(Exception):
+    """Raised internally when a stage's scalings leave the stabilized kernel's exact range."""
+
+
+def _limit(dtype: torch.dtype) -> float:
+    """The exact range of the stabilized kernel, in log units, for a floating dtype."""
+    return RANGE_LIMIT * (12.0 if dtype == torch.float64 else 1.0)
+
+
+def _fits(f: torch.Tensor, g: torch.Tensor, ref: tuple[torch.Tensor, torch.Tensor]) -> bool:
+    """Whether stage ``(f, g)`` is exact as ``diag(a) Kr diag(b)`` for reference ``ref``."""
+    lim = _limit(f.dtype)
+    da = float((f - ref[0]).max()) if f.numel() else 0.0
+    db = float((g - ref[1]).max()) if g.numel() else 0.0
+    return da <= lim and db <= lim and da + db <= lim  # False for NaN
+
+
+def _spans(size: int, step: int) -> Iterator[tuple[int, int]]:
+    for i0 in range(0, size, step):
+        yield i0, min(size, i0 + step)
+
+
+def _lse_rows_(blk: torch.Tensor) -> torch.Tensor:
+    """``logsumexp`` over rows of ``blk`` ``[r, n]``, overwriting ``blk`` (no temporary)."""
+    rmax = blk.amax(dim=1)
+    return _vlog(blk.sub_(rmax[:, None]).exp_().sum(dim=1)).add_(rmax)
+
+
+@contextmanager
+def _single_thread() -> Iterator[None]:
+    """Run vector-sized work on one thread.
+
+    torch parallelizes ``exp``/``log`` from 2048 entries on; on a busy machine waking the second
+    thread for a 5K-entry potential costs milliseconds, far more than the work itself.
+    """
+    n = torch.get_num_threads()
+    if n == 1:
+        yield
+        return
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(n)
+
+
+def _vexp(t: torch.Tensor) -> torch.Tensor:
+    """``exp`` of a vector (a new tensor), single-threaded."""
+    with _single_thread():
+        return t.exp()
+
+
+def _vlog(t: torch.Tensor) -> torch.Tensor:
+    """``log`` of a vector (a new tensor), single-threaded."""
+    with _single_thread():
+        return t.log()
+
+
+class _Kernel:
+    """The log kernel ``L0 = -scale * clamp(|x_i - y_j|^2, 0)`` of one pair and its stages.
+
+    Internally ``L0`` is shifted by its row maxima ``alpha`` (and the row potentials by
+    ``+alpha``): ``P`` does not change when a row of ``L0`` is shifted (the first row
+    normalization absorbs it), so the gradient w.r.t. the shift is exactly zero, and the
+    potentials stay of order ``log n`` instead of ``scale * d ~ 50``. In float32 that keeps the
+    reconstructed stage matrices normalized to rounding level, which the exact backward needs.
+
+    Args:
+        xc: ``[m, q]`` centred features of M (detached).
+        yc: ``[n, q]`` centred features of N (detached).
+        scale: ``1 / (2 sigma^2 mean(d))``.
+        buf: ``[m, n]`` storage (``storage="lean"``) or ``None`` (``"online"``).
+        block_elems: entries per temporary block (at least a third of the matrix with a buffer).
+    """
+
+    def __init__(
+        self, xc: torch.Tensor, yc: torch.Tensor, scale: float, buf, block_elems: int
+    ) -> None:
+        self.m, self.n = xc.shape[0], yc.shape[0]
+        self.xc, self.yc, self.scale = xc, yc, scale
+        xsq = xc.square().sum(-1, keepdim=True)  # [m, 1]
+        ysq = yc.square().sum(-1, keepdim=True)  # [n, 1]
+        # L0 = xa @ ya^T = 2 s x.y - s |x|^2 - s |y|^2 in one GEMM.
+        self.xa = torch.cat([xc, xsq, torch.ones_like(xsq)], dim=1)  # [m, q + 2]
+        self.ya = torch.cat([(2.0 * scale) * yc, -scale * torch.ones_like(ysq), -scale * ysq], 1)
+        self.xsq, self.ysq = xsq.squeeze(1), ysq.squeeze(1)
+        self.rows = max(1, block_elems // max(self.n, 1))
+        self.cols = max(1, block_elems // max(self.m, 1))
+        if buf is not None:  # few, big blocks (each op has a fixed cost): scratch <= m n / 3
+            self.rows = max(self.rows, -(-self.m // 3))
+            self.cols = max(self.cols, -(-self.n // 3))
+        self.buf = buf
+        self.mode = "log"  # "exp": buf holds exp(L0 + f_r + g_r); "log": buf (if any) holds L0
+        self.ref: tuple[torch.Tensor, torch.Tensor] | None = None  # (f_r, g_r) of the exp mode
+        self.contract_ref: tuple[torch.Tensor, torch.Tensor] | None = None
+        self._scal: dict[int, torch.Tensor] = {}  # id(potential) -> exp(potential - reference)
+        self.pending: list[tuple] = []  # gradient terms deposited by products with P
+        self.version = -1
+        self.fs: list[torch.Tensor] = []
+        self.gs: list[torch.Tensor] = []
+        self.f_star = self.g_last = None
+        self.path = ""  # which forward path ran: rowmax | B1 | log | online
+        self.alpha: torch.Tensor | None = None  # [m] row maxima of L0 (a gauge, see the class)
+        self.clamp = False  # whether some rounding-negative d needs the clamp d >= 0
+        self._blocks: dict[str, torch.Tensor] = {}  # reusable [rows, n] work blocks
+
+    # ------------------------------------------------------------------------------ blocks
+    def _row_spans(self) -> Iterator[tuple[int, int]]:
+        return _spans(self.m, self.rows)
+
+    def block(self, name: str, i0: int, i1: int) -> torch.Tensor:
+        """Reusable ``[i1 - i0, n]`` work block ``name`` (``"work"`` or ``"acc"``).
+
+        Fresh block-sized temporaries cost page faults, and glibc keeps freed ones in its heap,
+        which would make the resident memory of the online path grow with ``m * n``.
+        """
+        if name not in self._blocks:
+            rows = min(self.rows, self.m)
+            self._blocks[name] = torch.empty(rows, self.n, dtype=self.xc.dtype)
+        return self._blocks[name][: i1 - i0]
+
+    def _compute_block(self, i0: int, i1: int, out: torch.Tensor) -> torch.Tensor:
+        """Rows ``i0:i1`` of the shifted log kernel ``L0 - alpha`` from the features (one GEMM)."""
+        blk = torch.mm(self.xa[i0:i1], self.ya.T, out=out)
+        if self.clamp:
+            blk.clamp_max_(0.0)
+        return blk.sub_(self.alpha[i0:i1, None])
+
+    def log_block(self, i0: int, i1: int) -> torch.Tensor:
+        """Rows ``i0:i1`` of ``L0 - alpha`` in the ``work`` block (free to modify in place)."""
+        out = self.block("work", i0, i1)
+        if self.buf is not None and self.mode == "log":
+            return out.copy_(self.buf[i0:i1])
+        return self._compute_block(i0, i1, out)
+
+    def _set_ref(self, mode: str, ref) -> None:
+        self.mode, self.ref, self._scal = mode, ref, {}
+
+    def _scaling(self, v: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
+        key = id(v)
+        if key not in self._scal:
+            self._scal[key] = _vexp(v - r)
+        return self._scal[key]
+
+    def scalings(self, f: torch.Tensor, g: torch.Tensor):
+        """``(a, b)`` with ``exp(L0 + f + g) = diag(a) buf diag(b)`` (exp mode)."""
+        return self._scaling(f, self.ref[0]), self._scaling(g, self.ref[1])
+
+    def stage_block(self, f: torch.Tensor, g: torch.Tensor, i0: int, i1: int) -> torch.Tensor:
+        """Rows ``i0:i1`` of ``exp(L0 + f + g)``: a view of the buffer if it holds exactly that,
+        else the ``work`` block (valid until the next call).
+        """
+        if self.mode == "exp":
+            if f is self.ref[0] and g is self.ref[1]:
+                return self.buf[i0:i1]
+            a, b = self.scalings(f, g)
+            out = torch.mul(self.buf[i0:i1], a[i0:i1, None], out=self.block("work", i0, i1))
+            return out.mul_(b[None, :])
+        blk = self.log_block(i0, i1).add_(f[i0:i1, None])
+        return blk.add_(g[None, :]).exp_()
+
+    # --------------------------------------------------------------------- filling the buffer
+    def build(self, shift: bool) -> torch.Tensor:
+        """Compute the shifted kernel and return ``f_1 = -LSE_j(L0 - alpha)``.
+
+        The first call (``shift=True``) also sets ``alpha``, the row maxima of ``L0``; with a
+        buffer, the buffer then holds ``exp(L0 - alpha)`` (exp mode, reference ``(0, 0)``).
+        ``shift=False`` (fallbacks, buffer only) refills it with ``L0 - alpha`` (log mode) and
+        returns garbage for ``f_1``, which the caller already has.
+        """
+        dt = self.xc.dtype
+        f1 = torch.empty(self.m, dtype=dt)
+        rowsum = torch.empty(self.m, dtype=dt)
+        first = self.alpha is None
+        if first:
+            self.alpha = torch.zeros(self.m, dtype=dt)
+        for i0, i1 in self._row_spans():
+            out = self.block("work", i0, i1) if self.buf is None else self.buf[i0:i1]
+            if first:
+                blk = torch.mm(self.xa[i0:i1], self.ya.T, out=out)
+                amax = blk.amax(dim=1)
+                if bool((amax > 0).any()):  # d < 0 by rounding somewhere: clamp d >= 0
+                    self.clamp = True
+                    blk.clamp_max_(0.0)
+                    amax.clamp_max_(0.0)
+                self.alpha[i0:i1] = amax
+                blk.sub_(amax[:, None])
+            else:
+                blk = self._compute_block(i0, i1, out=out)
+            if self.buf is None:
+                f1[i0:i1] = -_lse_rows_(blk)
+            elif shift:
+                rowsum[i0:i1] = blk.exp_().sum(dim=1)
+        if shift and self.buf is not None:
+            f1 = -_vlog(rowsum)
+            self._set_ref("exp", (torch.zeros(self.m, dtype=dt), torch.zeros(self.n, dtype=dt)))
+        else:
+            self._set_ref("log", None)
+        return f1
+
+    def absorb_columns(self, f1: torch.Tensor) -> torch.Tensor:
+        """From ``L0`` in the buffer: return ``g_1`` and store ``B_1 = exp(L0 + f_1 + g_1)``.
+
+        Works in column blocks in the log domain, so no column is lost to underflow.
+        """
+        g1 = torch.empty(self.n, dtype=self.xc.dtype)
+        for j0, j1 in _spans(self.n, self.cols):
+            blk = self.buf[:, j0:j1] + f1[:, None]  # [m, c]
+            cmax = blk.amax(dim=0)
+            csum = blk.sub_(cmax).exp_().sum(dim=0)
+            g1[j0:j1] = -(cmax + _vlog(csum))
+            self.buf[:, j0:j1] = blk.div_(csum)
+        self._set_ref("exp", (f1, g1))
+        return g1
+
+    def rebase(self, f: torch.Tensor, g: torch.Tensor) -> None:
+        """Make the buffer ``exp(L0 + f + g)`` in place (exact when every stage fits it)."""
+        for i0, i1 in self._row_spans():
+            blk = self.buf[i0:i1]
+            if self.mode == "exp":
+                a, b = self.scalings(f, g)
+                blk.mul_(b[None, :]).mul_(a[i0:i1, None])
+            else:
+                blk.add_(f[i0:i1, None]).add_(g[None, :]).exp_()
+        self._set_ref("exp", (f, g))
+        self.contract_ref = (f, g)
+        self.version = self.buf._version
+
+    # -------------------------------------------------------------------- LSEs and products
+    def check(self, f: torch.Tensor, g: torch.Tensor) -> None:
+        """Raise :class:`_OutOfRange` if the exp mode cannot represent stage ``(f, g)``."""
+        if self.mode == "exp" and not _fits(f, g, self.ref):
+            raise _OutOfRange
+
+    def row_lse(self, g: torch.Tensor) -> torch.Tensor:
+        """``LSE_j(L0_ij + g_j)`` ``[m]``."""
+        if self.mode == "exp":
+            db = g - self.ref[1]
+            if not float(db.max()) <= _limit(db.dtype):
+                raise _OutOfRange
+            return _vlog(torch.mv(self.buf, _vexp(db))).sub_(self.ref[0])
+        out = torch.empty(self.m, dtype=self.xc.dtype)
+        for i0, i1 in self._row_spans():
+            out[i0:i1] = _lse_rows_(self.log_block(i0, i1).add_(g[None, :]))
+        return out
+
+    def col_lse(self, f: torch.Tensor) -> torch.Tensor:
+        """``LSE_i(L0_ij + f_i)`` ``[n]`` (online over row blocks in the log domain)."""
+        if self.mode == "exp":
+            da = f - self.ref[0]
+            if not float(da.max()) <= _limit(da.dtype):
+                raise _OutOfRange
+            return _vlog(torch.mv(self.buf.T, _vexp(da))).sub_(self.ref[1])
+        cmax = torch.full((self.n,), -torch.inf, dtype=self.xc.dtype)
+        csum = torch.zeros(self.n, dtype=self.xc.dtype)
+        for i0, i1 in self._row_spans():
+            blk = self.log_block(i0, i1).add_(f[i0:i1, None])
+            new = torch.maximum(cmax, blk.amax(dim=0))
+            csum = csum * _vexp(cmax - new) + blk.sub_(new).exp_().sum(dim=0)
+            cmax = new
+        return cmax + _vlog(csum)
+
+    def mv(self, f: torch.Tensor, g: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        """``exp(L0 + f + g) @ v`` for ``v`` ``[n]`` or ``[n, k]``."""
+        if self.mode == "exp":
+            a, b = self.scalings(f, g)
+            if v.ndim == 1:
+                return torch.mv(self.buf, b * v).mul_(a)
+            return (self.buf @ (b[:, None] * v)).mul_(a[:, None])
+        out = v.new_empty((self.m, *v.shape[1:]))
+        for i0, i1 in self._row_spans():
+            out[i0:i1] = self.stage_block(f, g, i0, i1) @ v
+        return out
+
+    def rmv(self, f: torch.Tensor, g: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """``exp(L0 + f + g)^T @ u`` for ``u`` ``[m]`` or ``[m, k]``."""
+        if self.mode == "exp":
+            a, b = self.scalings(f, g)
+            if u.ndim == 1:
+                return torch.mv(self.buf.T, a * u).mul_(b)
+            return (self.buf.T @ (a[:, None] * u)).mul_(b[:, None])
+        out = u.new_zeros((self.n, *u.shape[1:]))
+        for i0, i1 in self._row_spans():
+            out += self.stage_block(f, g, i0, i1).T @ u[i0:i1]
+        return out
+
+    # ----------------------------------------------------------------------------- forward
+    def forward(self, n_iter: int) -> None:
+        """Run the Sinkhorn iterations, keeping the potentials of every stage.
+
+        Fast path: exp mode on ``exp(L0 - rowmax)``. If a stage leaves its exact range: exp
+        mode on ``B_1`` (built in the log domain); if that fails too: log mode.
+        """
+        zeros = torch.zeros(self.n, dtype=self.xc.dtype)
+        f1 = self.build(shift=True)
+        self.path = "rowmax" if self.buf is not None else "online"
+        if n_iter == 0:
+            self.fs, self.gs, self.f_star = [], [zeros], f1
+        else:
+            try:
+                self._iterate(f1, -self.col_lse(f1), zeros, n_iter)
+            except _OutOfRange:  # only with a buffer: the online kernel is in log mode
+                self.build(shift=False)
+                g1 = self.absorb_columns(f1)
+                self.path = "B1"
+                try:
+                    self._iterate(f1, g1, zeros, n_iter)
+                except _OutOfRange:
+                    self.build(shift=False)
+                    self.path = "log"
+                    self._iterate(f1, g1, zeros, n_iter)
+        self.g_last = self.gs[-1]
+        self._choose_reference()
+
+    def _iterate(self, f1, g1, g0, n_iter: int) -> None:
+        fs, gs = [f1], [g0, g1]
+        self.check(f1, g0)
+        self.check(f1, g1)
+        for _ in range(2, n_iter + 1):
+            fs.append(-self.row_lse(gs[-1]))
+            self.check(fs[-1], gs[-1])
+            gs.append(-self.col_lse(fs[-1]))
+            self.check(fs[-1], gs[-1])
+        f_star = -self.row_lse(gs[-1])
+        self.check(f_star, gs[-1])
+        self.fs, self.gs, self.f_star = fs, gs, f_star
+
+    def stages(self) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """Potentials of every stage matrix: ``A_1, B_1, ..., A_T, B_T, P``."""
+        out = []
+        for t, f in enumerate(self.fs, start=1):
+            out += [(f, self.gs[t - 1]), (f, self.gs[t])]
+        return [*out, (self.f_star, self.g_last)]
+
+    def _choose_reference(self) -> None:
+        """Pick the reference of the final contraction pass (``None``: one exp per stage)."""
+        if self.mode == "exp":  # every stage was checked against it
+            self.contract_ref = self.ref
+        else:
+            stages = self.stages()
+            cands = [(self.f_star, self.g_last)] + ([(self.fs[0], self.gs[1])] if self.fs else [])
+            for cand in cands:
+                if all(_fits(f, g, cand) for f, g in stages):
+                    self.contract_ref = cand
+                    break
+        if self.buf is not None:
+            self.version = self.buf._version
+
+    def make_final(self) -> bool:
+        """Turn the buffer into ``P`` itself if that is exact; return whether it holds ``P``."""
+        final = (self.f_star, self.g_last)
+        if self.buf is None:
+            return False
+        if self.mode == "exp" and self.ref[0] is final[0] and self.ref[1] is final[1]:
+            return True
+        if self.mode == "log" and self.contract_ref is not None:
+            ok = self.contract_ref[0] is final[0]
+        else:
+            ok = all(_fits(f, g, final) for f, g in self.stages())
+        if ok:
+            self.rebase(*final)
+        return ok
+
+    # ---------------------------------------------------------------------------- backward
+    def backward(self, fbar: torch.Tensor, gbar: torch.Tensor):
+        """Gradients w.r.t. ``(xc, yc, scale)`` from those of ``(f_*, g_T)`` and the deposits."""
+        if self.buf is not None and self.buf._version != self.version:
+            raise RuntimeError(
+                "the soft map P (or its storage) was modified in place after the Sinkhorn "
+                "forward pass; clone P before editing it"
+            )
+        terms = self.pending
+        self.pending = []
+        ones_m = torch.ones(self.m, 1, dtype=fbar.dtype)
+        ones_n = torch.ones(self.n, 1, dtype=fbar.dtype)
+        terms.append((self.f_star, self.g_last, -fbar[:, None], ones_n, None))
+        if self.fs:
+            gbar = gbar - self.rmv(self.f_star, self.g_last, fbar)
+            for t in range(len(self.fs), 0, -1):
+                f, g, g_prev = self.fs[t - 1], self.gs[t], self.gs[t - 1]
+                fbar_t = -self.mv(f, g, gbar)
+                terms.append((f, g, ones_m, -gbar[:, None], None))
+                terms.append((f, g_prev, -fbar_t[:, None], ones_n, None))
+                if t > 1:
+                    gbar = -self.rmv(f, g_prev, fbar_t)
+        return self._contract(terms)
+
+    def _contract(self, terms):
+        """Contract ``Lbar = sum_terms exp(L0 + f + g) * (R S^T or G)`` with the features."""
+        dt = self.xc.dtype
+        x1 = torch.cat([self.xc, torch.ones(self.m, 1, dtype=dt)], dim=1)  # [m, q + 1]
+        y1 = torch.cat([self.yc, torch.ones(self.n, 1, dtype=dt)], dim=1)  # [n, q + 1]
+        ly = torch.empty_like(x1)  # [Lbar @ y, rowsum Lbar]
+        ltx = torch.zeros_like(y1)  # [Lbar^T @ x, colsum Lbar]
+        ref = self.contract_ref
+        if ref is not None:
+            lows, dense = [], []
+            for f, g, rr, ss, gg in terms:
+                a = torch.ones_like(f) if f is ref[0] else _vexp(f - ref[0])
+                b = torch.ones_like(g) if g is ref[1] else _vexp(g - ref[1])
+                if gg is None:
+                    lows.append((a[:, None] * rr, b[:, None] * ss))
+                else:
+                    dense.append((f is ref[0] and g is ref[1], a, b, gg))
+            r_all = torch.cat([lo[0] for lo in lows], dim=1)  # [m, rank]
+            s_all = torch.cat([lo[1] for lo in lows], dim=1)  # [n, rank]
+        else:
+            groups: dict[tuple[int, int], list] = {}
+            for term in terms:
+                groups.setdefault((id(term[0]), id(term[1])), []).append(term)
+        for i0, i1 in self._row_spans():
+            if ref is not None:
+                w = self.block("acc", i0, i1)
+                if dense and dense[0][0]:
+                    torch.addmm(dense[0][3][i0:i1], r_all[i0:i1], s_all.T, out=w)
+                    rest = dense[1:]
+                else:
+                    torch.mm(r_all[i0:i1], s_all.T, out=w)  # [rows, n]
+                    rest = dense
+                for _, a, b, gg in rest:
+                    w.addcmul_(gg[i0:i1] * b[None, :], a[i0:i1, None])
+                w.mul_(self.stage_block(ref[0], ref[1], i0, i1))
+            else:
+                w = self.block("acc", i0, i1).zero_()
+                log_blk = self.log_block(i0, i1)
+                for group in groups.values():
+                    f, g = group[0][0], group[0][1]
+                    e = (log_blk + f[i0:i1, None]).add_(g[None, :]).exp_()
+                    inner = torch.zeros_like(w)
+                    for _, _, rr, ss, gg in group:
+                        inner += rr[i0:i1] @ ss.T if gg is None else gg[i0:i1]
+                    w.addcmul_(e, inner)
+            torch.mm(w, y1, out=ly[i0:i1])
+            ltx.addmm_(w.T, x1[i0:i1])
+        r, c = ly[:, -1], ltx[:, -1]
+        ly, ltx = ly[:, :-1], ltx[:, :-1]
+        s = self.scale
+        grad_x = (-2.0 * s) * (self.xc * r[:, None] - ly)
+        grad_y = (-2.0 * s) * (self.yc * c[:, None] - ltx)
+        lbar_d = (r * self.xsq).sum() + (c * self.ysq).sum() - 2.0 * (self.xc * ly).sum()
+        return grad_x, grad_y, -lbar_d
+
+
+# --------------------------------------------------------------------- autograd functions
+class _PotentialsFn(torch.autograd.Function):
+    """``(xc, yc, scale) -> (f_*, g_T)``; the kernels are handed out through ``sink``."""
+
+    @staticmethod
+    def forward(ctx, xc, yc, scale, n_iter, storage, block_elems, sink):
+        bsz, m, n = xc.shape[0], xc.shape[1], yc.shape[1]
+        bufs = torch.empty(bsz, m, n, dtype=xc.dtype) if storage == "lean" else None
+        kernels = []
+        for b in range(bsz):
+            kern = _Kernel(
+                xc[b], yc[b], float(scale[b]), None if bufs is None else bufs[b], block_elems
+            )
+            kern.forward(n_iter)
+            kernels.append(kern)
+        ctx.kernels = kernels
+        sink.append((kernels, bufs))
+        f = torch.stack([k.f_star for k in kernels])
+        g = torch.stack([k.g_last for k in kernels])
+        return f, g
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, fbar, gbar):
+        grads = [k.backward(fbar[b], gbar[b]) for b, k in enumerate(ctx.kernels)]
+        gx = torch.stack([gr[0] for gr in grads])
+        gy = torch.stack([gr[1] for gr in grads])
+        gs = torch.stack([gr[2] for gr in grads])
+        return gx, gy, gs, None, None, None, None
+
+
+class _ApplyFn(torch.autograd.Function):
+    """``(f_*, g_T, Z) -> P @ Z``; the feature part of its gradient goes to the potentials."""
+
+    @staticmethod
+    def forward(ctx, f, g, z, kernels):
+        q = torch.stack([k.mv(k.f_star, k.g_last, z[b]) for b, k in enumerate(kernels)])
+        ctx.kernels = kernels
+        ctx.save_for_backward(z, q)
+        return q
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, u):
+        z, q = ctx.saved_tensors
+        gf, gg, gz = [], [], []
+        for b, k in enumerate(ctx.kernels):
+            ptu = k.rmv(k.f_star, k.g_last, u[b])  # [n, k]: P^T U
+            gf.append((u[b] * q[b]).sum(-1))
+            gg.append((z[b] * ptu).sum(-1))
+            gz.append(ptu)
+            if ctx.needs_input_grad[0] or ctx.needs_input_grad[1]:
+                k.pending.append((k.f_star, k.g_last, u[b], z[b], None))
+        return torch.stack(gf), torch.stack(gg), torch.stack(gz), None
+
+
+class _DenseFn(torch.autograd.Function):
+    """``(f_*, g_T) -> P [B, m, n]`` (the lean buffer itself when it holds ``P``)."""
+
+    @staticmethod
+    def forward(ctx, f, g, kernels, bufs):
+        ctx.kernels = kernels
+        if bufs is not None and all([k.make_final() for k in kernels]):
+            return bufs.view_as(bufs)
+        out = torch.empty(len(kernels), kernels[0].m, kernels[0].n, dtype=f.dtype)
+        for b, k in enumerate(kernels):
+            for i0, i1 in k._row_spans():
+                out[b, i0:i1] = k.stage_block(k.f_star, k.g_last, i0, i1)
+        return out
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad_p):
+        gf, gg = [], []
+        for b, k in enumerate(ctx.kernels):
+            rows, cols = torch.empty(k.m, dtype=grad_p.dtype), torch.zeros(k.n, dtype=grad_p.dtype)
+            for i0, i1 in k._row_spans():
+                pg = torch.mul(k.stage_block(k.f_star, k.g_last, i0, i1), grad_p[b, i0:i1],
+                               out=k.block("acc", i0, i1))  # fmt: skip
+                torch.sum(pg, dim=1, out=rows[i0:i1])
+                cols += pg.sum(dim=0)
+            gf.append(rows)
+            gg.append(cols)
+            k.pending.append((k.f_star, k.g_last, None, None, grad_p[b]))
+        return torch.stack(gf), torch.stack(gg), None, None
+
+
+# ------------------------------------------------------------------------------ public API
+class SoftMap:
+    """The Sinkhorn soft map ``P`` from M to N as an operator, never stored as a tensor.
+
+    Supports what the functional-map chain needs: ``P @ Z`` (``Z`` ``[n, k]`` or ``[B, n, k]``),
+    :meth:`dense` (materialize ``[m, n]``), ``shape``, ``ndim`` and ``unsqueeze(0)`` /
+    ``squeeze(0)`` for batching helpers. All of them are differentiable w.r.t. the features.
+    Other tensor operations are deliberately missing: use ``fmap`` mode ``"dense"`` for losses
+    that read entries of ``P``.
+
+    The feature gradient of every product is handed to the potentials' backward node (which runs
+    after all of them), so that all products share one backward sweep. A backward pass that
+    stops at ``Z`` (``torch.autograd.grad(out, [Z])`` with ``retain_graph=True``) leaves its
+    share behind for the next backward pass through the same graph; do not mix the two.
+    """
+
+    def __init__(self, f, g, kernels, bufs, batched: bool) -> None:
+        self._f, self._g, self._kernels, self._bufs = f, g, kernels, bufs
+        self._batched = batched
+
+    @property
+    def shape(self) -> torch.Size:
+        full = torch.Size([len(self._kernels), self._kernels[0].m, self._kernels[0].n])
+        return full if self._batched else full[1:]
+
+    @property
+    def ndim(self) -> int:
+        return 3 if self._batched else 2
+
+    def dim(self) -> int:
+        return self.ndim
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return self._f.dtype
+
+    @property
+    def device(self) -> torch.device:
+        return self._f.device
+
+    def unsqueeze(self, dim: int) -> SoftMap:
+        if dim != 0 or self._batched:
+            raise ShapeError("a SoftMap can only gain a leading batch axis (unsqueeze(0))")
+        return SoftMap(self._f, self._g, self._kernels, self._bufs, batched=True)
+
+    def squeeze(self, dim: int) -> SoftMap:
+        if dim != 0 or not self._batched or len(self._kernels) != 1:
+            raise ShapeError("only a batch of one SoftMap can be squeezed (squeeze(0))")
+        return SoftMap(self._f, self._g, self._kernels, self._bufs, batched=False)
+
+    def __matmul__(self, z: torch.Tensor) -> torch.Tensor:
+        """``P @ z`` for ``z`` ``[n]``, ``[n, k]`` or (batched) ``[B, n, k]``."""
+        vec = z.ndim == 1
+        zz = z[:, None] if vec else z
+        zz = zz if self._batched else zz.unsqueeze(0)
+        if zz.ndim != 3 or zz.shape[0] != len(self._kernels) or zz.shape[1] != self.shape[-1]:
+            raise ShapeError(
+                f"cannot multiply the soft map {tuple(self.shape)} with {tuple(z.shape)}; the "
+                f"right operand must have {self.shape[-1]} rows (vertices of N)"
+            )
+        out = _ApplyFn.apply(self._f, self._g, zz, self._kernels)
+        out = out if self._batched else out.squeeze(0)
+        return out.squeeze(-1) if vec else out
+
+    def dense(self) -> torch.Tensor:
+        """``P`` as a tensor ``[B, m, n]`` (or ``[m, n]``); rows sum to 1."""
+        p = _DenseFn.apply(self._f, self._g, self._kernels, self._bufs)
+        return p if self._batched else p.squeeze(0)
+
+    def __getattr__(self, name: str):
+        raise AttributeError(
+            f"SoftMap has no attribute {name!r}: in fmap modes 'lean' and 'online' P is never "
+            "materialized and supports only P @ Z, .dense(), .shape; use mode='dense' for a "
+            "loss that reads entries of P"
+        )
+
+    def __repr__(self) -> str:
+        return f"SoftMap(shape={tuple(self.shape)}, dtype={self.dtype})"
+
+
+def _check_args(feat_x, feat_y, sigma, n_iter, storage):
+    if sigma <= 0:
+        raise ConfigError(f"sinkhorn sigma must be > 0, got {sigma}; the default is 0.1")
+    if int(n_iter) != n_iter or n_iter < 0:
+        raise ConfigError(f"sinkhorn n_iter must be an integer >= 0, got {n_iter}")
+    if storage not in STORAGES:
+        raise ConfigError(f"unknown soft-map storage {storage!r}; choose one of {STORAGES}")
+    if feat_x.ndim < 2 or feat_y.ndim < 2 or feat_x.shape[-2] < 1 or feat_y.shape[-2] < 1:
+        raise ShapeError(
+            f"feat_x {tuple(feat_x.shape)} and feat_y {tuple(feat_y.shape)} must be [m, q] / "
+            "[n, q] (or batched) with at least one vertex each"
+        )
+    if feat_x.shape[-1] != feat_y.shape[-1]:
+        raise ShapeError(
+            f"feat_x {tuple(feat_x.shape)} and feat_y {tuple(feat_y.shape)} must have the same "
+            "number of channels"
+        )
+
+
+def soft_map(
+    feat_x: torch.Tensor,
+    feat_y: torch.Tensor,
+    sigma: float = DEFAULT_SIGMA,
+    n_iter: int = DEFAULT_N_ITER,
+    eps: float = DEFAULT_COLLAPSE_EPS,
+    storage: str = "lean",
+    block_elems: int = DEFAULT_BLOCK_ELEMS,
+) -> SoftMap:
+    """Sinkhorn soft map (Eq. 3) as a lazy :class:`SoftMap`, with exact unrolled gradients.
+
+    Args:
+        feat_x: ``[B, m, q]`` or ``[m, q]`` features of the source shape M.
+        feat_y: ``[B, n, q]`` or ``[n, q]`` features of the target shape N.
+        sigma: entropic temperature (0.1 in the authors' code).
+        n_iter: Sinkhorn rounds (10 in the authors' code).
+        eps: collapse guard (see :mod:`rfmnet.fmap.sinkhorn`).
+        storage: ``"lean"`` (one ``[m, n]`` buffer per pair) or ``"online"`` (none).
+        block_elems: entries of each temporary block (memory/speed trade-off).
+
+    Returns:
+        ``P`` as an operator of shape ``[B, m, n]`` (or ``[m, n]``).
+    """
+    _check_args(feat_x, feat_y, sigma, n_iter, storage)
+    (fx, fy), batched = add_batch([feat_x, feat_y], [2, 2], ["feat_x", "feat_y"])
+    if fx.shape[0] != fy.shape[0]:
+        raise ShapeError(f"batch sizes differ: feat_x {tuple(fx.shape)}, feat_y {tuple(fy.shape)}")
+    if fx.device.type != "cpu":
+        raise ConfigError("the lean Sinkhorn runs on CPU tensors; use fmap mode='naive' on GPU")
+    mu = torch.cat([fx, fy], dim=1).mean(dim=1, keepdim=True).detach()  # [B, 1, q]
+    xc, yc = fx - mu, fy - mu
+    xm, ym = xc.mean(dim=1), yc.mean(dim=1)  # [B, q]
+    mean_d = (  # mean over all m * n pairs of |x_i - y_j|^2, without the matrix
+        (xc - xm[:, None]).square().sum(-1).mean(-1)
+        + (yc - ym[:, None]).square().sum(-1).mean(-1)
+        + (xm - ym).square().sum(-1)
+    )  # [B]
+    safe = torch.where(mean_d > eps, mean_d, torch.ones_like(mean_d))
+    scale = 1.0 / (2.0 * sigma**2 * safe)  # [B]
+    sink: list = []
+    f, g = _PotentialsFn.apply(
+        xc.contiguous(), yc.contiguous(), scale, int(n_iter), storage, int(block_elems), sink
+    )
+    kernels, bufs = sink[0]
+    return SoftMap(f, g, kernels, bufs, batched)
+
+
+def sinkhorn_lean(
+    feat_x: torch.Tensor,
+    feat_y: torch.Tensor,
+    sigma: float = DEFAULT_SIGMA,
+    n_iter: int = DEFAULT_N_ITER,
+    eps: float = DEFAULT_COLLAPSE_EPS,
+    block_elems: int = DEFAULT_BLOCK_ELEMS,
+) -> torch.Tensor:
+    """Dense ``P`` with the memory-lean forward/backward (the engine of ``sinkhorn``).
+
+    Peak extra memory for forward + backward is ``P`` plus its incoming gradient plus blocks.
+
+    Args:
+        feat_x: ``[B, m, q]`` or ``[m, q]``.
+        feat_y: ``[B, n, q]`` or ``[n, q]``.
+        sigma: entropic temperature.
+        n_iter: Sinkhorn rounds.
+        eps: collapse guard.
+        block_elems: entries of each temporary block.
+
+    Returns:
+        ``P`` ``[B, m, n]`` (or ``[m, n]``), every row sums to 1.
+    """
+    return soft_map(feat_x, feat_y, sigma, n_iter, eps, "lean", block_elems).dense()
+
+
+def build_soft_map(
+    feat_x: torch.Tensor,
+    feat_y: torch.Tensor,
+    sigma: float = DEFAULT_SIGMA,
+    n_iter: int = DEFAULT_N_ITER,
+    mode: str = "dense",
+    block_elems: int = DEFAULT_BLOCK_ELEMS,
+) -> torch.Tensor | SoftMap:
+    """The soft map of an fmap ``mode``: a tensor (``naive``, ``dense``) or a :class:`SoftMap`.
+
+    Args:
+        feat_x: ``[B, m, q]`` or ``[m, q]``.
+        feat_y: ``[B, n, q]`` or ``[n, q]``.
+        sigma: entropic temperature.
+        n_iter: Sinkhorn rounds.
+        mode: ``naive`` (plain autograd, every iterate stored: the reference), ``dense`` (lean
+            backward, ``P`` returned as a tensor), ``lean`` (one ``[m, n]`` buffer, ``P`` only as
+            an operator), ``online`` (nothing ``[m, n]``).
+        block_elems: entries of each temporary block.
+    """
+    if mode == "naive":
+        from rfmnet.fmap.sinkhorn import sinkhorn_naive
+
+        if sigma <= 0:
+            raise ConfigError(f"sinkhorn sigma must be > 0, got {sigma}; the default is 0.1")
+        return sinkhorn_naive(feat_x, feat_y, sigma=sigma, n_iter=n_iter)
+    if mode == "dense":
+        if feat_x.device.type != "cpu":  # the lean nodes are CPU-only; keep GPU training working
+            from rfmnet.fmap.sinkhorn import sinkhorn_naive
+
+            return sinkhorn_naive(feat_x, feat_y, sigma=sigma, n_iter=n_iter)
+        return sinkhorn_lean(feat_x, feat_y, sigma, n_iter, block_elems=block_elems)
+    if mode in STORAGES:
+        return soft_map(feat_x, feat_y, sigma, n_iter, storage=mode, block_elems=block_elems)
+    raise ConfigError(f"unknown fmap mode {mode!r}; valid choices: {', '.join(FMAP_MODES)}")
+
+
+@dataclass
+class ChainOutput:
+    """Result of :func:`soft_fmap_chain`.
+
+    Attributes:
+        C: ``[B, kx, ky]`` (or ``[kx, ky]``) filtered map (Eq. 6), or ``C_raw`` without wavelets.
+        C_raw: Eq. (4) map ``Phi_M^T A_M P Phi_N``.
+        loss: scalar Eq. (7) loss ``||Phi_M - P Phi_N C^T||^2`` (mean or sum, averaged over pairs).
+        P: the soft map (a :class:`SoftMap`, or a tensor for ``mode="naive"``/``"dense"``).
+    """
+
+    C: torch.Tensor
+    C_raw: torch.Tensor
+    loss: torch.Tensor
+    P: torch.Tensor | SoftMap
+
+
+def soft_fmap_chain(
+    feat_x: torch.Tensor,
+    feat_y: torch.Tensor,
+    evecs_x: torch.Tensor,
+    evecs_y: torch.Tensor,
+    mass_x: torch.Tensor,
+    evals_x: torch.Tensor | None = None,
+    evals_y: torch.Tensor | None = None,
+    sigma: float = DEFAULT_SIGMA,
+    n_iter: int = DEFAULT_N_ITER,
+    n_scales: int | None = DEFAULT_N_SCALES,
+    include_scaling: bool = True,
+    mode: str = "lean",
+    reduction: str = "mean",
+    block_elems: int = DEFAULT_BLOCK_ELEMS,
+) -> ChainOutput:
+    """Fused Eq. 3 -> 4 -> 6 -> 7 that touches ``P`` once, through ``Q = P Phi_N``.
+
+    ``C_raw = Phi_M^T A_M Q``, ``C = W * C_raw``, and Eq. (7) uses ``P Phi_N C^T = Q C^T``, so one
+    product with ``P`` serves the whole chain (the module + loss route needs two).
+
+    Args:
+        feat_x: ``[B, m, q]`` or ``[m, q]`` features of M.
+        feat_y: ``[B, n, q]`` or ``[n, q]`` features of N.
+        evecs_x: ``[B, m, kx]`` or ``[m, kx]`` eigenvectors of M (all are used).
+        evecs_y: ``[B, n, ky]`` or ``[n, ky]`` eigenvectors of N.
+        mass_x: ``[B, m]`` or ``[m]`` vertex areas of M.
+        evals_x: ``[B, kx]`` or ``[kx]`` eigenvalues of M (needed for the wavelet filter).
+        evals_y: ``[B, ky]`` or ``[ky]`` eigenvalues of N.
+        sigma: entropic temperature.
+        n_iter: Sinkhorn rounds.
+        n_scales: Meyer wavelets ``L``; ``None`` skips Eq. (6) (``fmap=ot``).
+        include_scaling: include the scaling function in the filter bank.
+        mode: an fmap mode (see :func:`build_soft_map`).
+        reduction: ``"mean"`` (authors' code) or ``"sum"`` of the squared residual per pair.
+        block_elems: entries of each temporary block.
+
+    Returns:
+        :class:`ChainOutput`.
+    """
+    if reduction not in ("mean", "sum"):
+        raise ConfigError(f"unknown loss reduction {reduction!r}; valid choices: mean, sum")
+    P = build_soft_map(feat_x, feat_y, sigma, n_iter, mode, block_elems)
+    (ex, ey), batched = add_batch([evecs_x, evecs_y], [2, 2], ["evecs_x", "evecs_y"])
+    p = P if batched else P.unsqueeze(0)
+    q = p @ ey  # [B, m, ky]
+    C_raw = drop_batch(spectral_project(q, ex, mass_x if batched else mass_x.unsqueeze(0)), True)
+    if n_scales is None:
+        C = C_raw
+    else:
+        if evals_x is None or evals_y is None:
+            raise ConfigError("the wavelet filter needs evals_x and evals_y; or pass n_scales=None")
+        lx = evals_x if batched else evals_x.unsqueeze(0)
+        ly = evals_y if batched else evals_y.unsqueeze(0)
+        C = wavelet_filter(C_raw, lx, ly, n_scales, include_scaling)
+    residual = (ex - q @ C.transpose(-1, -2)).square().flatten(1)  # [B, m * kx]
+    per_pair = residual.mean(1) if reduction == "mean" else residual.sum(1)
+    return ChainOutput(
+        C=drop_batch(C, batched),
+        C_raw=drop_batch(C_raw, batched),
+        loss=per_pair.mean(),
+        P=P,
+    )

@@ -1,0 +1,276 @@
+"""Memory-lean Sinkhorn: same values and gradients as plain autograd, on every internal path."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+import rfmnet.fmap.lean as lean
+from rfmnet.errors import ConfigError, ShapeError
+from rfmnet.fmap.lean import SoftMap, build_soft_map, sinkhorn_lean, soft_fmap_chain, soft_map
+from rfmnet.fmap.modules import WaveletFmap
+from rfmnet.fmap.sinkhorn import sinkhorn, sinkhorn_naive
+from rfmnet.losses.unsupervised import rfm_unsup_loss
+
+F64 = torch.float64
+
+
+def _gen(seed: int) -> torch.Generator:
+    return torch.Generator().manual_seed(seed)
+
+
+def _pair(m: int, n: int, q: int, seed: int, dtype=F64, outliers: float = 0.0):
+    """Features of a pair; ``outliers`` moves one row of each far from the rest."""
+    x = torch.randn(m, q, generator=_gen(seed), dtype=F64)
+    y = 1.3 * torch.randn(n, q, generator=_gen(seed + 1), dtype=F64) + 0.4
+    if outliers:
+        x[1] -= outliers
+        y[0] += outliers
+        y[3] *= 3.0
+    return x.to(dtype).requires_grad_(), y.to(dtype).requires_grad_()
+
+
+def _rel(a: torch.Tensor, b: torch.Tensor) -> float:
+    """Max-norm relative error ``max|a - b| / max|b|``."""
+    a, b = a.detach().double(), b.detach().double()
+    return float((a - b).abs().max() / b.abs().max())
+
+
+def _probe(P, Z: torch.Tensor, W: torch.Tensor | None) -> torch.Tensor:
+    """A scalar that depends on P through a product (and through its entries if ``W``)."""
+    out = (P @ Z).square().sum()
+    if W is not None:
+        dense = P if isinstance(P, torch.Tensor) else P.dense()
+        out = out + (dense * W).sum()
+    return out
+
+
+def _value_and_grads(fn, x, y, Z, W):
+    P = fn(x, y)
+    dense = P if isinstance(P, torch.Tensor) else P.dense()
+    gx, gy = torch.autograd.grad(_probe(P, Z, W), (x, y))
+    return dense.detach(), gx, gy
+
+
+MODES = {
+    "dense": lambda a, b, **kw: sinkhorn(a, b, **kw),
+    "lean": lambda a, b, **kw: soft_map(a, b, storage="lean", **kw),
+    "online": lambda a, b, **kw: soft_map(a, b, storage="online", **kw),
+}
+
+
+@pytest.mark.parametrize(("m", "n", "q"), [(300, 400, 16), (1000, 700, 32)])
+def test_float32_matches_naive_values_and_gradients(m, n, q):
+    x, y = _pair(m, n, q, 0, torch.float32)
+    Z = torch.randn(n, 8, generator=_gen(5))
+    W = torch.randn(m, n, generator=_gen(6))
+    ref = _value_and_grads(sinkhorn_naive, x, y, Z, W)
+    for mode, fn in MODES.items():
+        got = _value_and_grads(fn, x, y, Z, W)
+        errors = [_rel(a, b) for a, b in zip(got, ref, strict=True)]  # P, grad x, grad y
+        assert max(errors) < 1e-5, (mode, errors)
+
+
+@pytest.mark.parametrize("n_iter", [0, 1, 3, 10])
+@pytest.mark.parametrize("mode", list(MODES))
+def test_float64_exact_with_small_blocks(mode, n_iter):
+    # Blocks of 40 entries: every blocked loop (rows and columns) runs several times.
+    x, y = _pair(23, 17, 5, 1)
+    Z = torch.randn(17, 3, generator=_gen(2), dtype=F64)
+    W = torch.randn(23, 17, generator=_gen(3), dtype=F64)
+    ref = _value_and_grads(lambda a, b: sinkhorn_naive(a, b, 0.2, n_iter), x, y, Z, W)
+    fn = MODES[mode]
+    got = _value_and_grads(lambda a, b: fn(a, b, sigma=0.2, n_iter=n_iter), x, y, Z, W)
+    if mode != "dense":  # sinkhorn() has no block argument; the others get tiny blocks
+        got = _value_and_grads(
+            lambda a, b: fn(a, b, sigma=0.2, n_iter=n_iter, block_elems=40), x, y, Z, W
+        )
+    for a, b in zip(got, ref, strict=True):
+        assert _rel(a, b) < 1e-11
+
+
+@pytest.mark.parametrize("storage", ["lean", "online"])
+def test_gradcheck_float64(storage):
+    x, y = _pair(5, 4, 3, 4)
+    Z = torch.randn(4, 2, generator=_gen(1), dtype=F64, requires_grad=True)
+
+    def through_products(a, b, z):
+        P = soft_map(a, b, sigma=0.4, n_iter=3, storage=storage, block_elems=6)
+        return P @ z, P.dense()
+
+    assert torch.autograd.gradcheck(through_products, (x, y, Z))
+    assert torch.autograd.gradcheck(lambda a, b: sinkhorn_lean(a, b, 0.3, 2, block_elems=5), (x, y))
+
+
+@pytest.mark.parametrize(
+    ("outliers", "limit", "path"),
+    [(0.0, lean.RANGE_LIMIT, "rowmax"), (20.0, lean.RANGE_LIMIT, "B1"), (0.0, -1.0, "log")],
+)
+def test_every_internal_path_is_exact(monkeypatch, outliers, limit, path):
+    # Remote rows/columns make exp(L0 - rowmax) underflow a whole column: the kernel must
+    # fall back to the column-normalized B_1 (built in the log domain); a negative range limit
+    # forces the pure log-domain fallback.
+    monkeypatch.setattr(lean, "RANGE_LIMIT", limit)
+    x, y = _pair(40, 30, 16, 7, outliers=outliers)
+    Z = torch.randn(30, 4, generator=_gen(8), dtype=F64)
+    W = torch.randn(40, 30, generator=_gen(9), dtype=F64)
+    ref = _value_and_grads(sinkhorn_naive, x, y, Z, W)
+    assert soft_map(x, y, block_elems=100)._kernels[0].path == path
+    got = _value_and_grads(lambda a, b: soft_map(a, b, block_elems=100), x, y, Z, W)
+    for a, b in zip(got, ref, strict=True):
+        assert _rel(a, b) < 1e-9
+
+
+def test_products_dense_and_batching():
+    x, y = _pair(12, 9, 4, 10)
+    P = soft_map(x, y)
+    dense = P.dense()
+    assert P.shape == (12, 9) and P.ndim == 2 and dense.shape == (12, 9)
+    torch.testing.assert_close(dense.sum(-1), torch.ones(12, dtype=F64))
+    Z = torch.randn(9, 3, generator=_gen(0), dtype=F64)
+    torch.testing.assert_close(P @ Z, dense @ Z)
+    torch.testing.assert_close(P @ Z[:, 0], dense @ Z[:, 0])
+    # batched == unbatched, for the operator and for sinkhorn()
+    xb = torch.stack([x, 2.0 * x + 1.0]).detach()
+    yb = torch.stack([y, y.flip(0)]).detach()
+    Pb = soft_map(xb, yb, storage="online")
+    assert Pb.shape == (2, 12, 9) and Pb.ndim == 3
+    out = Pb @ Z.expand(2, 9, 3)
+    for b in range(2):
+        torch.testing.assert_close(out[b], sinkhorn_naive(xb[b], yb[b]) @ Z)
+        torch.testing.assert_close(sinkhorn(xb, yb)[b], sinkhorn_naive(xb[b], yb[b]))
+    assert P.unsqueeze(0).shape == (1, 12, 9)
+    torch.testing.assert_close(P.unsqueeze(0).squeeze(0) @ Z, dense @ Z)
+
+
+def test_several_products_share_one_sweep():
+    # Eq. (4) and Eq. (7) both multiply with P, the second with a Z that depends on the first.
+    x, y = _pair(15, 11, 4, 11)
+    evecs = torch.randn(11, 5, generator=_gen(1), dtype=F64)
+
+    def loss(P):
+        q = P @ evecs  # [m, 5]
+        c = q[:5] * 0.5  # [5, 5], any function of the first product
+        return (P @ (evecs @ c)).square().mean() + q.sum()
+
+    gx, gy = torch.autograd.grad(loss(soft_map(x, y, storage="online")), (x, y))
+    rx, ry = torch.autograd.grad(loss(sinkhorn_naive(x, y)), (x, y))
+    torch.testing.assert_close(gx, rx)
+    torch.testing.assert_close(gy, ry)
+
+
+def _spectral(m: int, n: int, k: int, seed: int):
+    ev_x = torch.linalg.qr(torch.randn(m, k, generator=_gen(seed), dtype=F64))[0]
+    ev_y = torch.linalg.qr(torch.randn(n, k, generator=_gen(seed + 1), dtype=F64))[0]
+    mass_x = torch.rand(m, generator=_gen(seed + 2), dtype=F64) + 0.5
+    mass_y = torch.rand(n, generator=_gen(seed + 3), dtype=F64) + 0.5
+    lam_x = torch.sort(torch.rand(k, generator=_gen(seed + 4), dtype=F64) * 9).values
+    lam_y = torch.sort(torch.rand(k, generator=_gen(seed + 5), dtype=F64) * 7).values
+    lam_x[0] = lam_y[0] = 0.0
+    return ev_x, ev_y, mass_x, mass_y, lam_x, lam_y
+
+
+@pytest.mark.parametrize("mode", ["naive", "dense", "lean", "online"])
+def test_fused_chain_equals_module_plus_loss(mode):
+    x, y = _pair(30, 25, 6, 12)
+    ev_x, ev_y, mass_x, mass_y, lam_x, lam_y = _spectral(30, 25, 8, 13)
+    ref_mod = WaveletFmap(mode="naive")
+    ref = ref_mod(x, y, ev_x, ev_y, mass_x, mass_y, lam_x, lam_y)
+    ref_loss = rfm_unsup_loss(ref.P, ev_x, ev_y, ref.C)
+    ref_g = torch.autograd.grad(ref_loss, (x, y))
+
+    out = soft_fmap_chain(x, y, ev_x, ev_y, mass_x, lam_x, lam_y, mode=mode)
+    torch.testing.assert_close(out.C, ref.C)
+    torch.testing.assert_close(out.C_raw, ref.C_raw)
+    torch.testing.assert_close(out.loss, ref_loss)
+    for a, b in zip(torch.autograd.grad(out.loss, (x, y)), ref_g, strict=True):
+        torch.testing.assert_close(a, b)
+
+    # the module in this mode, with the standard loss (two products with P)
+    mod = WaveletFmap(mode=mode)
+    res = mod(x, y, ev_x, ev_y, mass_x, mass_y, lam_x, lam_y)
+    assert isinstance(res.P, SoftMap) == (mode in ("lean", "online"))
+    loss = rfm_unsup_loss(res.P, ev_x, ev_y, res.C)
+    torch.testing.assert_close(loss, ref_loss)
+    for a, b in zip(torch.autograd.grad(loss, (x, y)), ref_g, strict=True):
+        torch.testing.assert_close(a, b)
+    assert f"mode={mode}" in repr(mod)
+
+
+def test_fused_chain_batched_and_sum_reduction():
+    x, y = _pair(14, 10, 4, 20)
+    ev_x, ev_y, mass_x, _, lam_x, lam_y = _spectral(14, 10, 5, 21)
+    one = soft_fmap_chain(x, y, ev_x, ev_y, mass_x, lam_x, lam_y, n_scales=None, reduction="sum")
+    two = soft_fmap_chain(
+        x.expand(2, -1, -1), y.expand(2, -1, -1), ev_x.expand(2, -1, -1),
+        ev_y.expand(2, -1, -1), mass_x.expand(2, -1), lam_x.expand(2, -1), lam_y.expand(2, -1),
+        n_scales=None, reduction="sum", mode="online",
+    )  # fmt: skip
+    assert two.C.shape == (2, 5, 5)
+    torch.testing.assert_close(two.C[1], one.C)
+    torch.testing.assert_close(two.loss, one.loss)
+    torch.testing.assert_close(one.C, one.C_raw)  # n_scales=None: no wavelet filter
+
+
+def test_no_mn_tensor_is_saved_for_backward():
+    # autograd itself keeps nothing [m, n]; online mode has no buffer at all.
+    m, n = 40, 30
+    x, y = _pair(m, n, 4, 30)
+    ev_x, ev_y, mass_x, _, lam_x, lam_y = _spectral(m, n, 6, 31)
+    saved: list[int] = []
+
+    def pack(t):
+        saved.append(t.numel())
+        return t
+
+    with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
+        out = soft_fmap_chain(x, y, ev_x, ev_y, mass_x, lam_x, lam_y, mode="online")
+    assert max(saved) < m * n
+    assert all(k.buf is None for k in out.P._kernels)
+    out.loss.backward()
+    assert torch.isfinite(x.grad).all()
+
+
+def test_collapsed_features_uniform_in_every_storage():
+    x = torch.ones(5, 3, dtype=F64, requires_grad=True)
+    y = torch.ones(4, 3, dtype=F64, requires_grad=True)
+    for storage in ["lean", "online"]:
+        P = soft_map(x, y, storage=storage)
+        torch.testing.assert_close(P.dense(), torch.full((5, 4), 0.25, dtype=F64))
+        gx, gy = torch.autograd.grad((P @ torch.arange(4.0, dtype=F64)).sum(), (x, y))
+        assert torch.isfinite(gx).all() and torch.isfinite(gy).all()
+
+
+def test_in_place_edit_of_the_storage_is_caught():
+    x, y = _pair(6, 5, 2, 40)
+    P = sinkhorn(x, y)
+    with pytest.raises(RuntimeError, match="modified inplace"):
+        P.mul_(2.0)  # autograd forbids it on the returned view
+    # Sneaking past autograd: the kernel stores P and checks its version before backward.
+    sm = soft_map(x, y)
+    sm.dense().detach().mul_(2.0)
+    with pytest.raises(RuntimeError, match="modified in place"):
+        (sm @ torch.ones(5, dtype=F64)).sum().backward()
+
+
+def test_errors():
+    x, y = _pair(6, 5, 2, 50)
+    with pytest.raises(ConfigError, match="storage"):
+        soft_map(x, y, storage="gpu")
+    with pytest.raises(ConfigError, match="mode"):
+        build_soft_map(x, y, mode="fast")
+    with pytest.raises(ConfigError, match="mode"):
+        WaveletFmap(mode="fast")
+    with pytest.raises(ConfigError, match="sigma"):
+        soft_map(x, y, sigma=0.0)
+    with pytest.raises(ConfigError, match="n_iter"):
+        soft_map(x, y, n_iter=-1)
+    with pytest.raises(ShapeError, match="channels"):
+        soft_map(x, y[:, :1])
+    P = soft_map(x, y)
+    with pytest.raises(ShapeError, match="rows"):
+        P @ torch.ones(6, 2, dtype=F64)
+    with pytest.raises(AttributeError, match="mode='dense'"):
+        P.sum()  # noqa: B018 - a SoftMap is not a tensor
+    with pytest.raises(ShapeError):
+        P.unsqueeze(1)
