@@ -7,8 +7,8 @@ from pathlib import Path
 
 import nbformat
 import pytest
-from conftest import write_dataset
 from nbclient import NotebookClient
+from synthdata import write_dataset
 from test_report import fake_sweep, train_config
 
 NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import write_dataset
+from synthdata import write_dataset
 
 REPO = Path(__file__).resolve().parents[1]
 

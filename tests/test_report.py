@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import write_dataset
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
+from synthdata import write_dataset
 
 from rfmnet.errors import ConfigError
 from rfmnet.report import (

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import lightning as L
 import pytest
-from conftest import write_dataset
 from hydra import compose, initialize_config_dir
 from lightning.pytorch.loggers import CSVLogger
+from synthdata import write_dataset
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
 

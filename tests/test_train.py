@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import write_dataset
 from hydra import compose, initialize_config_dir
+from synthdata import write_dataset
 
 from rfmnet.errors import ConfigError
 from rfmnet.geometry.io import read_shape, write_off

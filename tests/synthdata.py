@@ -1,0 +1,70 @@
+"""Small synthetic datasets in the community layout, made on the fly (shared by the tests).
+
+``write_dataset`` writes a family of deformed, re-indexed copies of one asymmetric template with
+exact ground truth (row r of every ``.vts`` is template vertex r), so a test can check that the
+ground-truth map evaluates to zero error and a random map to a large one. (A module of its own,
+not ``conftest``: several test folders have a ``conftest.py`` and only one can be imported under
+that name.)
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from rfmnet.geometry.io import write_off
+
+
+def template_mesh(subdivisions: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """An asymmetric bumpy blob: icosphere with a smooth, non-symmetric radial displacement."""
+    m = trimesh.creation.icosphere(subdivisions)
+    v = np.asarray(m.vertices, dtype=np.float64)
+    x, y, z = v.T
+    bump = 0.1 * np.exp(-((x - 0.7) ** 2) * 4)
+    r = 1 + 0.25 * np.sin(2 * x + 0.5) * np.cos(y) + 0.15 * z**3 + bump
+    v = v * r[:, None] * np.array([1.6, 1.0, 0.8])
+    return v, np.asarray(m.faces, dtype=np.int64)
+
+
+def deform(v: np.ndarray, rng: np.random.Generator, amount: float = 0.15) -> np.ndarray:
+    """Smooth, near-isometric-ish non-rigid deformation: a bend plus a twist plus a rotation."""
+    x, y, z = v.T
+    a, b = rng.uniform(-amount, amount, 2)
+    bent = np.stack([x, y + a * x**2, z + b * x * y], axis=1)
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    if np.linalg.det(q) < 0:
+        q[:, 0] *= -1
+    return bent @ q.T * rng.uniform(0.5, 2.0) + rng.normal(size=3)
+
+
+def write_dataset(
+    root: Path,
+    name: str,
+    n_shapes: int = 4,
+    subdivisions: int = 3,
+    seed: int = 0,
+    cloud: bool = False,
+    split: tuple[int, int] | None = None,
+) -> Path:
+    """Write ``root/name`` in the community layout and return it."""
+    rng = np.random.default_rng(seed)
+    v0, f0 = template_mesh(subdivisions)
+    folder = root / name
+    (folder / "off").mkdir(parents=True, exist_ok=True)
+    (folder / "corres").mkdir(exist_ok=True)
+    names = []
+    for s in range(n_shapes):
+        perm = rng.permutation(len(v0))  # new vertex p holds template vertex perm[p]
+        inv = np.argsort(perm)
+        v = deform(v0, rng)[perm]
+        f = inv[f0]
+        shape = f"shape_{s:03d}"
+        names.append(shape)
+        write_off(folder / "off" / f"{shape}.off", v, None if cloud else f)
+        np.savetxt(folder / "corres" / f"{shape}.vts", inv + 1, fmt="%d")
+    if split is not None:
+        (folder / "train.txt").write_text("\n".join(names[: split[0]]) + "\n")
+        (folder / "test.txt").write_text("\n".join(names[split[0] :]) + "\n")
+    return folder
