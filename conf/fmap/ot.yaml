@@ -2,3 +2,4 @@
 name: ot
 sigma: 0.1
 n_iter: 10
+mode: dense           # dense | lean (no iterates stored) | online (P never materialized, 20K+)

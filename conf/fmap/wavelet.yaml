@@ -4,3 +4,4 @@ sigma: 0.1
 n_iter: 10
 n_scales: 5            # L wavelets (+ 1 scaling function)
 include_scaling: true
+mode: dense           # dense | lean (no iterates stored) | online (P never materialized, 20K+)
