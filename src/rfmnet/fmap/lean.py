@@ -70,8 +70,8 @@ from dataclasses import dataclass
 import torch
 from torch.autograd.function import once_differentiable
 
+from rfmnet.batching import add_batch, drop_batch
 from rfmnet.errors import ConfigError, ShapeError
-from rfmnet.fmap._batch import add_batch, drop_batch
 from rfmnet.fmap.meyer import DEFAULT_N_SCALES
 from rfmnet.fmap.sinkhorn import DEFAULT_COLLAPSE_EPS, DEFAULT_N_ITER, DEFAULT_SIGMA
 from rfmnet.fmap.spectral import spectral_project

@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import torch
 
+from rfmnet.batching import add_batch, drop_batch
 from rfmnet.errors import ConfigError, ShapeError
-from rfmnet.fmap._batch import add_batch, drop_batch
 from rfmnet.fmap.spectral import spectral_project
 
 

@@ -22,8 +22,8 @@ import math
 
 import torch
 
+from rfmnet.batching import add_batch, drop_batch
 from rfmnet.errors import ConfigError
-from rfmnet.fmap._batch import add_batch, drop_batch
 
 DEFAULT_N_SCALES = 5
 

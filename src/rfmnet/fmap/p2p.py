@@ -13,8 +13,8 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
+from rfmnet.batching import add_batch, drop_batch
 from rfmnet.errors import ShapeError
-from rfmnet.fmap._batch import add_batch, drop_batch
 from rfmnet.fmap.spectral import spectral_project
 
 

@@ -26,8 +26,8 @@ from __future__ import annotations
 
 import torch
 
+from rfmnet.batching import add_batch, drop_batch
 from rfmnet.errors import ConfigError
-from rfmnet.fmap._batch import add_batch, drop_batch
 
 DEFAULT_SIGMA = 0.1
 DEFAULT_N_ITER = 10

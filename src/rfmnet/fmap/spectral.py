@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import torch
 
+from rfmnet.batching import add_batch, drop_batch
 from rfmnet.errors import ShapeError
-from rfmnet.fmap._batch import add_batch, drop_batch
 
 
 def spectral_project(f: torch.Tensor, evecs: torch.Tensor, mass: torch.Tensor) -> torch.Tensor:

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import torch
 
+from rfmnet.batching import add_batch, drop_batch
 from rfmnet.errors import ShapeError
-from rfmnet.fmap._batch import add_batch, drop_batch
 from rfmnet.fmap.meyer import DEFAULT_N_SCALES, meyer_filters
 
 

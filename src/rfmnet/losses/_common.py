@@ -12,6 +12,7 @@ from collections.abc import Sequence
 
 import torch
 
+from rfmnet.batching import add_batch
 from rfmnet.errors import ConfigError, CorrespondenceError, ShapeError
 
 REDUCTIONS = ("mean", "sum")
@@ -34,22 +35,7 @@ def lift(
         ShapeError: when the arguments mix batched and unbatched tensors or have the wrong rank,
             or when their batch sizes differ.
     """
-    first = next(i for i, t in enumerate(tensors) if t is not None)
-    batched = tensors[first].ndim == base_ndims[first] + 1
-    out: list[torch.Tensor | None] = []
-    for t, nd, name in zip(tensors, base_ndims, names, strict=True):
-        if t is None:
-            out.append(None)
-            continue
-        want = nd + 1 if batched else nd
-        if t.ndim != want:
-            kind = "batched" if batched else "unbatched"
-            raise ShapeError(
-                f"{name} has {t.ndim} dimensions {tuple(t.shape)}, expected {want} because the "
-                f"inputs are {kind} ({names[first]} has shape {tuple(tensors[first].shape)}); "
-                "pass all arguments with a leading batch axis or none of them"
-            )
-        out.append(t if batched else t.unsqueeze(0))
+    out, _ = add_batch(tensors, base_ndims, names)
     sizes = {t.shape[0] for t in out if t is not None}
     if len(sizes) > 1:
         shapes = ", ".join(

@@ -1,8 +1,8 @@
-"""Private helpers: accept batched ``[B, ...]`` and unbatched tensors alike.
+"""Helpers that let a function accept batched ``[B, ...]`` and unbatched tensors alike.
 
-Every public function of :mod:`rfmnet.fmap` works on a batch internally. ``add_batch`` lifts
-unbatched arguments to a batch of one and ``drop_batch`` undoes it on the results, so each
-function returns the same kind (batched or not) that it was given.
+The public functions of :mod:`rfmnet.fmap` and :mod:`rfmnet.losses` work on a batch
+internally: ``add_batch`` lifts unbatched arguments to a batch of one and ``drop_batch`` undoes
+it on the results, so each function returns the same kind (batched or not) it was given.
 """
 
 from __future__ import annotations
