@@ -21,19 +21,21 @@ def vertex_colors(verts: np.ndarray) -> np.ndarray:
     return 0.15 + 0.7 * v
 
 
-def _view(verts: np.ndarray) -> tuple[np.ndarray, int, int]:
-    """Orthographic view along the axis of least extent: ``(depth, axis_u, axis_v)``."""
+def view_axes(verts: np.ndarray) -> tuple[int, int]:
+    """Orthographic view along the axis of least extent: screen axes ``(u, v)``, the longer
+    extent vertical."""
     ext = verts.max(0) - verts.min(0)
     depth_axis = int(np.argmin(ext))
     u, v = [a for a in range(3) if a != depth_axis]
-    if ext[u] > ext[v]:  # long axis vertical
+    if ext[u] > ext[v]:
         u, v = v, u
-    return verts[:, depth_axis], u, v
+    return u, v
 
 
-def _draw(ax, shape: SpectralShape, colors: np.ndarray, title: str) -> None:
+def _draw(ax, shape: SpectralShape, colors: np.ndarray, title: str, axes) -> None:
     verts = np.asarray(shape.verts, np.float64)
-    depth, u, v = _view(verts)
+    u, v = axes
+    depth = verts[:, 3 - u - v]
     if shape.is_cloud:
         order = np.argsort(depth)
         ax.scatter(verts[order, u], verts[order, v], c=colors[order], s=4, linewidths=0)
@@ -83,8 +85,9 @@ def plot_color_transfer(
     fig = Figure(figsize=(8, 5))
     FigureCanvasAgg(fig)
     ax_x, ax_y = fig.subplots(1, 2)
-    _draw(ax_x, x, col_x, f"source {x.name} (colors through the map)")
-    _draw(ax_y, y, col_y, f"target {y.name} (reference colors)")
+    axes = view_axes(np.asarray(y.verts, np.float64))  # one view for both panels
+    _draw(ax_x, x, col_x, f"source {x.name} (colors through the map)", axes)
+    _draw(ax_y, y, col_y, f"target {y.name} (reference colors)", axes)
     if title:
         fig.suptitle(title, fontsize=11)
     fig.tight_layout()
