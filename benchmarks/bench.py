@@ -202,16 +202,16 @@ def make_op(op: str, mode: str, n: int, data: str | None):
         fy = net(sy["hks"], **{k: v for k, v in sy.items() if k != "hks"})
         ev_x, ev_y = sx["evecs"], sy["evecs"]
         out = fmap(fx, fy, ev_x, ev_y, sx["mass"], sy["mass"], sx["evals"], sy["evals"])
-        rfm_unsup_loss(out.P, ev_x, ev_y, out.C).backward()
+        rfm_unsup_loss(out.P, ev_x, ev_y, out.C, p_evecs_y=out.P_evecs_y).backward()
         opt.step()
 
     return run
 
 
 def worker(spec: dict) -> dict:
-    import torch
+    from rfmnet.runtime import configure_torch
 
-    torch.set_num_threads(spec["threads"])
+    configure_torch(spec["threads"], flush_denormal=True)  # as train.py does, for every mode
     if spec["op"] != "step":  # warm up the same code path on a tiny problem (lazy inits)
         make_op(spec["op"], spec["mode"], 300, None)()
     else:

@@ -19,6 +19,8 @@ zoomout:
   lambda_reg: 1.0e-3
 save_maps: false        # write every predicted p2p map as .txt
 n_color_pairs: 3        # color-transfer PNGs (trained models)
+torch_threads: null     # null: all cores
+flush_denormal: true    # flush float32 denormals to zero (x86: much faster on trained features)
 
 hydra:
   run:

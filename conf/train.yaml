@@ -26,6 +26,7 @@ zoomout:                        # with refine=zoomout: start size and step up to
   k_start: 32
   step: 1
 torch_threads: null             # null: all cores
+flush_denormal: true            # flush float32 denormals to zero (x86: up to 3x faster steps)
 
 hydra:
   run:

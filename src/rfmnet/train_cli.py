@@ -8,7 +8,6 @@ import time
 from pathlib import Path
 
 import lightning as L
-import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
@@ -16,6 +15,7 @@ from rfmnet.builders import build_datamodule
 from rfmnet.errors import ConfigError
 from rfmnet.lit.checkpoint_io import AtomicCheckpointIO
 from rfmnet.lit.module import RFMNetModule
+from rfmnet.runtime import configure_torch
 
 log = logging.getLogger(__name__)
 
@@ -60,9 +60,8 @@ def run_training(cfg: DictConfig, run_dir: Path) -> dict:
     Returns:
         ``{"best_ckpt": path, "test": summary or None, "train_time_s": seconds}``.
     """
+    configure_torch(cfg.get("torch_threads"), cfg.get("flush_denormal", True))
     run_dir.mkdir(parents=True, exist_ok=True)
-    if cfg.get("torch_threads"):
-        torch.set_num_threads(int(cfg.torch_threads))
     L.seed_everything(cfg.seed, workers=True)
     model = build_model(cfg)  # config errors surface here, before any preprocessing
     ckpt_path = resolve_ckpt_path(cfg.get("ckpt_path"), run_dir)

@@ -13,6 +13,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from rfmnet.backbones import BACKBONES, DiffusionNet, ResMLP, build_backbone, to_torch_sparse
+from rfmnet.backbones.dropout import FastDropout
 from rfmnet.backbones.diffusionnet import (
     LearnedTimeDiffusion,
     SpatialGradientFeatures,
@@ -189,7 +190,7 @@ def test_diffusionnet_shapes_and_defaults(shapes) -> None:
     mlp = [m for m in net.blocks[0].mlp if isinstance(m, torch.nn.Linear)]
     assert [m.out_features for m in mlp] == [128, 128, 128]
     assert mlp[0].in_features == 3 * 128  # x, diffused x, gradient features
-    assert sum(isinstance(m, torch.nn.Dropout) and m.p == 0.5 for m in net.blocks[0].mlp) == 2
+    assert sum(isinstance(m, FastDropout) and m.p == 0.5 for m in net.blocks[0].mlp) == 2
     assert net.required_fields == ("mass", "evals", "evecs", "gradX", "gradY")
     ops32 = {k: v.float() for k, v in ops.items()}
     x = _hks(ops).float()

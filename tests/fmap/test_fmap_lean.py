@@ -274,3 +274,25 @@ def test_errors():
         P.sum()  # noqa: B018 - a SoftMap is not a tensor
     with pytest.raises(ShapeError):
         P.unsqueeze(1)
+
+
+def test_lean_ops_flush_denormals_only_while_they_run():
+    assert not lean._ftz_enabled()  # the test process runs with the default mode
+    x = torch.randn(40, 8, requires_grad=True)
+    y = torch.randn(50, 8, requires_grad=True)
+    seen = []
+    original = lean._Kernel.forward
+
+    def spy(self, n_iter):
+        seen.append(lean._ftz_enabled())
+        return original(self, n_iter)
+
+    lean._Kernel.forward = spy
+    try:
+        P = lean.sinkhorn_lean(x, y)
+        (P * torch.randn(40, 50)).sum().backward()
+    finally:
+        lean._Kernel.forward = original
+    assert seen == [True]  # flushed inside the op ...
+    assert not lean._ftz_enabled()  # ... and restored afterwards
+    assert torch.isfinite(x.grad).all() and torch.isfinite(y.grad).all()

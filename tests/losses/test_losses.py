@@ -107,6 +107,25 @@ def test_eq7_gradcheck():
     assert torch.autograd.gradcheck(lambda *a: rfm_unsup_loss(*a, reduction="sum"), (P, ex, ey, C))
 
 
+def test_eq7_reuses_p_phi_n_from_the_fmap_module_with_the_same_value_and_gradient():
+    from rfmnet.fmap.modules import WaveletFmap
+
+    m, n, k = 30, 26, 8
+    (ex, mx), (ey, my) = _basis(m, k + 2, seed=40), _basis(n, k + 2, seed=41)
+    lx, ly = _evals(k + 2, 40.0, seed=42), _evals(k + 2, 40.0, seed=43)
+    fx, fy = _randn(m, 5, seed=44).requires_grad_(), _randn(n, 5, seed=45).requires_grad_()
+    out = WaveletFmap(k=k)(fx, fy, ex, ey, mx, my, lx, ly)
+    torch.testing.assert_close(out.P_evecs_y, out.P @ ey[:, :k])
+    grads = []
+    for q in (None, out.P_evecs_y):
+        loss = rfm_unsup_loss(out.P, ex, ey, out.C, p_evecs_y=q)
+        grads.append((loss, *torch.autograd.grad(loss, [fx, fy], retain_graph=True)))
+    for a, b in zip(*grads, strict=True):
+        torch.testing.assert_close(a, b)
+    with pytest.raises(ShapeError, match="p_evecs_y"):
+        rfm_unsup_loss(out.P, ex, ey, out.C, p_evecs_y=out.P_evecs_y[:, :3])
+
+
 def test_eq7_shape_errors():
     ex, ey = _randn(5, 3, seed=0), _randn(6, 3, seed=1)
     with pytest.raises(ShapeError, match="P"):

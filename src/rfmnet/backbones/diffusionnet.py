@@ -32,6 +32,7 @@ import scipy.sparse
 import torch
 from torch import nn
 
+from rfmnet.backbones.dropout import FastDropout
 from rfmnet.errors import ConfigError, ShapeError
 
 __all__ = [
@@ -270,7 +271,7 @@ class MiniMLP(nn.Sequential):
             raise ConfigError(f"an MLP needs at least an input and an output size, got {sizes}")
         for i in range(len(sizes) - 1):
             if dropout and i > 0:
-                self.add_module(f"dropout_{i}", nn.Dropout(p=float(dropout)))
+                self.add_module(f"dropout_{i}", FastDropout(p=float(dropout)))
             self.add_module(f"linear_{i}", nn.Linear(sizes[i], sizes[i + 1]))
             if i + 2 < len(sizes):
                 self.add_module(f"relu_{i}", nn.ReLU())

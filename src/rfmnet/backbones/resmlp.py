@@ -23,6 +23,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from rfmnet.backbones.dropout import FastDropout
 from rfmnet.errors import ConfigError, ShapeError
 
 __all__ = ["ResMLP", "ResMLPBlock"]
@@ -42,7 +43,7 @@ class ResMLPBlock(nn.Module):
         self.bn1 = nn.BatchNorm1d(width)
         self.lin2 = nn.Linear(width, width)
         self.bn2 = nn.BatchNorm1d(width)
-        self.dropout = nn.Dropout(p=float(dropout)) if dropout else nn.Identity()
+        self.dropout = FastDropout(p=float(dropout)) if dropout else nn.Identity()
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:
         """Apply the block.

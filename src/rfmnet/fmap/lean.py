@@ -63,6 +63,7 @@ changes the gradient by rounding-level amounts only.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -127,6 +128,33 @@ def _single_thread() -> Iterator[None]:
         yield
     finally:
         torch.set_num_threads(n)
+
+
+def _ftz_enabled() -> bool:
+    """Whether denormal floats are flushed to zero on this thread (torch has no getter)."""
+    return float(torch.tensor([1e-39], dtype=torch.float32) * 1.0) == 0.0
+
+
+def _no_denormals(fn):
+    """Run ``fn`` with denormal floats flushed to zero (x86 FTZ/DAZ), then restore the mode.
+
+    The stabilized kernel ``exp(L0 - rowmax)`` of trained features has many entries below
+    float32's normal range (``e^-87``); arithmetic on such denormals is 10-100x slower on x86
+    CPUs, which made a 5K training step take 5 s instead of 1.5 s. Flushing them changes values
+    by less than ``1e-38``: every entry that matters (``> e^-30``, see the module docstring) is a
+    normal float.
+    """
+
+    @functools.wraps(fn)
+    def wrapped(*args, **kwargs):
+        if _ftz_enabled() or not torch.set_flush_denormal(True):  # already on, or unsupported
+            return fn(*args, **kwargs)
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            torch.set_flush_denormal(False)
+
+    return wrapped
 
 
 def _vexp(t: torch.Tensor) -> torch.Tensor:
@@ -531,6 +559,7 @@ class _PotentialsFn(torch.autograd.Function):
     """``(xc, yc, scale) -> (f_*, g_T)``; the kernels are handed out through ``sink``."""
 
     @staticmethod
+    @_no_denormals
     def forward(ctx, xc, yc, scale, n_iter, storage, block_elems, sink):
         bsz, m, n = xc.shape[0], xc.shape[1], yc.shape[1]
         bufs = torch.empty(bsz, m, n, dtype=xc.dtype) if storage == "lean" else None
@@ -549,6 +578,7 @@ class _PotentialsFn(torch.autograd.Function):
 
     @staticmethod
     @once_differentiable
+    @_no_denormals
     def backward(ctx, fbar, gbar):
         grads = [k.backward(fbar[b], gbar[b]) for b, k in enumerate(ctx.kernels)]
         gx = torch.stack([gr[0] for gr in grads])
@@ -561,6 +591,7 @@ class _ApplyFn(torch.autograd.Function):
     """``(f_*, g_T, Z) -> P @ Z``; the feature part of its gradient goes to the potentials."""
 
     @staticmethod
+    @_no_denormals
     def forward(ctx, f, g, z, kernels):
         q = torch.stack([k.mv(k.f_star, k.g_last, z[b]) for b, k in enumerate(kernels)])
         ctx.kernels = kernels
@@ -569,6 +600,7 @@ class _ApplyFn(torch.autograd.Function):
 
     @staticmethod
     @once_differentiable
+    @_no_denormals
     def backward(ctx, u):
         z, q = ctx.saved_tensors
         gf, gg, gz = [], [], []
@@ -586,6 +618,7 @@ class _DenseFn(torch.autograd.Function):
     """``(f_*, g_T) -> P [B, m, n]`` (the lean buffer itself when it holds ``P``)."""
 
     @staticmethod
+    @_no_denormals
     def forward(ctx, f, g, kernels, bufs):
         ctx.kernels = kernels
         if bufs is not None and all([k.make_final() for k in kernels]):
@@ -598,6 +631,7 @@ class _DenseFn(torch.autograd.Function):
 
     @staticmethod
     @once_differentiable
+    @_no_denormals
     def backward(ctx, grad_p):
         gf, gg = [], []
         for b, k in enumerate(ctx.kernels):

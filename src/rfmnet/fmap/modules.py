@@ -28,7 +28,7 @@ from rfmnet.fmap.lean import FMAP_MODES, SoftMap, build_soft_map
 from rfmnet.fmap.lstsq import fmap_lstsq
 from rfmnet.fmap.meyer import DEFAULT_N_SCALES
 from rfmnet.fmap.sinkhorn import DEFAULT_N_ITER, DEFAULT_SIGMA
-from rfmnet.fmap.spectral import fmap_from_soft_map
+from rfmnet.fmap.spectral import pull_back, spectral_project
 from rfmnet.fmap.wavelet import wavelet_filter
 
 
@@ -41,11 +41,15 @@ class FmapOutput:
         C_raw: the map before wavelet filtering (the same tensor as ``C`` for ``lstsq``, ``ot``).
         P: ``[B, m, n]`` (or ``[m, n]``) Sinkhorn soft map, ``None`` for ``lstsq``; a
             :class:`SoftMap` operator (``P @ Z``, ``.dense()``) in modes ``lean`` and ``online``.
+        P_evecs_y: ``[B, m, ky]`` (or ``[m, ky]``) ``P Phi_N``, the product that Eq. (4) needs,
+            kept so that Eq. (7) reuses it (``P Phi_N C^T = (P Phi_N) C^T``) instead of a second
+            product with ``P``; ``None`` for ``lstsq``.
     """
 
     C: torch.Tensor
     C_raw: torch.Tensor
     P: torch.Tensor | SoftMap | None = None
+    P_evecs_y: torch.Tensor | None = None
 
 
 class FmapModule(nn.Module):
@@ -156,11 +160,12 @@ class OTFmap(FmapModule):
 
     def _soft(self, feat_x, feat_y, evecs_x, evecs_y, mass_x):
         P = build_soft_map(feat_x, feat_y, sigma=self.sigma, n_iter=self.n_iter, mode=self.mode)
-        return P, fmap_from_soft_map(P, evecs_x, evecs_y, mass_x)
+        pulled = pull_back(P, evecs_y)  # [B, m, ky]: P Phi_N
+        return P, pulled, spectral_project(pulled, evecs_x, mass_x)
 
     def _compute(self, feat_x, feat_y, evecs_x, evecs_y, mass_x, mass_y, evals_x, evals_y):
-        P, C = self._soft(feat_x, feat_y, evecs_x, evecs_y, mass_x)
-        return FmapOutput(C=C, C_raw=C, P=P)
+        P, pulled, C = self._soft(feat_x, feat_y, evecs_x, evecs_y, mass_x)
+        return FmapOutput(C=C, C_raw=C, P=P, P_evecs_y=pulled)
 
     def extra_repr(self) -> str:
         return f"sigma={self.sigma}, n_iter={self.n_iter}, k={self.k}, mode={self.mode}"
@@ -199,9 +204,9 @@ class WaveletFmap(OTFmap):
                 "fmap=wavelet needs evals_x and evals_y (the Meyer filters are functions of the "
                 "eigenvalues); pass them, or use fmap=ot"
             )
-        P, C_raw = self._soft(feat_x, feat_y, evecs_x, evecs_y, mass_x)
+        P, pulled, C_raw = self._soft(feat_x, feat_y, evecs_x, evecs_y, mass_x)
         C = wavelet_filter(C_raw, evals_x, evals_y, self.n_scales, self.include_scaling)
-        return FmapOutput(C=C, C_raw=C_raw, P=P)
+        return FmapOutput(C=C, C_raw=C_raw, P=P, P_evecs_y=pulled)
 
     def extra_repr(self) -> str:
         return f"{super().extra_repr()}, n_scales={self.n_scales}, scaling={self.include_scaling}"

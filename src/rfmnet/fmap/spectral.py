@@ -35,6 +35,25 @@ def spectral_project(f: torch.Tensor, evecs: torch.Tensor, mass: torch.Tensor) -
     return drop_batch(coeffs, batched)
 
 
+def pull_back(P: torch.Tensor, evecs_y: torch.Tensor) -> torch.Tensor:
+    """``P Phi_N``: the eigenvectors of N pulled back to M through a soft map.
+
+    Args:
+        P: ``[B, m, n]`` or ``[m, n]`` soft map from M to N (a tensor or a lean ``SoftMap``).
+        evecs_y: ``[B, n, ky]`` or ``[n, ky]`` eigenvectors of N.
+
+    Returns:
+        ``[B, m, ky]`` (or ``[m, ky]``).
+    """
+    (p, ey), batched = add_batch([P, evecs_y], [2, 2], ["P", "evecs_y"])
+    if p.shape[-1] != ey.shape[-2]:
+        raise ShapeError(
+            f"P {tuple(P.shape)} has {p.shape[-1]} columns but evecs_y {tuple(evecs_y.shape)} has "
+            f"{ey.shape[-2]} vertices; P must be [m, n] from M (evecs_x) to N (evecs_y)"
+        )
+    return drop_batch(p @ ey, batched)
+
+
 def fmap_from_soft_map(
     P: torch.Tensor, evecs_x: torch.Tensor, evecs_y: torch.Tensor, mass_x: torch.Tensor
 ) -> torch.Tensor:
@@ -49,11 +68,4 @@ def fmap_from_soft_map(
     Returns:
         ``C`` ``[B, kx, ky]`` (or ``[kx, ky]``).
     """
-    (p, ey), batched = add_batch([P, evecs_y], [2, 2], ["P", "evecs_y"])
-    if p.shape[-1] != ey.shape[-2]:
-        raise ShapeError(
-            f"P {tuple(P.shape)} has {p.shape[-1]} columns but evecs_y {tuple(evecs_y.shape)} has "
-            f"{ey.shape[-2]} vertices; P must be [m, n] from M (evecs_x) to N (evecs_y)"
-        )
-    pulled = drop_batch(p @ ey, batched)  # [B, m, ky]: Phi_N pulled back to M
-    return spectral_project(pulled, evecs_x, mass_x)
+    return spectral_project(pull_back(P, evecs_y), evecs_x, mass_x)

@@ -24,6 +24,7 @@ def rfm_unsup_loss(
     evecs_y: torch.Tensor,
     C_w: torch.Tensor,
     reduction: str = "mean",
+    p_evecs_y: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Eq. (7): ``||Phi_M - P Phi_N C_w^T||^2``, mean (default) or sum of the squared residual.
 
@@ -38,6 +39,9 @@ def rfm_unsup_loss(
             RFMNet), coefficients on N to coefficients on M.
         reduction: ``"mean"`` over the ``m * k_M`` residual entries (authors' code) or ``"sum"``
             (the squared Frobenius norm). Batches are averaged over their pairs either way.
+        p_evecs_y: optional ``[B, m, k_N]`` (or ``[m, k_N]``) ``P Phi_N`` already computed for
+            Eq. (4) (:attr:`FmapOutput.P_evecs_y`); then ``P`` is not multiplied again and the
+            residual is ``Phi_M - (P Phi_N) C_w^T``, the same value.
 
     Returns:
         Scalar loss.
@@ -47,8 +51,10 @@ def rfm_unsup_loss(
         ConfigError: unknown ``reduction``.
     """
     check_reduction(reduction)
-    p, ex, ey, c = lift(
-        [P, evecs_x, evecs_y, C_w], [2, 2, 2, 2], ["P", "evecs_x", "evecs_y", "C_w"]
+    p, ex, ey, c, q = lift(
+        [P, evecs_x, evecs_y, C_w, p_evecs_y],
+        [2, 2, 2, 2, 2],
+        ["P", "evecs_x", "evecs_y", "C_w", "p_evecs_y"],
     )
     kx, ky = c.shape[-2:]
     m, n = p.shape[-2:]
@@ -62,6 +68,12 @@ def rfm_unsup_loss(
             f"C_w {tuple(C_w.shape)} needs at least {kx} eigenvectors on M and {ky} on N, got "
             f"evecs_x {tuple(evecs_x.shape)} and evecs_y {tuple(evecs_y.shape)}"
         )
-    emb_y = ey[..., :ky] @ c.transpose(-1, -2)  # [B, n, kx]: Phi_N C_w^T
-    residual = ex[..., :kx] - p @ emb_y  # [B, m, kx]
+    if q is not None and q.shape[-2:] != (m, ky):
+        raise ShapeError(
+            f"p_evecs_y {tuple(p_evecs_y.shape)} must be P @ evecs_y[..., :{ky}], [m={m}, {ky}]"
+        )
+    if q is not None:  # (P Phi_N) C_w^T: no second product with P
+        residual = ex[..., :kx] - q @ c.transpose(-1, -2)  # [B, m, kx]
+    else:
+        residual = ex[..., :kx] - p @ (ey[..., :ky] @ c.transpose(-1, -2))  # [B, m, kx]
     return reduce_pairs(residual.square(), reduction)
