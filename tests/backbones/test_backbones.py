@@ -13,13 +13,13 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from rfmnet.backbones import BACKBONES, DiffusionNet, ResMLP, build_backbone, to_torch_sparse
-from rfmnet.backbones.dropout import FastDropout
 from rfmnet.backbones.diffusionnet import (
     LearnedTimeDiffusion,
     SpatialGradientFeatures,
     apply_operator,
     spectral_diffusion,
 )
+from rfmnet.backbones.dropout import FastDropout
 from rfmnet.errors import ConfigError, ShapeError
 from rfmnet.geometry.gradients import frames_and_gradients
 from rfmnet.geometry.normalize import normalize
