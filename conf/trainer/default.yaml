@@ -3,8 +3,8 @@ _target_: lightning.pytorch.Trainer
 accelerator: auto
 devices: 1
 max_epochs: 1
-max_steps: 1200              # the default CPU schedule (~25 min on 2 cores at ~5K vertices)
-val_check_interval: 400
+max_steps: 1000     # the default CPU schedule: ~30 min on 2 cores at ~5K vertices (~1.6 s a step)
+val_check_interval: 250
 check_val_every_n_epoch: null
 num_sanity_val_steps: 0
 log_every_n_steps: 1

@@ -38,6 +38,24 @@ def test_nearest_neighbors_exact():
     assert nn.tolist() == [1, 2, 0]
 
 
+@pytest.mark.parametrize("d", [3, 40])
+def test_brute_force_and_kdtree_agree_in_blocks_and_batches(d, monkeypatch):
+    import rfmnet.fmap.p2p as p2p_mod
+
+    gen = torch.Generator().manual_seed(d)
+    pts = torch.randn(2, 300, d, generator=gen, dtype=torch.float64) + 100.0  # a far offset
+    q = torch.randn(2, 250, d, generator=gen, dtype=torch.float64) + 100.0
+    kd = nearest_neighbors(q, pts, method="kdtree")
+    monkeypatch.setattr(p2p_mod, "_BLOCK_ELEMS", 300 * 7)  # 7 rows per block, a ragged last one
+    brute = nearest_neighbors(q, pts, method="brute")
+    assert torch.equal(kd, brute)
+    assert torch.equal(nearest_neighbors(q[0], pts[0]), kd[0])  # auto, unbatched
+    exact = torch.cdist(q, pts).argmin(-1)
+    assert torch.equal(brute, exact)
+    with pytest.raises(ConfigError, match="method"):
+        nearest_neighbors(q, pts, method="ball")
+
+
 def test_identity_map_round_trip(bumpy):
     ev, mass = bumpy.evecs[:, :30], bumpy.mass
     n = ev.shape[0]

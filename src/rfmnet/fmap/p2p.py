@@ -3,8 +3,9 @@
 A pointwise map ``p2p [m]`` sends vertex ``i`` of M to vertex ``p2p[i]`` of N; its matrix is
 ``Pi[i, p2p[i]] = 1``. With ``C [kx, ky]`` mapping coefficients on N to coefficients on M,
 ``Phi_M ~ Pi Phi_N C^T``, so (SPEC "Pointwise map at test time")
-``T(i) = argmin_j || Phi_M[i] - (Phi_N C^T)[j] ||``, found with a KD-tree (scipy ``cKDTree``
-on CPU), never with a dense ``m x n`` distance matrix.
+``T(i) = argmin_j || Phi_M[i] - (Phi_N C^T)[j] ||``, found with a KD-tree (scipy ``cKDTree``)
+in low dimensions and an exact blocked GEMM search above (see :func:`nearest_neighbors`); never
+with a dense ``m x n`` distance matrix.
 """
 
 from __future__ import annotations
@@ -14,28 +15,58 @@ import torch
 from scipy.spatial import cKDTree
 
 from rfmnet.batching import add_batch, drop_batch
-from rfmnet.errors import ShapeError
+from rfmnet.errors import ConfigError, ShapeError
 from rfmnet.fmap.spectral import spectral_project
 
+KDTREE_MAX_DIM = 8  # above this, a KD-tree visits most leaves: blocked brute force is faster
+_BLOCK_ELEMS = 1 << 22  # distance entries per block of the brute-force search (32 MiB, float64)
 
-def nearest_neighbors(query: torch.Tensor, points: torch.Tensor, workers: int = 1) -> torch.Tensor:
-    """Index of the nearest row of ``points`` for every row of ``query`` (KD-tree).
+
+def nearest_neighbors(
+    query: torch.Tensor, points: torch.Tensor, workers: int = 1, method: str = "auto"
+) -> torch.Tensor:
+    """Index of the nearest row of ``points`` for every row of ``query``.
 
     Args:
         query: ``[B, m, d]`` or ``[m, d]``.
         points: ``[B, n, d]`` or ``[n, d]``.
         workers: threads for the KD-tree queries (-1: all cores).
+        method: ``kdtree`` (scipy ``cKDTree``), ``brute`` (exact blocked search with one GEMM per
+            block of rows, float64, never an ``m x n`` matrix), or ``auto``: the KD-tree up to
+            ``KDTREE_MAX_DIM`` dimensions, brute force above (spectral embeddings have 30-200
+            dimensions, where a KD-tree query of 5K points takes seconds and the GEMM 50 ms).
 
     Returns:
         ``[B, m]`` (or ``[m]``) ``torch.long`` indices into ``points``, on the device of ``query``.
     """
+    if method not in ("auto", "kdtree", "brute"):
+        raise ConfigError(f"unknown nearest-neighbour method {method!r}; use auto, kdtree or brute")
     (qs, ps), batched = add_batch([query, points], [2, 2], ["query", "points"])
+    if method == "auto":
+        method = "kdtree" if qs.shape[-1] <= KDTREE_MAX_DIM else "brute"
     out = []
     for qb, pb in zip(qs, ps, strict=True):
+        if method == "brute":
+            out.append(_brute_force_nn(qb.detach(), pb.detach()))
+            continue
         tree = cKDTree(pb.detach().cpu().double().numpy())
         _, idx = tree.query(qb.detach().cpu().double().numpy(), k=1, workers=workers)
         out.append(torch.from_numpy(np.asarray(idx, dtype=np.int64)))
     return drop_batch(torch.stack(out).to(query.device), batched)
+
+
+def _brute_force_nn(query: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+    """Exact nearest neighbours ``[m]``: ``argmin_j |p_j|^2 - 2 q.p_j`` in blocks of rows."""
+    q, p = query.double(), points.double()
+    centre = p.mean(dim=0, keepdim=True)  # distances do not change; precision does
+    q, p = q - centre, p - centre
+    p_sq = p.square().sum(dim=1)  # [n]
+    rows = max(1, _BLOCK_ELEMS // max(p.shape[0], 1))
+    out = torch.empty(q.shape[0], dtype=torch.long, device=q.device)
+    for i0 in range(0, q.shape[0], rows):
+        d2 = torch.addmm(p_sq[None, :], q[i0 : i0 + rows], p.T, alpha=-2.0)
+        out[i0 : i0 + rows] = d2.argmin(dim=1)
+    return out
 
 
 def p2p_from_fmap(

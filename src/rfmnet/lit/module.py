@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 
 import lightning as L
 import numpy as np
@@ -98,6 +99,7 @@ class RFMNetModule(L.LightningModule):
         self.zoomout_cfg = dict(zoomout or {"k_start": 32, "step": 1})
         self.nonfinite_policy = nonfinite_policy
         self.n_skipped = 0
+        self._step_start: float | None = None  # for the perf/iter_s log
         self.max_geo_rows = 1024
 
     # ------------------------------------------------------------------ model
@@ -147,6 +149,10 @@ class RFMNetModule(L.LightningModule):
 
     # --------------------------------------------------------------- training
     def training_step(self, batch: dict, batch_idx: int):
+        start = time.perf_counter()
+        if self._step_start is not None:  # the whole previous iteration, data loading included
+            self.log("perf/iter_s", start - self._step_start, on_step=True, batch_size=1)
+        self._step_start = start
         opt = self.optimizers()
         out, feat_x, feat_y, spectral = self(batch)
         loss_batch = self._loss_batch(batch, spectral)
@@ -168,11 +174,15 @@ class RFMNetModule(L.LightningModule):
         if grads and not self._all_finite(torch.stack([g.abs().amax() for g in grads]).amax()):
             return self._nonfinite("gradient", pair, opt)
         opt.step()
+        self.log("perf/step_s", time.perf_counter() - start, on_step=True, batch_size=1)
         self.log("train/loss", loss.detach(), prog_bar=True, on_step=True, batch_size=1)
         for name, value in parts.items():
             if name != "loss":
                 self.log(f"train/{name}", value.detach(), on_step=True, batch_size=1)
         return loss.detach()
+
+    def on_validation_start(self) -> None:
+        self._step_start = None  # perf/iter_s measures training iterations, not validation
 
     def _all_finite(self, value: torch.Tensor) -> bool:
         """``value`` is finite on every process (DDP ranks must skip a step together, or the
