@@ -132,6 +132,9 @@ def test_bad_configuration_fails_before_preprocessing(tiny_root, tmp_path, monke
         (("loss.name=chamfer",), "unknown loss"),
         (("nonfinite_policy=ignore",), "nonfinite_policy"),
         (("fmap=lstsq", "loss=unsup"), "soft map P"),
+        (("fmap=lstsq", "loss=fmap_sup", "backbone.out_channels=8"), "out_channels=8 < k=16"),
+        (("data.pairs=partial",), "partial pairs"),
+        (("data.feature=wks",), "data.feature=wks"),
     ]:
         with pytest.raises(ConfigError, match=msg):
             run_training(train_cfg(tiny_root, "TINY", *bad), tmp_path / "run")
@@ -169,6 +172,41 @@ def test_nonfinite_loss_skips_the_step_and_leaves_weights_untouched(tiny_root, t
             run_training(cfg, tmp_path / "run2")
     finally:
         tc.build_model = orig
+
+
+def test_a_degenerate_pair_is_skipped_by_name_and_training_goes_on(tmp_path, caplog):
+    """A shape whose descriptors overflow float32 in the network (a corrupt or absurdly scaled
+    input) gives a non-finite loss on every pair it is in; those steps are skipped and logged with
+    the pair's names, the others train, and the weights stay finite."""
+    import rfmnet.data.pairs as pairs_mod
+    from rfmnet.train_cli import build_model, run_training
+
+    real = pairs_mod.shape_tensors
+
+    def degenerate(shape, k, feature="hks"):
+        out = real(shape, k, feature)
+        if shape.name == "shape_001":
+            out["feat"] = out["feat"] * 1e38
+        return out
+
+    root = tmp_path / "data"
+    write_dataset(root, "DEGEN", n_shapes=4, split=(3, 1))  # 6 training pairs, 4 with shape_001
+    cfg = train_cfg(root, "DEGEN", "trainer.max_steps=6", "test_after_fit=false")
+    model = build_model(cfg)
+    import rfmnet.train_cli as tc
+
+    orig, tc.build_model = tc.build_model, lambda c: model
+    pairs_mod.shape_tensors = degenerate
+    try:
+        with caplog.at_level("WARNING"):
+            run_training(cfg, tmp_path / "run")
+    finally:
+        tc.build_model, pairs_mod.shape_tensors = orig, real
+    skipped = [r.getMessage() for r in caplog.records if "step skipped" in r.getMessage()]
+    assert model.n_skipped == len(skipped) >= 1
+    assert all("shape_001" in m for m in skipped)
+    assert model.n_skipped == 4 and model.global_step == 2  # the two healthy pairs trained
+    assert all(torch.isfinite(p).all() for p in model.parameters())
 
 
 def _partial_dataset(root: Path) -> None:

@@ -12,6 +12,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from rfmnet.builders import build_datamodule
+from rfmnet.config_checks import check_run_config
 from rfmnet.errors import ConfigError
 from rfmnet.lit.checkpoint_io import AtomicCheckpointIO
 from rfmnet.lit.module import RFMNetModule
@@ -23,6 +24,7 @@ log = logging.getLogger(__name__)
 def build_model(cfg: DictConfig) -> RFMNetModule:
     """The LightningModule of a train config (checks the config before any heavy work)."""
     c = OmegaConf.to_container(cfg, resolve=True)
+    check_run_config(c)
     return RFMNetModule(
         backbone=c["backbone"],
         fmap=c["fmap"],
