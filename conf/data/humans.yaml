@@ -4,3 +4,6 @@ defaults:
   - _base
 name: HUMANS
 generate: humans
+humans:                  # generator settings (a different folder name for each setting)
+  vertices: null         # remeshing target; null: 5000 (e.g. name=HUMANS_2k vertices=2000)
+  variants: true         # also write the re-discretized test sets of Table 2

@@ -12,7 +12,7 @@ from rfmnet.errors import ConfigError
 
 log = logging.getLogger(__name__)
 
-_NOT_ARGS = ("_target_", "generate")
+_NOT_ARGS = ("_target_", "generate", "humans")
 
 
 def build_datamodule(cfg_data: DictConfig) -> ShapePairDataModule:
@@ -23,14 +23,23 @@ def build_datamodule(cfg_data: DictConfig) -> ShapePairDataModule:
         raise ConfigError("data.name is not set; pass data.name=NAME (and data.root=PATH)")
     generate = args.get("generate")
     if generate == "humans":
-        ensure_embedded_humans(args["root"], args["name"])
+        ensure_embedded_humans(args["root"], args["name"], **(args.get("humans") or {}))
     elif generate is not None:
         raise ConfigError(f"data.generate={generate!r}; use null or humans")
     return ShapePairDataModule(**{k: v for k, v in args.items() if k not in _NOT_ARGS})
 
 
-def ensure_embedded_humans(root: str, name: str) -> None:
-    """Generate the embedded humans dataset under ``root/name`` unless it is complete."""
+def ensure_embedded_humans(
+    root: str, name: str, vertices: int | None = None, variants: bool = True
+) -> None:
+    """Generate the embedded humans dataset under ``root/name`` unless it is complete.
+
+    Args:
+        root: data root.
+        name: dataset folder.
+        vertices: remeshing target (``None``: the generator's default, 5000).
+        variants: also write the re-discretized test sets (Table 2).
+    """
     try:
         from rfmnet.data.humans import HumansConfig, ensure_humans
     except ImportError as exc:  # the synth extra is not installed
@@ -39,5 +48,10 @@ def ensure_embedded_humans(root: str, name: str) -> None:
             f"(or make install); import failed with: {exc}"
         ) from exc
     start = time.perf_counter()
-    ensure_humans(root, HumansConfig(name=name))
+    kwargs: dict = {"name": name}
+    if vertices is not None:
+        kwargs["target_vertices"] = int(vertices)
+    if not variants:
+        kwargs["variants"] = ()
+    ensure_humans(root, HumansConfig(**kwargs))
     log.debug("humans dataset ready in %.1f s", time.perf_counter() - start)

@@ -427,3 +427,40 @@ def test_same_seed_gives_identical_files(humans_small, tmp_path, caplog):
     for rel in first["files"]:
         assert (root / rel).read_bytes() == (tmp_path / rel).read_bytes(), rel
     assert (folder / "manifest.json").read_bytes() == (again / "manifest.json").read_bytes()
+
+
+def test_data_config_forwards_the_generator_settings(tmp_path, monkeypatch):
+    """``data=humans data.humans.vertices=... data.humans.variants=false`` reaches the generator
+    (so a smaller dataset gets its own complete folder instead of overwriting the default)."""
+    from hydra import compose, initialize_config_dir
+
+    import rfmnet.data.humans as humans_pkg
+    from rfmnet.builders import build_datamodule
+
+    seen = []
+
+    def fake_ensure(root, config):
+        seen.append(config)
+        raise RuntimeError("stop here")
+
+    monkeypatch.setattr(humans_pkg, "ensure_humans", fake_ensure)
+    conf = str(Path(__file__).resolve().parents[2] / "conf")
+    overrides = [
+        "data=humans",
+        f"paths.data_dir={tmp_path}",
+        "data.name=HUMANS_2k",
+        "data.humans.vertices=2000",
+        "data.humans.variants=false",
+    ]
+    with initialize_config_dir(config_dir=conf, version_base="1.3"):
+        cfg = compose("train", overrides=overrides)
+    with pytest.raises(RuntimeError, match="stop here"):
+        build_datamodule(cfg.data)
+    (config,) = seen
+    assert (config.name, config.target_vertices, config.variants) == ("HUMANS_2k", 2000, ())
+    default = HumansConfig()
+    with initialize_config_dir(config_dir=conf, version_base="1.3"):
+        cfg = compose("train", overrides=["data=humans", f"paths.data_dir={tmp_path}"])
+    with pytest.raises(RuntimeError):
+        build_datamodule(cfg.data)
+    assert seen[-1] == default  # the default run asks for exactly the default dataset
