@@ -89,6 +89,23 @@ def test_checkpoint_evaluates_on_unseen_mesh_and_cloud_data_with_only_data_overr
         assert list((out / "color_transfer").glob("*.png"))
 
 
+def test_predictor_reuses_per_shape_features_with_the_same_maps(trained, tiny_root):
+    from rfmnet.builders import build_datamodule
+    from rfmnet.data.pairs import shape_tensors
+    from rfmnet.lit.predict import checkpoint_predictor, load_model
+
+    _, result = trained
+    model = load_model(result["best_ckpt"])
+    dm = build_datamodule(train_cfg(tiny_root, "TINY").data)
+    dm.setup("test")
+    ts = dm.test_set
+    predict = checkpoint_predictor(None, dm, ts, ts, model=model)
+    for i, j in [(0, 1), (1, 0)]:
+        x, y = (shape_tensors(ts[n], dm.k, model.feature) for n in (i, j))
+        fresh = model.predict_p2p({"x": x, "y": y, "index": (i, j)})  # features from scratch
+        assert np.array_equal(predict(i, j), fresh)
+
+
 def test_checkpoint_stores_the_resolved_config(trained):
     ckpt = torch.load(trained[1]["best_ckpt"], map_location="cpu", weights_only=False)
     hp = ckpt["hyper_parameters"]

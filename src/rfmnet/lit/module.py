@@ -132,10 +132,12 @@ class RFMNetModule(L.LightningModule):
         Returns:
             ``(out, feat_x, feat_y, spectral)`` with ``out`` an ``FmapOutput`` (``C [kx, ky]``,
             ``C_raw``, ``P [m, n]``) and ``spectral = (evecs_x, evecs_y, evals_x, evals_y)``
-            truncated to the map's size.
+            truncated to the map's size. A shape dict may carry its learned features already
+            (``"learned"``, set by the predictor in eval mode, where they do not change).
         """
         x, y = batch["x"], batch["y"]
-        feat_x, feat_y = self.features(x), self.features(y)
+        feat_x = x["learned"] if "learned" in x else self.features(x)
+        feat_y = y["learned"] if "learned" in y else self.features(y)
         spectral = self._spectral(x, y)
         evecs_x, evecs_y, evals_x, evals_y = spectral
         out = self.fmap(feat_x, feat_y, evecs_x, evecs_y, x["mass"], y["mass"], evals_x, evals_y)

@@ -21,8 +21,13 @@ def load_model(ckpt_path: str | os.PathLike, map_location: str = "cpu") -> RFMNe
 
 
 def checkpoint_predictor(ckpt_path, dm, set_x: ShapeSet, set_y: ShapeSet, model=None):
-    """``predict(i, j) -> p2p [m]`` for pairs ``(set_x[i], set_y[j])`` with a trained model."""
+    """``predict(i, j) -> p2p [m]`` for pairs ``(set_x[i], set_y[j])`` with a trained model.
+
+    Each shape's tensors and learned features are computed once (the model is put in eval mode,
+    so dropout is off and the features do not depend on the pair) and reused by every pair.
+    """
     model = model if model is not None else load_model(ckpt_path)
+    model.eval()
     device = next(model.parameters()).device
 
     def to_device(d: dict) -> dict:
@@ -33,7 +38,10 @@ def checkpoint_predictor(ckpt_path, dm, set_x: ShapeSet, set_y: ShapeSet, model=
     def tensors(shape_set: ShapeSet, i: int) -> dict:
         key = (id(shape_set), i)
         if key not in cache:
-            cache[key] = to_device(shape_tensors(shape_set[i], dm.k, model.feature))
+            t = to_device(shape_tensors(shape_set[i], dm.k, model.feature))
+            with torch.no_grad():
+                t["learned"] = model.features(t)
+            cache[key] = t
         return cache[key]
 
     def predict(i: int, j: int) -> np.ndarray:
