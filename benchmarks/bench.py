@@ -209,9 +209,10 @@ def make_op(op: str, mode: str, n: int, data: str | None):
 
 
 def worker(spec: dict) -> dict:
-    from rfmnet.runtime import configure_torch
+    import torch
 
-    configure_torch(spec["threads"], flush_denormal=True)  # as train.py does, for every mode
+    torch.set_num_threads(spec["threads"])
+    torch.set_flush_denormal(True)  # as train.py does, for every mode (a process of its own)
     if spec["op"] != "step":  # warm up the same code path on a tiny problem (lazy inits)
         make_op(spec["op"], spec["mode"], 300, None)()
     else:

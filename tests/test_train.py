@@ -196,6 +196,7 @@ def test_a_degenerate_pair_is_skipped_by_name_and_training_goes_on(tmp_path, cap
     input) gives a non-finite loss on every pair it is in; those steps are skipped and logged with
     the pair's names, the others train, and the weights stay finite."""
     import rfmnet.data.pairs as pairs_mod
+    from rfmnet.runtime import denormals_flushed
     from rfmnet.train_cli import build_model, run_training
 
     real = pairs_mod.shape_tensors
@@ -214,6 +215,7 @@ def test_a_degenerate_pair_is_skipped_by_name_and_training_goes_on(tmp_path, cap
 
     orig, tc.build_model = tc.build_model, lambda c: model
     pairs_mod.shape_tensors = degenerate
+    threads = torch.get_num_threads()
     try:
         with caplog.at_level("WARNING"):
             run_training(cfg, tmp_path / "run")
@@ -224,6 +226,8 @@ def test_a_degenerate_pair_is_skipped_by_name_and_training_goes_on(tmp_path, cap
     assert all("shape_001" in m for m in skipped)
     assert model.n_skipped == 4 and model.global_step == 2  # the two healthy pairs trained
     assert all(torch.isfinite(p).all() for p in model.parameters())
+    # the run's torch settings (one thread, denormals flushed) do not outlive it
+    assert torch.get_num_threads() == threads and not denormals_flushed()
 
 
 def _partial_dataset(root: Path) -> None:

@@ -13,7 +13,7 @@ from rfmnet.builders import build_datamodule
 from rfmnet.errors import ConfigError
 from rfmnet.metrics import pck_curve, write_pair_csv, write_summary
 from rfmnet.metrics.evaluate import evaluate_pairs
-from rfmnet.runtime import configure_torch
+from rfmnet.runtime import torch_settings
 from rfmnet.viz.plots import plot_pck
 
 log = logging.getLogger(__name__)
@@ -30,7 +30,11 @@ def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
     Returns:
         The summary dict.
     """
-    configure_torch(cfg.get("torch_threads"), cfg.get("flush_denormal", True))
+    with torch_settings(cfg.get("torch_threads"), cfg.get("flush_denormal", True)):
+        return _run_evaluation(cfg, out_dir)
+
+
+def _run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
     if (cfg.baseline is None) == (cfg.ckpt_path is None):
         raise ConfigError(
             "pass exactly one of baseline=gt|zoomout or ckpt_path=PATH "

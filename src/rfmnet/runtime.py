@@ -1,32 +1,49 @@
 """Process-wide torch settings of the entry points (``train.py``, ``eval.py``, the benchmarks).
 
-:func:`configure_torch` sets the CPU thread count and flushes denormal floats to zero. The
-Sinkhorn kernel, the heat-diffusion coefficients ``exp(-lambda t)`` and Adam's second moments all
-produce float32 values below ``1.2e-38`` during training; x86 CPUs compute on such denormals
-10-100x slower, which made a 5K-vertex training step 3x slower after a few hundred steps.
-Flushing them to zero changes no result that matters.
+:func:`torch_settings` sets the CPU thread count and flushes denormal floats to zero for the
+duration of a run, then restores both (so a run inside a larger program, e.g. a test session,
+leaves no global state behind). The Sinkhorn kernel, the heat-diffusion coefficients
+``exp(-lambda t)`` and Adam's second moments all produce float32 values below ``1.2e-38`` during
+training; x86 CPUs compute on such denormals 10-100x slower, which made a 5K-vertex training step
+3x slower after a few steps. Flushing them to zero changes no result that matters.
 
 x86 keeps the flush mode per thread, and torch's worker threads copy it when they are created
-(at the first parallel operation): call :func:`configure_torch` before any torch computation.
+(at the first parallel operation): enter :func:`torch_settings` before any torch computation for
+the speed-up to reach every thread.
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import torch
 
 log = logging.getLogger(__name__)
 
 
-def configure_torch(threads: int | None = None, flush_denormal: bool = True) -> None:
-    """Apply the entry points' torch settings.
+def denormals_flushed() -> bool:
+    """Whether denormal floats are flushed to zero on this thread (torch has no getter)."""
+    return float(torch.tensor([1e-39], dtype=torch.float32) * 1.0) == 0.0
+
+
+@contextmanager
+def torch_settings(threads: int | None = None, flush_denormal: bool = True) -> Iterator[None]:
+    """Apply the entry points' torch settings inside the ``with`` block, restore them after.
 
     Args:
-        threads: intra-op CPU threads (``None``: torch's default, all cores).
+        threads: intra-op CPU threads (``None``: leave torch's setting, all cores by default).
         flush_denormal: flush denormal floats to zero (x86 FTZ/DAZ; ignored where unsupported).
     """
-    if flush_denormal and not torch.set_flush_denormal(True):
+    old_threads, old_flush = torch.get_num_threads(), denormals_flushed()
+    if flush_denormal and not old_flush and not torch.set_flush_denormal(True):
         log.debug("this CPU cannot flush denormals to zero; continuing without")
     if threads:
         torch.set_num_threads(int(threads))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old_threads)
+        if denormals_flushed() != old_flush:
+            torch.set_flush_denormal(old_flush)

@@ -16,7 +16,7 @@ from rfmnet.config_checks import check_run_config
 from rfmnet.errors import ConfigError
 from rfmnet.lit.checkpoint_io import AtomicCheckpointIO
 from rfmnet.lit.module import RFMNetModule
-from rfmnet.runtime import configure_torch
+from rfmnet.runtime import torch_settings
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +62,11 @@ def run_training(cfg: DictConfig, run_dir: Path) -> dict:
     Returns:
         ``{"best_ckpt": path, "test": summary or None, "train_time_s": seconds}``.
     """
-    configure_torch(cfg.get("torch_threads"), cfg.get("flush_denormal", True))
+    with torch_settings(cfg.get("torch_threads"), cfg.get("flush_denormal", True)):
+        return _run_training(cfg, run_dir)
+
+
+def _run_training(cfg: DictConfig, run_dir: Path) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)
     L.seed_everything(cfg.seed, workers=True)
     model = build_model(cfg)  # config errors surface here, before any preprocessing

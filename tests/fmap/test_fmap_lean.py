@@ -11,6 +11,7 @@ from rfmnet.fmap.lean import SoftMap, build_soft_map, sinkhorn_lean, soft_fmap_c
 from rfmnet.fmap.modules import WaveletFmap
 from rfmnet.fmap.sinkhorn import sinkhorn, sinkhorn_naive
 from rfmnet.losses.unsupervised import rfm_unsup_loss
+from rfmnet.runtime import denormals_flushed
 
 F64 = torch.float64
 
@@ -277,14 +278,14 @@ def test_errors():
 
 
 def test_lean_ops_flush_denormals_only_while_they_run():
-    assert not lean._ftz_enabled()  # the test process runs with the default mode
+    assert not denormals_flushed()  # the test process runs with the default mode
     x = torch.randn(40, 8, requires_grad=True)
     y = torch.randn(50, 8, requires_grad=True)
     seen = []
     original = lean._Kernel.forward
 
     def spy(self, n_iter):
-        seen.append(lean._ftz_enabled())
+        seen.append(denormals_flushed())
         return original(self, n_iter)
 
     lean._Kernel.forward = spy
@@ -294,5 +295,5 @@ def test_lean_ops_flush_denormals_only_while_they_run():
     finally:
         lean._Kernel.forward = original
     assert seen == [True]  # flushed inside the op ...
-    assert not lean._ftz_enabled()  # ... and restored afterwards
+    assert not denormals_flushed()  # ... and restored afterwards
     assert torch.isfinite(x.grad).all() and torch.isfinite(y.grad).all()

@@ -77,6 +77,7 @@ from rfmnet.fmap.meyer import DEFAULT_N_SCALES
 from rfmnet.fmap.sinkhorn import DEFAULT_COLLAPSE_EPS, DEFAULT_N_ITER, DEFAULT_SIGMA
 from rfmnet.fmap.spectral import spectral_project
 from rfmnet.fmap.wavelet import wavelet_filter
+from rfmnet.runtime import denormals_flushed
 
 STORAGES = ("lean", "online")
 FMAP_MODES = ("naive", "dense", "lean", "online")
@@ -130,11 +131,6 @@ def _single_thread() -> Iterator[None]:
         torch.set_num_threads(n)
 
 
-def _ftz_enabled() -> bool:
-    """Whether denormal floats are flushed to zero on this thread (torch has no getter)."""
-    return float(torch.tensor([1e-39], dtype=torch.float32) * 1.0) == 0.0
-
-
 def _no_denormals(fn):
     """Run ``fn`` with denormal floats flushed to zero (x86 FTZ/DAZ), then restore the mode.
 
@@ -147,7 +143,7 @@ def _no_denormals(fn):
 
     @functools.wraps(fn)
     def wrapped(*args, **kwargs):
-        if _ftz_enabled() or not torch.set_flush_denormal(True):  # already on, or unsupported
+        if denormals_flushed() or not torch.set_flush_denormal(True):  # already on, or unsupported
             return fn(*args, **kwargs)
         try:
             return fn(*args, **kwargs)
