@@ -209,10 +209,13 @@ def make_op(op: str, mode: str, n: int, data: str | None):
 
 
 def worker(spec: dict) -> dict:
-    import torch
+    from rfmnet.runtime import torch_settings
 
-    torch.set_num_threads(spec["threads"])
-    torch.set_flush_denormal(True)  # as train.py does, for every mode (a process of its own)
+    with torch_settings(spec["threads"]):  # as train.py does, for every mode
+        return _measure_spec(spec)
+
+
+def _measure_spec(spec: dict) -> dict:
     if spec["op"] != "step":  # warm up the same code path on a tiny problem (lazy inits)
         make_op(spec["op"], spec["mode"], 300, None)()
     else:

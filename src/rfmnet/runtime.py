@@ -29,6 +29,24 @@ def denormals_flushed() -> bool:
 
 
 @contextmanager
+def denormals_flushed_to_zero(enabled: bool = True) -> Iterator[None]:
+    """Flush denormal floats to zero (x86 FTZ/DAZ) inside the ``with`` block, then restore the
+    previous mode. A no-op when ``enabled`` is false, when flushing is already on, or on CPUs
+    that cannot flush."""
+    if not enabled or denormals_flushed():
+        yield
+        return
+    if not torch.set_flush_denormal(True):
+        log.debug("this CPU cannot flush denormals to zero; continuing without")
+        yield
+        return
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(False)
+
+
+@contextmanager
 def torch_settings(threads: int | None = None, flush_denormal: bool = True) -> Iterator[None]:
     """Apply the entry points' torch settings inside the ``with`` block, restore them after.
 
@@ -36,14 +54,11 @@ def torch_settings(threads: int | None = None, flush_denormal: bool = True) -> I
         threads: intra-op CPU threads (``None``: leave torch's setting, all cores by default).
         flush_denormal: flush denormal floats to zero (x86 FTZ/DAZ; ignored where unsupported).
     """
-    old_threads, old_flush = torch.get_num_threads(), denormals_flushed()
-    if flush_denormal and not old_flush and not torch.set_flush_denormal(True):
-        log.debug("this CPU cannot flush denormals to zero; continuing without")
+    old_threads = torch.get_num_threads()
     if threads:
         torch.set_num_threads(int(threads))
     try:
-        yield
+        with denormals_flushed_to_zero(flush_denormal):
+            yield
     finally:
         torch.set_num_threads(old_threads)
-        if denormals_flushed() != old_flush:
-            torch.set_flush_denormal(old_flush)

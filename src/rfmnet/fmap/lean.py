@@ -77,7 +77,7 @@ from rfmnet.fmap.meyer import DEFAULT_N_SCALES
 from rfmnet.fmap.sinkhorn import DEFAULT_COLLAPSE_EPS, DEFAULT_N_ITER, DEFAULT_SIGMA
 from rfmnet.fmap.spectral import spectral_project
 from rfmnet.fmap.wavelet import wavelet_filter
-from rfmnet.runtime import denormals_flushed
+from rfmnet.runtime import denormals_flushed_to_zero
 
 STORAGES = ("lean", "online")
 FMAP_MODES = ("naive", "dense", "lean", "online")
@@ -143,12 +143,8 @@ def _no_denormals(fn):
 
     @functools.wraps(fn)
     def wrapped(*args, **kwargs):
-        if denormals_flushed() or not torch.set_flush_denormal(True):  # already on, or unsupported
+        with denormals_flushed_to_zero():
             return fn(*args, **kwargs)
-        try:
-            return fn(*args, **kwargs)
-        finally:
-            torch.set_flush_denormal(False)
 
     return wrapped
 

@@ -264,10 +264,7 @@ class FmapLoss(nn.Module):
                 raise ConfigError(self._no_p_message("lstsq"))
             ex = self._need(sx, "evecs", "x", who, "eigenvectors")
             ey = self._need(sy, "evecs", "y", who, "eigenvectors")
-            q = out.P_evecs_y
-            if q is not None and q.shape[-1] != out.C.shape[-1]:
-                q = None  # computed for another basis size than C: multiply P again
-            return rfm_unsup_loss(out.P, ex, ey, out.C, self.reduction, p_evecs_y=q)
+            return rfm_unsup_loss(out.P, ex, ey, out.C, self.reduction, p_evecs_y=out.P_evecs_y)
 
         cx, cy = sx.get("corres"), sy.get("corres")
         if cx is None or cy is None:
