@@ -4,9 +4,16 @@ PCK plot.
     python eval.py baseline=gt data=faust_r          # ground-truth map (sanity check)
     python eval.py baseline=zoomout data=generic data.root=PATH data.name=NAME
     python eval.py ckpt_path=outputs/.../last.ckpt data=scape_r
+    python eval.py baseline=untrained ckpt_path=outputs/.../last.ckpt   # its random init
 """
 
 from __future__ import annotations
+
+import os
+
+# huge pages for torch's large CPU buffers (read at torch's first allocation, so set it before
+# torch is imported): fewer page faults for the [m, n] soft map a step allocates
+os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
 
 import logging
 from pathlib import Path

@@ -1,13 +1,15 @@
 # python eval.py baseline=gt|zoomout data=...      (no model)
 # python eval.py ckpt_path=PATH [data=...]         (a trained model)
+# python eval.py baseline=untrained ckpt_path=PATH  (that model's network, randomly initialized)
 defaults:
   - _self_
   - paths: default
   - data: humans
 
 k: 128                  # eigenpairs (a checkpoint's own k wins)
-baseline: null          # gt | zoomout; null with ckpt_path
+baseline: null          # gt | zoomout | untrained (with ckpt_path); null with ckpt_path
 ckpt_path: null
+seed: 0                 # initialization of baseline=untrained (the training seed: its start)
 method: null            # name in summary.json (default: baseline name or "rfmnet")
 norm: sqrt_area         # sqrt_area | diameter
 progress: true

@@ -18,7 +18,9 @@ from rfmnet.viz.plots import plot_pck
 
 log = logging.getLogger(__name__)
 
-BASELINES = ("gt", "zoomout")
+BASELINES = ("gt", "zoomout", "untrained")
+#: baselines that need a checkpoint (for its architecture, not its weights)
+NEEDS_CKPT = ("untrained",)
 
 
 def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
@@ -35,19 +37,26 @@ def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
 
 
 def _run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
-    if (cfg.baseline is None) == (cfg.ckpt_path is None):
+    if cfg.baseline is not None and cfg.baseline not in BASELINES:
+        raise ConfigError(f"unknown baseline {cfg.baseline!r}; use one of {BASELINES}")
+    if cfg.baseline in NEEDS_CKPT and cfg.ckpt_path is None:
+        raise ConfigError(
+            f"baseline={cfg.baseline} evaluates a checkpoint's network at its random "
+            "initialization: pass ckpt_path=PATH too (its weights are not used)"
+        )
+    if cfg.baseline not in NEEDS_CKPT and (cfg.baseline is None) == (cfg.ckpt_path is None):
         raise ConfigError(
             "pass exactly one of baseline=gt|zoomout or ckpt_path=PATH "
             f"(got baseline={cfg.baseline}, ckpt_path={cfg.ckpt_path})"
         )
-    if cfg.baseline is not None and cfg.baseline not in BASELINES:
-        raise ConfigError(f"unknown baseline {cfg.baseline!r}; use one of {BASELINES}")
     data_cfg = cfg.data
     model = None
     if cfg.ckpt_path is not None:
-        from rfmnet.lit.predict import load_model
+        from rfmnet.lit.predict import load_model, untrained_like
 
         model = load_model(cfg.ckpt_path)
+        if cfg.baseline == "untrained":
+            model = untrained_like(model, seed=int(cfg.get("seed", 0)))
         data_cfg = _data_for_model(cfg.data, model)
     dm = build_datamodule(data_cfg)
     dm.setup("test")
@@ -56,7 +65,7 @@ def _run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
             model,
             dm,
             out_dir,
-            method=cfg.method or "rfmnet",
+            method=cfg.method or cfg.baseline or "rfmnet",
             norm=cfg.norm,
             progress=cfg.progress,
             save_maps=cfg.save_maps,

@@ -20,6 +20,17 @@ def load_model(ckpt_path: str | os.PathLike, map_location: str = "cpu") -> RFMNe
     return model.eval()
 
 
+def untrained_like(model: RFMNetModule, seed: int = 0) -> RFMNetModule:
+    """The same network as ``model`` (its stored constructor arguments), freshly initialized
+    from ``seed`` (eval mode): the untrained baseline. With the training run's seed this is
+    exactly the initialization that run started from."""
+    import lightning as L
+
+    L.seed_everything(seed, verbose=False)
+    fresh = RFMNetModule(**dict(model.hparams))
+    return fresh.eval()
+
+
 def checkpoint_predictor(ckpt_path, dm, set_x: ShapeSet, set_y: ShapeSet, model=None):
     """``predict(i, j) -> p2p [m]`` for pairs ``(set_x[i], set_y[j])`` with a trained model.
 
