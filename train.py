@@ -8,6 +8,12 @@ python train.py hydra.run.dir=RUN ckpt_path=last  # resume a killed run
 
 from __future__ import annotations
 
+import os
+
+# huge pages for torch's large CPU buffers (read at torch's first allocation, so set it before
+# torch is imported): fewer page faults for the [m, n] soft map a step allocates
+os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
+
 from pathlib import Path
 
 import hydra

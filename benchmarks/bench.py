@@ -38,6 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
+# as train.py: huge pages for torch's large CPU buffers (the workers inherit it)
+os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
+
 MODES = ("naive", "dense", "lean", "online")
 OPS = ("sinkhorn", "chain", "step", "preprocess")
 OP_MODES = {"sinkhorn": ("naive", "dense"), "chain": MODES, "step": MODES}
@@ -291,7 +294,8 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"# rfmnet bench: torch {torch.__version__}, {args.threads} threads, "
         f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}, "
-        f"memory limit {limit / 2**30:.1f} GB",
+        f"memory limit {limit / 2**30:.1f} GB, "
+        f"THP_MEM_ALLOC_ENABLE={os.environ.get('THP_MEM_ALLOC_ENABLE')}",
         flush=True,
     )
     results: list[dict] = []

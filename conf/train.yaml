@@ -21,6 +21,8 @@ k: 128                          # eigenpairs used by the functional map
 ckpt_path: null                 # resume: a checkpoint path, or "last" (this run dir's last.ckpt)
 test_after_fit: true            # evaluate the best checkpoint on the test pairs when done
 nonfinite_policy: skip          # skip | raise: what a NaN/Inf loss or gradient does
+max_skips_in_a_row: 50          # that many skipped steps in a row stop the run (broken data)
+nonfinite_check: auto           # auto | eager | deferred: deferred (no host sync) is auto on GPU
 refine: null                    # test-time refinement: null | zoomout | mwp
 zoomout:                        # with refine=zoomout: start size and step up to k
   k_start: 32

@@ -106,6 +106,32 @@ def test_predictor_reuses_per_shape_features_with_the_same_maps(trained, tiny_ro
         assert np.array_equal(predict(i, j), fresh)
 
 
+def test_untrained_baseline_is_the_training_runs_initialization(trained, tiny_root, tmp_path):
+    import lightning as L
+
+    from rfmnet.evaluate_cli import run_evaluation
+    from rfmnet.lit.predict import load_model, untrained_like
+    from rfmnet.train_cli import build_model
+
+    ckpt = trained[1]["best_ckpt"]
+    cfg = train_cfg(tiny_root, "TINY")
+    L.seed_everything(cfg.seed)
+    start = build_model(cfg).state_dict()  # what run_training built before its first step
+    trained_model = load_model(ckpt)
+    fresh = untrained_like(trained_model, seed=cfg.seed).state_dict()
+    assert start.keys() == fresh.keys()
+    assert all(torch.equal(start[k], fresh[k]) for k in start)
+    # the checkpoint's weights moved away from that start (so the baseline is not the model)
+    assert any(not torch.equal(trained_model.state_dict()[k], fresh[k]) for k in fresh)
+
+    data = ["data=generic", f"data.root={tiny_root}", "data.name=TINY"]
+    summary = run_evaluation(eval_cfg("baseline=untrained", f"ckpt_path={ckpt}", *data), tmp_path)
+    assert summary["method"] == "untrained" and np.isfinite(summary["geo_err_mean"])
+    with pytest.raises(ConfigError, match="pass ckpt_path=PATH too"):
+        run_evaluation(eval_cfg("baseline=untrained", *data), tmp_path / "never")
+    assert not (tmp_path / "never").exists()
+
+
 def test_checkpoint_stores_the_resolved_config(trained):
     ckpt = torch.load(trained[1]["best_ckpt"], map_location="cpu", weights_only=False)
     hp = ckpt["hyper_parameters"]
@@ -157,11 +183,21 @@ def test_bad_configuration_fails_before_preprocessing(tiny_root, tmp_path, monke
             run_training(train_cfg(tiny_root, "TINY", *bad), tmp_path / "run")
 
 
-def test_nonfinite_loss_skips_the_step_and_leaves_weights_untouched(tiny_root, tmp_path):
+@pytest.mark.parametrize("check", ["eager", "deferred"])
+def test_nonfinite_loss_skips_the_step_and_leaves_weights_untouched(tiny_root, tmp_path, check):
+    """Every step's loss is NaN: the steps are skipped with the weights untouched, and the run
+    stops after ``max_skips_in_a_row`` of them (skipped steps never reach ``max_steps``)."""
     from rfmnet.lit.module import NonFiniteError
     from rfmnet.train_cli import build_model, run_training
 
-    cfg = train_cfg(tiny_root, "TINY", "trainer.max_steps=2", "test_after_fit=false")
+    cfg = train_cfg(
+        tiny_root,
+        "TINY",
+        "trainer.max_steps=5",
+        "test_after_fit=false",
+        f"nonfinite_check={check}",
+        "max_skips_in_a_row=3",
+    )
     model = build_model(cfg)
     # diffusion times start at 0 and are clamped to >= 1e-8 by the forward pass itself
     before = [
@@ -180,21 +216,24 @@ def test_nonfinite_loss_skips_the_step_and_leaves_weights_untouched(tiny_root, t
     orig = tc.build_model
     tc.build_model = lambda c: model
     try:
-        run_training(cfg, tmp_path / "run")
-        assert model.n_skipped >= 1
+        with pytest.raises(NonFiniteError, match="3 non-finite steps in a row"):
+            run_training(cfg, tmp_path / "run")
+        assert model.n_skipped == 3
         for a, b in zip(before, model.parameters(), strict=True):
             assert torch.equal(a, b.detach())
-        with pytest.raises(NonFiniteError, match="shape_00"):
+        with pytest.raises(NonFiniteError, match="shape_00.*nonfinite_policy=raise"):
             model.nonfinite_policy = "raise"
             run_training(cfg, tmp_path / "run2")
     finally:
         tc.build_model = orig
 
 
-def test_a_degenerate_pair_is_skipped_by_name_and_training_goes_on(tmp_path, caplog):
+@pytest.mark.parametrize("check", ["eager", "deferred"])
+def test_a_degenerate_pair_is_skipped_by_name_and_training_goes_on(tmp_path, caplog, check):
     """A shape whose descriptors overflow float32 in the network (a corrupt or absurdly scaled
     input) gives a non-finite loss on every pair it is in; those steps are skipped and logged with
-    the pair's names, the others train, and the weights stay finite."""
+    the pair's names, the others train, and the weights stay finite. The deferred check (the GPU
+    default) skips on the device and names the pair one step later; its skipped steps count."""
     import rfmnet.data.pairs as pairs_mod
     from rfmnet.runtime import denormals_flushed
     from rfmnet.train_cli import build_model, run_training
@@ -209,7 +248,9 @@ def test_a_degenerate_pair_is_skipped_by_name_and_training_goes_on(tmp_path, cap
 
     root = tmp_path / "data"
     write_dataset(root, "DEGEN", n_shapes=4, split=(3, 1))  # 6 training pairs, 4 with shape_001
-    cfg = train_cfg(root, "DEGEN", "trainer.max_steps=6", "test_after_fit=false")
+    cfg = train_cfg(
+        root, "DEGEN", "trainer.max_steps=6", "test_after_fit=false", f"nonfinite_check={check}"
+    )
     model = build_model(cfg)
     import rfmnet.train_cli as tc
 
@@ -224,7 +265,15 @@ def test_a_degenerate_pair_is_skipped_by_name_and_training_goes_on(tmp_path, cap
     skipped = [r.getMessage() for r in caplog.records if "step skipped" in r.getMessage()]
     assert model.n_skipped == len(skipped) >= 1
     assert all("shape_001" in m for m in skipped)
-    assert model.n_skipped == 4 and model.global_step == 2  # the two healthy pairs trained
+    adam = model.trainer.optimizers[0]
+    adam_steps = {int(s["step"]) for s in adam.state.values()}
+    if check == "eager":  # skipped steps do not count: 6 healthy ones, 2 per epoch of 6 pairs
+        assert model.global_step == 6 and adam_steps == {6}
+        assert 8 <= model.n_skipped <= 12
+    else:  # skipped on the device; they count toward max_steps: one epoch
+        assert adam.defaults["fused"]
+        assert model.global_step == 6 and model.n_skipped == 4
+        assert adam_steps == {2}  # Adam's own step count saw only the healthy pairs
     assert all(torch.isfinite(p).all() for p in model.parameters())
     # the run's torch settings (one thread, denormals flushed) do not outlive it
     assert torch.get_num_threads() == threads and not denormals_flushed()

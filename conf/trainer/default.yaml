@@ -2,8 +2,8 @@
 _target_: lightning.pytorch.Trainer
 accelerator: auto
 devices: 1
-max_epochs: 1
-max_steps: 1000     # the default CPU schedule: ~30 min on 2 cores at ~5K vertices (~1.6 s a step)
+max_epochs: -1      # no epoch limit: stop at max_steps (the progress bar then counts to it)
+max_steps: 1000     # the default CPU schedule on 2 cores at ~5K vertices
 val_check_interval: 250
 check_val_every_n_epoch: null
 num_sanity_val_steps: 0

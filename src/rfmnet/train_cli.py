@@ -35,6 +35,8 @@ def build_model(cfg: DictConfig) -> RFMNetModule:
         refine=c.get("refine"),
         zoomout=c.get("zoomout"),
         nonfinite_policy=c.get("nonfinite_policy", "skip"),
+        nonfinite_check=c.get("nonfinite_check", "auto"),
+        max_skips_in_a_row=c.get("max_skips_in_a_row", 50),
         config=c,
     )
 

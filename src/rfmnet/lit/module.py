@@ -6,6 +6,13 @@ supervised variants, optional structural penalties), one Adam step. A non-finite
 never reaches the weights: the step is skipped (or raises, ``nonfinite_policy=raise``) and the
 pair's names are logged.
 
+Two ways to check (``nonfinite_check``): ``eager`` reads the flag on the host before stepping (a
+host sync: free on CPU); ``deferred`` never waits inside the step: the flag stays on the device
+and goes to a fused Adam as ``found_inf`` (the kernel leaves weights, moments and step counts
+untouched when it is set), and the host reads it one step later, once the next step's work is
+queued, to log the pair or raise. ``auto`` (default): deferred on a GPU, eager on CPU. Deferred
+steps count toward ``max_steps`` even when skipped.
+
 The constructor takes plain dicts (the resolved ``backbone`` / ``fmap`` / ``loss`` / ``optim``
 config groups), which Lightning stores in every checkpoint, so ``load_from_checkpoint(path)``
 rebuilds the model with no other arguments.
@@ -32,11 +39,36 @@ log = logging.getLogger(__name__)
 #: input channels of each descriptor
 FEATURE_DIMS = {"hks": 16, "wks": 100, "xyz": 3, "shot": 352}
 NONFINITE_POLICIES = ("skip", "raise")
+NONFINITE_CHECKS = ("auto", "eager", "deferred")
 REFINEMENTS = (None, "zoomout", "mwp")
 
 
 class NonFiniteError(FloatingPointError):
     """A NaN/Inf loss or gradient under ``nonfinite_policy=raise``."""
+
+
+class _PendingFlag:
+    """A step's device-side non-finite flag, copied to the host without waiting for it.
+
+    On a GPU the copy is queued behind the step's work (pinned memory, an event marks its end),
+    so :meth:`is_set` later waits only for that step, not for whatever was queued after it.
+    """
+
+    def __init__(self, flag: torch.Tensor, pair: str, step: int):
+        self.pair, self.step = pair, step
+        self.event = None
+        if flag.is_cuda:
+            self.host = torch.empty((), dtype=flag.dtype, pin_memory=True)
+            self.host.copy_(flag, non_blocking=True)
+            self.event = torch.cuda.Event()
+            self.event.record()
+        else:
+            self.host = flag
+
+    def is_set(self) -> bool:
+        if self.event is not None:
+            self.event.synchronize()
+        return bool(self.host > 0)
 
 
 class RFMNetModule(L.LightningModule):
@@ -53,6 +85,10 @@ class RFMNetModule(L.LightningModule):
         refine: test-time refinement of the map: ``None`` | ``zoomout`` | ``mwp``.
         zoomout: ``{"k_start", "step"}`` of the ZoomOut refinement.
         nonfinite_policy: ``skip`` | ``raise``.
+        nonfinite_check: ``auto`` | ``eager`` | ``deferred`` (see the module docstring).
+        max_skips_in_a_row: this many non-finite steps in a row stop the run with
+            :class:`NonFiniteError` (the data or the settings are broken, and skipped steps would
+            otherwise repeat forever: they do not count toward ``max_steps``).
         config: the full resolved run config, stored for reference in checkpoints.
     """
 
@@ -68,6 +104,8 @@ class RFMNetModule(L.LightningModule):
         zoomout: dict | None = None,
         nonfinite_policy: str = "skip",
         config: dict | None = None,
+        nonfinite_check: str = "auto",
+        max_skips_in_a_row: int = 50,
     ):
         super().__init__()
         self.save_hyperparameters()
@@ -76,6 +114,8 @@ class RFMNetModule(L.LightningModule):
             raise ConfigError(
                 f"nonfinite_policy={nonfinite_policy!r}; use one of {NONFINITE_POLICIES}"
             )
+        if nonfinite_check not in NONFINITE_CHECKS:
+            raise ConfigError(f"nonfinite_check={nonfinite_check!r}; use one of {NONFINITE_CHECKS}")
         if refine not in REFINEMENTS:
             raise ConfigError(f"refine={refine!r}; use one of null, zoomout, mwp")
         bb = dict(backbone)
@@ -98,7 +138,11 @@ class RFMNetModule(L.LightningModule):
         self.refine = refine
         self.zoomout_cfg = dict(zoomout or {"k_start": 32, "step": 1})
         self.nonfinite_policy = nonfinite_policy
+        self.nonfinite_check = nonfinite_check
         self.n_skipped = 0
+        self.max_skips_in_a_row = int(max_skips_in_a_row)
+        self._skips_in_a_row = 0
+        self._pending: _PendingFlag | None = None  # the last deferred step's flag, unread
         self._step_start: float | None = None  # for the perf/iter_s log
         self.max_geo_rows = 1024
 
@@ -168,14 +212,10 @@ class RFMNetModule(L.LightningModule):
             loss_batch["y"]["geo_rows"] = self._geo_rows(batch)
         loss, parts = self.loss_fn(out, loss_batch, out_yx=out_yx, feat_x=feat_x, feat_y=feat_y)
         pair = f"{batch['x']['name']} -> {batch['y']['name']}"
-        if not self._all_finite(loss):
-            return self._nonfinite("loss", pair, opt)
-        opt.zero_grad(set_to_none=True)
-        self.manual_backward(loss)
-        grads = [p.grad for p in self.parameters() if p.grad is not None]
-        if grads and not self._all_finite(torch.stack([g.abs().amax() for g in grads]).amax()):
-            return self._nonfinite("gradient", pair, opt)
-        opt.step()
+        if self.deferred_check:
+            self._deferred_step(loss, pair, opt)
+        elif not self._eager_step(loss, pair, opt):
+            return None
         self.log("perf/step_s", time.perf_counter() - start, on_step=True, batch_size=1)
         self.log("train/loss", loss.detach(), prog_bar=True, on_step=True, batch_size=1)
         for name, value in parts.items():
@@ -183,8 +223,62 @@ class RFMNetModule(L.LightningModule):
                 self.log(f"train/{name}", value.detach(), on_step=True, batch_size=1)
         return loss.detach()
 
+    @property
+    def deferred_check(self) -> bool:
+        """Whether non-finite steps are detected on the device (see the module docstring)."""
+        if self.nonfinite_check == "auto":
+            return self.device.type == "cuda"
+        return self.nonfinite_check == "deferred"
+
+    def _eager_step(self, loss: torch.Tensor, pair: str, opt) -> bool:
+        """Backward and Adam step unless the loss or a gradient is non-finite (host checks)."""
+        if not self._all_finite(loss):
+            self._nonfinite("loss", pair, opt)
+            return False
+        opt.zero_grad(set_to_none=True)
+        self.manual_backward(loss)
+        grads = [p.grad for p in self.parameters() if p.grad is not None]
+        if grads and not self._all_finite(torch.stack([g.abs().amax() for g in grads]).amax()):
+            self._nonfinite("gradient", pair, opt)
+            return False
+        opt.step()
+        self._skips_in_a_row = 0
+        return True
+
+    def _deferred_step(self, loss: torch.Tensor, pair: str, opt) -> None:
+        """Backward and a fused Adam step that the device skips when the flag is set."""
+        opt.zero_grad(set_to_none=True)
+        self.manual_backward(loss)
+        values = [loss.detach().reshape(1)]
+        values += [p.grad.abs().amax().reshape(1) for p in self.parameters() if p.grad is not None]
+        flag = (~torch.isfinite(torch.cat(values))).any().float()
+        if self._trainer is not None and self.trainer.world_size > 1:
+            flag = self.trainer.strategy.reduce(flag, reduce_op="max")  # skip on every rank
+        self.resolve_pending(in_step=True)  # the previous step's work is done, this one's queued
+        self._pending = _PendingFlag(flag, pair, self.global_step)
+        inner = opt.optimizer
+        if not inner.defaults.get("fused"):
+            raise ConfigError("the deferred non-finite check needs a fused Adam")
+        inner.found_inf = flag
+        try:
+            opt.step()
+        finally:
+            del inner.found_inf
+
+    def resolve_pending(self, in_step: bool = False) -> None:
+        """Read the last deferred step's flag: log (or raise for) a skipped step."""
+        pending, self._pending = self._pending, None
+        if pending is not None and pending.is_set():
+            self._report_nonfinite("loss or gradient", pending.pair, pending.step, in_step)
+        elif pending is not None:
+            self._skips_in_a_row = 0
+
+    def on_train_end(self) -> None:
+        self.resolve_pending()
+
     def on_validation_start(self) -> None:
         self._step_start = None  # perf/iter_s measures training iterations, not validation
+        self.resolve_pending()
 
     def _all_finite(self, value: torch.Tensor) -> bool:
         """``value`` is finite on every process (DDP ranks must skip a step together, or the
@@ -214,19 +308,31 @@ class RFMNetModule(L.LightningModule):
 
     def _nonfinite(self, what: str, pair: str, opt) -> None:
         opt.zero_grad(set_to_none=True)
+        self._report_nonfinite(what, pair, self.global_step)
+
+    def _report_nonfinite(self, what: str, pair: str, step: int, in_step: bool = True) -> None:
         self.n_skipped += 1
-        msg = f"non-finite {what} on pair {pair} at step {self.global_step}"
+        self._skips_in_a_row += 1
+        msg = f"non-finite {what} on pair {pair} at step {step}"
         if self.nonfinite_policy == "raise":
             raise NonFiniteError(msg + " (nonfinite_policy=raise)")
+        if self._skips_in_a_row >= self.max_skips_in_a_row > 0:
+            raise NonFiniteError(
+                f"{msg}: {self._skips_in_a_row} non-finite steps in a row, stopping (every pair "
+                "diverges: check the input features and scale, lower optim.lr, or raise "
+                "max_skips_in_a_row); the weights are those of the last finite step"
+            )
         log.warning("%s: step skipped, weights unchanged (%d skipped so far)", msg, self.n_skipped)
-        self.log("train/skipped_steps", float(self.n_skipped), on_step=True, batch_size=1)
-        return None
+        if in_step:  # Lightning takes metrics from training steps, not from every hook
+            self.log("train/skipped_steps", float(self.n_skipped), on_step=True, batch_size=1)
 
     def configure_optimizers(self):
         cfg = dict(self.optim_cfg)
         name = cfg.pop("name", "adam")
         if name != "adam":
             raise ConfigError(f"optim.name={name!r}; only adam is available")
+        if self.deferred_check:  # only the fused kernel takes a device-side skip flag
+            cfg["fused"] = True
         return torch.optim.Adam(self.parameters(), **cfg)
 
     # ------------------------------------------------------------- prediction
