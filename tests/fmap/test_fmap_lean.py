@@ -297,3 +297,36 @@ def test_lean_ops_flush_denormals_only_while_they_run():
     assert seen == [True]  # flushed inside the op ...
     assert not denormals_flushed()  # ... and restored afterwards
     assert torch.isfinite(x.grad).all() and torch.isfinite(y.grad).all()
+
+
+def test_floored_exp_is_normal_and_keeps_a_sharp_kernel_exact():
+    """``exp`` is floored just above the smallest normal float (x86 ``exp`` is many times slower
+    where it underflows); on a kernel where most entries underflow, the lean paths still match
+    the naive autograd."""
+    tiny = torch.finfo(torch.float32).tiny
+    v = torch.tensor([-1000.0, -87.4, -50.0, 0.0])
+    out = lean._exp_(v.clone())
+    assert out[0] == out[1] and tiny <= float(out[0]) < 1.02 * tiny  # normal, not 0 or denormal
+    assert torch.equal(out[2:], v[2:].exp())
+    # points spread along a line: far pairs cost many times the mean, so many entries underflow
+    u = torch.randn(16, generator=_gen(7))
+    x, y = (
+        (torch.rand(k, 1, generator=_gen(8 + k)) * u + 0.01 * torch.randn(k, 16, generator=_gen(k)))
+        .float()
+        .requires_grad_()
+        for k in (300, 400)
+    )
+    d = torch.cdist(x.detach(), y.detach()).square()
+    log_k = -d / (2 * 0.1**2 * d.mean())
+    assert float((log_k - log_k.amax(1, keepdim=True) < -87.4).float().mean()) > 0.15
+    Z = torch.randn(400, 8, generator=_gen(5))
+    W = torch.randn(300, 400, generator=_gen(6))
+    x64, y64 = (t.detach().double().requires_grad_() for t in (x, y))
+    ref = _value_and_grads(sinkhorn_naive, x64, y64, Z.double(), W.double())
+    # float32 itself is ~2e-5 off on this kernel: the floored exp must add nothing to that
+    plain = _value_and_grads(sinkhorn_naive, x, y, Z, W)
+    naive = [_rel(a, b) for a, b in zip(plain, ref, strict=True)]
+    for mode, fn in MODES.items():
+        got = _value_and_grads(fn, x, y, Z, W)
+        errors = [_rel(a, b) for a, b in zip(got, ref, strict=True)]
+        assert all(e <= 1.5 * e0 + 1e-6 for e, e0 in zip(errors, naive, strict=True)), mode

@@ -64,6 +64,7 @@ changes the gradient by rounding-level amounts only.
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -107,10 +108,28 @@ def _spans(size: int, step: int) -> Iterator[tuple[int, int]]:
         yield i0, min(size, i0 + step)
 
 
+#: just above ``log`` of the smallest normal float: ``exp`` is 20-40x slower on x86 where its result
+#: underflows (a scalar slow path, even with denormals flushed), and a sharp kernel is mostly that
+_EXP_FLOOR = {
+    dtype: math.log(torch.finfo(dtype).tiny) + 0.01 for dtype in (torch.float32, torch.float64)
+}
+
+
+def _exp_(blk: torch.Tensor) -> torch.Tensor:
+    """``blk.exp_()`` with the arguments floored at :data:`_EXP_FLOOR`: an entry that would
+    underflow becomes the smallest normal float instead of 0: an absolute change below ``1.2e-38``
+    (float32) in entries that are at most 1 (every block here is shifted by its maximum or is a
+    normalized stage)."""
+    floor = _EXP_FLOOR.get(blk.dtype)
+    if floor is not None:
+        blk.clamp_min_(floor)
+    return blk.exp_()
+
+
 def _lse_rows_(blk: torch.Tensor) -> torch.Tensor:
     """``logsumexp`` over rows of ``blk`` ``[r, n]``, overwriting ``blk`` (no temporary)."""
     rmax = blk.amax(dim=1)
-    return _vlog(blk.sub_(rmax[:, None]).exp_().sum(dim=1)).add_(rmax)
+    return _vlog(_exp_(blk.sub_(rmax[:, None])).sum(dim=1)).add_(rmax)
 
 
 @contextmanager
@@ -262,7 +281,7 @@ class _Kernel:
             out = torch.mul(self.buf[i0:i1], a[i0:i1, None], out=self.block("work", i0, i1))
             return out.mul_(b[None, :])
         blk = self.log_block(i0, i1).add_(f[i0:i1, None])
-        return blk.add_(g[None, :]).exp_()
+        return _exp_(blk.add_(g[None, :]))
 
     # --------------------------------------------------------------------- filling the buffer
     def build(self, shift: bool) -> torch.Tensor:
@@ -295,7 +314,7 @@ class _Kernel:
             if self.buf is None:
                 f1[i0:i1] = -_lse_rows_(blk)
             elif shift:
-                rowsum[i0:i1] = blk.exp_().sum(dim=1)
+                rowsum[i0:i1] = _exp_(blk).sum(dim=1)
         if shift and self.buf is not None:
             f1 = -_vlog(rowsum)
             self._set_ref("exp", (torch.zeros(self.m, dtype=dt), torch.zeros(self.n, dtype=dt)))
@@ -312,7 +331,7 @@ class _Kernel:
         for j0, j1 in _spans(self.n, self.cols):
             blk = self.buf[:, j0:j1] + f1[:, None]  # [m, c]
             cmax = blk.amax(dim=0)
-            csum = blk.sub_(cmax).exp_().sum(dim=0)
+            csum = _exp_(blk.sub_(cmax)).sum(dim=0)
             g1[j0:j1] = -(cmax + _vlog(csum))
             self.buf[:, j0:j1] = blk.div_(csum)
         self._set_ref("exp", (f1, g1))
@@ -326,7 +345,7 @@ class _Kernel:
                 a, b = self.scalings(f, g)
                 blk.mul_(b[None, :]).mul_(a[i0:i1, None])
             else:
-                blk.add_(f[i0:i1, None]).add_(g[None, :]).exp_()
+                _exp_(blk.add_(f[i0:i1, None]).add_(g[None, :]))
         self._set_ref("exp", (f, g))
         self.contract_ref = (f, g)
         self.version = self.buf._version
@@ -361,7 +380,7 @@ class _Kernel:
         for i0, i1 in self._row_spans():
             blk = self.log_block(i0, i1).add_(f[i0:i1, None])
             new = torch.maximum(cmax, blk.amax(dim=0))
-            csum = csum * _vexp(cmax - new) + blk.sub_(new).exp_().sum(dim=0)
+            csum = csum * _vexp(cmax - new) + _exp_(blk.sub_(new)).sum(dim=0)
             cmax = new
         return cmax + _vlog(csum)
 
@@ -530,7 +549,7 @@ class _Kernel:
                 log_blk = self.log_block(i0, i1)
                 for group in groups.values():
                     f, g = group[0][0], group[0][1]
-                    e = (log_blk + f[i0:i1, None]).add_(g[None, :]).exp_()
+                    e = _exp_((log_blk + f[i0:i1, None]).add_(g[None, :]))
                     inner = torch.zeros_like(w)
                     for _, _, rr, ss, gg in group:
                         inner += rr[i0:i1] @ ss.T if gg is None else gg[i0:i1]
