@@ -214,7 +214,8 @@ def make_op(op: str, mode: str, n: int, data: str | None):
 def worker(spec: dict) -> dict:
     from rfmnet.runtime import torch_settings
 
-    with torch_settings(spec["threads"]):  # as train.py does, for every mode
+    # as train.py does (flush_denormal=true), for every mode, unless --keep-denormals
+    with torch_settings(spec["threads"], flush_denormal=spec.get("flush", True)):
         return _measure_spec(spec)
 
 
@@ -281,6 +282,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-seconds", type=float, default=900.0, help="skip configs above this")
     ap.add_argument("--meshes", type=int, help="meshes for the preprocessing throughput (3)")
     ap.add_argument("--json", type=Path, help="also write the results here")
+    ap.add_argument(
+        "--keep-denormals",
+        action="store_true",
+        help="do not flush float32 denormals to zero (train.py's flush_denormal=false), all modes",
+    )
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
@@ -295,7 +301,8 @@ def main(argv: list[str] | None = None) -> int:
         f"# rfmnet bench: torch {torch.__version__}, {args.threads} threads, "
         f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}, "
         f"memory limit {limit / 2**30:.1f} GB, "
-        f"THP_MEM_ALLOC_ENABLE={os.environ.get('THP_MEM_ALLOC_ENABLE')}",
+        f"THP_MEM_ALLOC_ENABLE={os.environ.get('THP_MEM_ALLOC_ENABLE')}, "
+        f"denormals {'kept' if args.keep_denormals else 'flushed'}",
         flush=True,
     )
     results: list[dict] = []
@@ -330,6 +337,7 @@ def main(argv: list[str] | None = None) -> int:
                     if mode in skip:
                         continue
                     spec = {"op": op, "mode": mode, "n": n, "threads": args.threads, "data": data}
+                    spec["flush"] = not args.keep_denormals
                     res = run_worker(spec, timeout=args.max_seconds * 2 + 120)
                     if "error" in res:
                         skip[mode] = res["error"]
