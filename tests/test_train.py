@@ -132,6 +132,27 @@ def test_untrained_baseline_is_the_training_runs_initialization(trained, tiny_ro
     assert not (tmp_path / "never").exists()
 
 
+def test_an_eager_checkpoint_resumes_with_the_deferred_check(trained, tiny_root, tmp_path):
+    """A CPU (eager) run resumed where the check is deferred (as on a GPU): the restored Adam
+    state carries non-fused flags, and the deferred step still gets the fused kernel."""
+    from rfmnet.train_cli import run_training
+
+    ckpt = trained[1]["best_ckpt"]
+    cfg = train_cfg(
+        tiny_root,
+        "TINY",
+        "trainer.max_steps=4",
+        "test_after_fit=false",
+        "nonfinite_check=deferred",
+        f"ckpt_path={ckpt}",
+    )
+    result = run_training(cfg, tmp_path / "run")
+    state = torch.load(result["best_ckpt"], map_location="cpu", weights_only=False)
+    assert state["global_step"] == 4
+    groups = state["optimizer_states"][0]["param_groups"]
+    assert all(g["fused"] and not g["foreach"] for g in groups)
+
+
 def test_checkpoint_stores_the_resolved_config(trained):
     ckpt = torch.load(trained[1]["best_ckpt"], map_location="cpu", weights_only=False)
     hp = ckpt["hyper_parameters"]

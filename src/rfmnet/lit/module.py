@@ -87,8 +87,8 @@ class RFMNetModule(L.LightningModule):
         nonfinite_policy: ``skip`` | ``raise``.
         nonfinite_check: ``auto`` | ``eager`` | ``deferred`` (see the module docstring).
         max_skips_in_a_row: this many non-finite steps in a row stop the run with
-            :class:`NonFiniteError` (the data or the settings are broken, and skipped steps would
-            otherwise repeat forever: they do not count toward ``max_steps``).
+            :class:`NonFiniteError` (the data or the settings are broken, and with the eager
+            check skipped steps would repeat forever: they do not count toward ``max_steps``).
         config: the full resolved run config, stored for reference in checkpoints.
     """
 
@@ -257,8 +257,8 @@ class RFMNetModule(L.LightningModule):
         self.resolve_pending(in_step=True)  # the previous step's work is done, this one's queued
         self._pending = _PendingFlag(flag, pair, self.global_step)
         inner = opt.optimizer
-        if not inner.defaults.get("fused"):
-            raise ConfigError("the deferred non-finite check needs a fused Adam")
+        for group in inner.param_groups:  # only the fused kernel takes found_inf; a resumed
+            group["fused"], group["foreach"] = True, False  # eager run's state brings its flags
         inner.found_inf = flag
         try:
             opt.step()
