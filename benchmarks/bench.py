@@ -215,7 +215,7 @@ def worker(spec: dict) -> dict:
     from rfmnet.runtime import torch_settings
 
     # as train.py does (flush_denormal=true), for every mode, unless --keep-denormals
-    with torch_settings(spec["threads"], flush_denormal=spec.get("flush", True)):
+    with torch_settings(spec["threads"], flush_denormal=spec["flush"]):
         return _measure_spec(spec)
 
 
@@ -336,8 +336,14 @@ def main(argv: list[str] | None = None) -> int:
                 for mode in modes:
                     if mode in skip:
                         continue
-                    spec = {"op": op, "mode": mode, "n": n, "threads": args.threads, "data": data}
-                    spec["flush"] = not args.keep_denormals
+                    spec = {
+                        "op": op,
+                        "mode": mode,
+                        "n": n,
+                        "threads": args.threads,
+                        "data": data,
+                        "flush": not args.keep_denormals,
+                    }
                     res = run_worker(spec, timeout=args.max_seconds * 2 + 120)
                     if "error" in res:
                         skip[mode] = res["error"]

@@ -257,8 +257,6 @@ class RFMNetModule(L.LightningModule):
         self.resolve_pending(in_step=True)  # the previous step's work is done, this one's queued
         self._pending = _PendingFlag(flag, pair, self.global_step)
         inner = opt.optimizer
-        for group in inner.param_groups:  # only the fused kernel takes found_inf; a resumed
-            group["fused"], group["foreach"] = True, False  # eager run's state brings its flags
         inner.found_inf = flag
         try:
             opt.step()
@@ -272,6 +270,12 @@ class RFMNetModule(L.LightningModule):
             self._report_nonfinite("loss or gradient", pending.pair, pending.step, in_step)
         elif pending is not None:
             self._skips_in_a_row = 0
+
+    def on_train_start(self) -> None:
+        if self.deferred_check:  # only the fused kernel takes found_inf, and the optimizer state
+            for opt in self.trainer.optimizers:  # of a resumed eager run brings its own flags
+                for group in opt.param_groups:
+                    group["fused"], group["foreach"] = True, False
 
     def on_train_end(self) -> None:
         self.resolve_pending()

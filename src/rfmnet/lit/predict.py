@@ -24,10 +24,9 @@ def untrained_like(model: RFMNetModule, seed: int = 0) -> RFMNetModule:
     """The same network as ``model`` (its stored constructor arguments), freshly initialized
     from ``seed`` (eval mode): the untrained baseline. With the training run's seed this is
     exactly the initialization that run started from."""
-    import lightning as L
-
-    L.seed_everything(seed, verbose=False)
-    fresh = RFMNetModule(**dict(model.hparams))
+    with torch.random.fork_rng():  # the caller's random state is left as it was
+        torch.manual_seed(seed)
+        fresh = RFMNetModule(**dict(model.hparams))
     return fresh.eval()
 
 
