@@ -83,6 +83,9 @@ from rfmnet.runtime import denormals_flushed_to_zero
 STORAGES = ("lean", "online")
 FMAP_MODES = ("naive", "dense", "lean", "online")
 DEFAULT_BLOCK_ELEMS = 1 << 22  # entries per temporary block (16 MiB in float32)
+#: entries per tile of a chain of elementwise passes (1 MiB in float32: stays in a core's L2), so
+#: the chain reads and writes memory once instead of once per pass
+TILE_ELEMS = 1 << 18
 RANGE_LIMIT = 55.0  # float32; float64 gets 12x (see _limit)
 
 
@@ -103,8 +106,8 @@ def _fits(f: torch.Tensor, g: torch.Tensor, ref: tuple[torch.Tensor, torch.Tenso
     return da <= lim and db <= lim and da + db <= lim  # False for NaN
 
 
-def _spans(size: int, step: int) -> Iterator[tuple[int, int]]:
-    for i0 in range(0, size, step):
+def _spans(size: int, step: int, start: int = 0) -> Iterator[tuple[int, int]]:
+    for i0 in range(start, size, step):
         yield i0, min(size, i0 + step)
 
 
@@ -210,6 +213,8 @@ class _Kernel:
         self.xsq, self.ysq = xsq.squeeze(1), ysq.squeeze(1)
         self.rows = max(1, block_elems // max(self.n, 1))
         self.cols = max(1, block_elems // max(self.m, 1))
+        # rows per cache-sized tile (smaller blocks, as in the tests, give smaller tiles)
+        self.tile = max(1, min(TILE_ELEMS, block_elems) // max(self.n, 1))
         if buf is not None:  # few, big blocks (each op has a fixed cost): scratch <= m n / 3
             self.rows = max(self.rows, -(-self.m // 3))
             self.cols = max(self.cols, -(-self.n // 3))
@@ -232,14 +237,19 @@ class _Kernel:
     def _row_spans(self) -> Iterator[tuple[int, int]]:
         return _spans(self.m, self.rows)
 
+    def _tiles(self, i0: int, i1: int) -> Iterator[tuple[int, int]]:
+        """Cache-sized sub-spans of the row span ``i0:i1`` (absolute row indices)."""
+        return _spans(i1, self.tile, start=i0)
+
     def block(self, name: str, i0: int, i1: int) -> torch.Tensor:
-        """Reusable ``[i1 - i0, n]`` work block ``name`` (``"work"`` or ``"acc"``).
+        """Reusable ``[i1 - i0, n]`` work block ``name`` (``"work"``, ``"acc"`` or ``"tile"``, the
+        last of at most :attr:`tile` rows).
 
         Fresh block-sized temporaries cost page faults, and glibc keeps freed ones in its heap,
         which would make the resident memory of the online path grow with ``m * n``.
         """
         if name not in self._blocks:
-            rows = min(self.rows, self.m)
+            rows = min(self.tile if name == "tile" else self.rows, self.m)
             self._blocks[name] = torch.empty(rows, self.n, dtype=self.xc.dtype)
         return self._blocks[name][: i1 - i0]
 
@@ -305,16 +315,25 @@ class _Kernel:
                 amax = blk.amax(dim=1)
                 if bool((amax > 0).any()):  # d < 0 by rounding somewhere: clamp d >= 0
                     self.clamp = True
-                    blk.clamp_max_(0.0)
                     amax.clamp_max_(0.0)
                 self.alpha[i0:i1] = amax
-                blk.sub_(amax[:, None])
             else:
                 blk = self._compute_block(i0, i1, out=out)
             if self.buf is None:
+                if first:
+                    if self.clamp:
+                        blk.clamp_max_(0.0)
+                    blk.sub_(amax[:, None])
                 f1[i0:i1] = -_lse_rows_(blk)
-            elif shift:
-                rowsum[i0:i1] = _exp_(blk).sum(dim=1)
+                continue
+            for t0, t1 in self._tiles(i0, i1):  # the elementwise chain, one tile in cache
+                tile = blk[t0 - i0 : t1 - i0]
+                if first:
+                    if self.clamp:
+                        tile.clamp_max_(0.0)
+                    tile.sub_(self.alpha[t0:t1, None])
+                if shift:
+                    torch.sum(_exp_(tile), dim=1, out=rowsum[t0:t1])
         if shift and self.buf is not None:
             f1 = -_vlog(rowsum)
             self._set_ref("exp", (torch.zeros(self.m, dtype=dt), torch.zeros(self.n, dtype=dt)))
@@ -339,10 +358,11 @@ class _Kernel:
 
     def rebase(self, f: torch.Tensor, g: torch.Tensor) -> None:
         """Make the buffer ``exp(L0 + f + g)`` in place (exact when every stage fits it)."""
-        for i0, i1 in self._row_spans():
+        if self.mode == "exp":
+            a, b = self.scalings(f, g)
+        for i0, i1 in self._tiles(0, self.m):
             blk = self.buf[i0:i1]
             if self.mode == "exp":
-                a, b = self.scalings(f, g)
                 blk.mul_(b[None, :]).mul_(a[i0:i1, None])
             else:
                 _exp_(blk.add_(f[i0:i1, None]).add_(g[None, :]))
@@ -534,16 +554,18 @@ class _Kernel:
                 groups.setdefault((id(term[0]), id(term[1])), []).append(term)
         for i0, i1 in self._row_spans():
             if ref is not None:
+                stage = self.stage_block(ref[0], ref[1], i0, i1)
                 w = self.block("acc", i0, i1)
-                if dense and dense[0][0]:
-                    torch.addmm(dense[0][3][i0:i1], r_all[i0:i1], s_all.T, out=w)
-                    rest = dense[1:]
-                else:
-                    torch.mm(r_all[i0:i1], s_all.T, out=w)  # [rows, n]
-                    rest = dense
-                for _, a, b, gg in rest:
-                    w.addcmul_(gg[i0:i1] * b[None, :], a[i0:i1, None])
-                w.mul_(self.stage_block(ref[0], ref[1], i0, i1))
+                first = bool(dense) and dense[0][0]  # a dense term of the reference stage
+                for t0, t1 in self._tiles(i0, i1):  # build the tile in cache, then scale it
+                    wt = w[t0 - i0 : t1 - i0]
+                    if first:
+                        torch.addmm(dense[0][3][t0:t1], r_all[t0:t1], s_all.T, out=wt)
+                    else:
+                        torch.mm(r_all[t0:t1], s_all.T, out=wt)  # [rows, n]
+                    for _, a, b, gg in dense[1:] if first else dense:
+                        wt.addcmul_(gg[t0:t1] * b[None, :], a[t0:t1, None])
+                    wt.mul_(stage[t0 - i0 : t1 - i0])
             else:
                 w = self.block("acc", i0, i1).zero_()
                 log_blk = self.log_block(i0, i1)
@@ -648,10 +670,12 @@ class _DenseFn(torch.autograd.Function):
         for b, k in enumerate(ctx.kernels):
             rows, cols = torch.empty(k.m, dtype=grad_p.dtype), torch.zeros(k.n, dtype=grad_p.dtype)
             for i0, i1 in k._row_spans():
-                pg = torch.mul(k.stage_block(k.f_star, k.g_last, i0, i1), grad_p[b, i0:i1],
-                               out=k.block("acc", i0, i1))  # fmt: skip
-                torch.sum(pg, dim=1, out=rows[i0:i1])
-                cols += pg.sum(dim=0)
+                p_blk = k.stage_block(k.f_star, k.g_last, i0, i1)
+                for t0, t1 in k._tiles(i0, i1):  # P * grad in a cache-sized scratch tile
+                    pg = torch.mul(p_blk[t0 - i0 : t1 - i0], grad_p[b, t0:t1],
+                                   out=k.block("tile", t0, t1))  # fmt: skip
+                    torch.sum(pg, dim=1, out=rows[t0:t1])
+                    cols += pg.sum(dim=0)
             gf.append(rows)
             gg.append(cols)
             k.pending.append((k.f_star, k.g_last, None, None, grad_p[b]))
