@@ -23,6 +23,7 @@ save_maps: false        # write every predicted p2p map as .txt
 n_color_pairs: 3        # color-transfer PNGs (trained models)
 torch_threads: null     # null: all cores
 flush_denormal: true    # flush float32 denormals to zero (x86: much faster on trained features)
+matmul_precision: highest # highest | high (TF32 on GPU) | medium (bf16); Sinkhorn stays exact
 
 hydra:
   run:

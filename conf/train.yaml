@@ -29,6 +29,7 @@ zoomout:                        # with refine=zoomout: start size and step up to
   step: 1
 torch_threads: null             # null: all cores
 flush_denormal: true            # flush float32 denormals to zero (x86: up to 3x faster steps)
+matmul_precision: highest       # highest | high (TF32 on GPU) | medium (bf16); Sinkhorn stays exact
 
 hydra:
   run:

@@ -32,7 +32,9 @@ def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
     Returns:
         The summary dict.
     """
-    with torch_settings(cfg.get("torch_threads"), cfg.get("flush_denormal", True)):
+    with torch_settings(
+        cfg.get("torch_threads"), cfg.get("flush_denormal", True), cfg.get("matmul_precision")
+    ):
         return _run_evaluation(cfg, out_dir)
 
 

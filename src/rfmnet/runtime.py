@@ -10,17 +10,28 @@ training; x86 CPUs compute on such denormals 10-100x slower, which made a 5K-ver
 x86 keeps the flush mode per thread, and torch's worker threads copy it when they are created
 (at the first parallel operation): enter :func:`torch_settings` before any torch computation for
 the speed-up to reach every thread.
+
+``matmul_precision`` (``torch.set_float32_matmul_precision``) lets float32 matrix products use
+TF32 on recent NVIDIA GPUs (``high``) or bfloat16 (``medium``, also on CPUs with AVX-512 BF16).
+The Sinkhorn kernels of :mod:`rfmnet.fmap.lean` always compute at full precision whatever the
+setting (:func:`exact_matmul`): with TF32 the cost ``scale * d ~ 50`` would carry an absolute error
+of about 0.05 into ``log P``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 from collections.abc import Iterator
 from contextlib import contextmanager
 
 import torch
 
+from rfmnet.errors import ConfigError
+
 log = logging.getLogger(__name__)
+
+MATMUL_PRECISIONS = ("highest", "high", "medium")
 
 
 def denormals_flushed() -> bool:
@@ -47,18 +58,45 @@ def denormals_flushed_to_zero(enabled: bool = True) -> Iterator[None]:
 
 
 @contextmanager
-def torch_settings(threads: int | None = None, flush_denormal: bool = True) -> Iterator[None]:
+def matmul_precision(precision: str | None) -> Iterator[None]:
+    """``torch.set_float32_matmul_precision(precision)`` inside the block (``None``: unchanged)."""
+    old = torch.get_float32_matmul_precision()
+    if precision is None or precision == old:
+        yield
+        return
+    if precision not in MATMUL_PRECISIONS:
+        raise ConfigError(
+            f"matmul_precision must be one of {', '.join(MATMUL_PRECISIONS)}, got {precision!r}"
+        )
+    torch.set_float32_matmul_precision(precision)
+    try:
+        yield
+    finally:
+        torch.set_float32_matmul_precision(old)
+
+
+def exact_matmul() -> contextlib.AbstractContextManager:
+    """Full float32 matrix products inside the block, whatever the process-wide setting."""
+    return matmul_precision("highest")
+
+
+@contextmanager
+def torch_settings(
+    threads: int | None = None, flush_denormal: bool = True, precision: str | None = None
+) -> Iterator[None]:
     """Apply the entry points' torch settings inside the ``with`` block, restore them after.
 
     Args:
         threads: intra-op CPU threads (``None``: leave torch's setting, all cores by default).
         flush_denormal: flush denormal floats to zero (x86 FTZ/DAZ; ignored where unsupported).
+        precision: float32 matmul precision ``highest`` | ``high`` (TF32) | ``medium`` (bf16);
+            ``None`` leaves torch's setting.
     """
     old_threads = torch.get_num_threads()
     if threads:
         torch.set_num_threads(int(threads))
     try:
-        with denormals_flushed_to_zero(flush_denormal):
+        with denormals_flushed_to_zero(flush_denormal), matmul_precision(precision):
             yield
     finally:
         torch.set_num_threads(old_threads)

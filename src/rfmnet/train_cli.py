@@ -64,7 +64,9 @@ def run_training(cfg: DictConfig, run_dir: Path) -> dict:
     Returns:
         ``{"best_ckpt": path, "test": summary or None, "train_time_s": seconds}``.
     """
-    with torch_settings(cfg.get("torch_threads"), cfg.get("flush_denormal", True)):
+    with torch_settings(
+        cfg.get("torch_threads"), cfg.get("flush_denormal", True), cfg.get("matmul_precision")
+    ):
         return _run_training(cfg, run_dir)
 
 

@@ -11,7 +11,7 @@ from rfmnet.fmap.lean import SoftMap, build_soft_map, sinkhorn_lean, soft_fmap_c
 from rfmnet.fmap.modules import WaveletFmap
 from rfmnet.fmap.sinkhorn import sinkhorn, sinkhorn_naive
 from rfmnet.losses.unsupervised import rfm_unsup_loss
-from rfmnet.runtime import denormals_flushed
+from rfmnet.runtime import denormals_flushed, matmul_precision, torch_settings
 
 F64 = torch.float64
 
@@ -254,6 +254,26 @@ def test_in_place_edit_of_the_storage_is_caught():
         (sm @ torch.ones(5, dtype=F64)).sum().backward()
 
 
+def test_batched_buffers_backward_and_edit_check():
+    # The buffers of a batch are views of one tensor with one version counter: a later pair's
+    # forward write must not look like an edit of an earlier pair's P (it once did).
+    x1, y1 = _pair(12, 9, 3, 41)
+    x2, y2 = _pair(12, 9, 3, 42, outliers=20.0)  # pair 2 takes another internal path
+    x, y = torch.stack([x1, x2]).detach().requires_grad_(), torch.stack([y1, y2]).detach()
+    y.requires_grad_()
+    Z = torch.randn(2, 9, 2, generator=_gen(43), dtype=F64)
+    W = torch.randn(2, 12, 9, generator=_gen(44), dtype=F64)
+    ref = _value_and_grads(sinkhorn_naive, x, y, Z, W)
+    for mode in ("dense", "lean"):
+        got = _value_and_grads({**MODES, "dense": sinkhorn_lean}[mode], x, y, Z, W)
+        for a, b in zip(got, ref, strict=True):
+            assert _rel(a, b) < 1e-9, mode
+    sm = soft_map(x, y)
+    sm.dense().detach()[1].mul_(2.0)
+    with pytest.raises(RuntimeError, match="modified in place"):
+        (sm @ Z).sum().backward()
+
+
 def test_errors():
     x, y = _pair(6, 5, 2, 50)
     with pytest.raises(ConfigError, match="storage"):
@@ -330,3 +350,135 @@ def test_floored_exp_is_normal_and_keeps_a_sharp_kernel_exact():
         got = _value_and_grads(fn, x, y, Z, W)
         errors = [_rel(a, b) for a, b in zip(got, ref, strict=True)]
         assert all(e <= 1.5 * e0 + 1e-6 for e, e0 in zip(errors, naive, strict=True)), mode
+
+
+class _HostReadError(AssertionError):
+    pass
+
+
+@pytest.fixture
+def no_host_reads(monkeypatch):
+    """Run the kernels as on a GPU (sync-free) and fail on any read of a tensor's value on the
+    host (``float(t)``, ``bool(t)``, ``t.item()``, ...): each would stall a CUDA stream."""
+    monkeypatch.setattr(lean, "_sync_free", lambda device: True)
+    armed = {"on": False}
+
+    def guard(name):
+        original = getattr(torch.Tensor, name)
+
+        def wrapped(self, *args, **kwargs):
+            if armed["on"]:
+                raise _HostReadError(f"host read Tensor.{name} in a sync-free kernel")
+            return original(self, *args, **kwargs)
+
+        monkeypatch.setattr(torch.Tensor, name, wrapped)
+
+    for name in ("__bool__", "__float__", "__int__", "__index__", "item", "tolist", "numpy"):
+        guard(name)
+    return armed
+
+
+@pytest.mark.parametrize("mode", ["dense", "lean", "online"])
+def test_sync_free_path_reads_nothing_on_the_host_and_is_exact(no_host_reads, mode):
+    # The GPU path, run on CPU: log domain from the start, no range checks, no host reads; the
+    # same values and gradients as plain autograd. Remote outliers: the CPU fast path would
+    # have to fall back here.
+    x, y = _pair(40, 30, 16, 7, outliers=20.0)
+    Z = torch.randn(30, 4, generator=_gen(8), dtype=F64)
+    W = torch.randn(40, 30, generator=_gen(9), dtype=F64)
+    ref = _value_and_grads(sinkhorn_naive, x, y, Z, W)
+    fn = {**MODES, "dense": sinkhorn_lean}[mode]
+    no_host_reads["on"] = True
+    P = fn(x, y, block_elems=100)
+    dense = P if isinstance(P, torch.Tensor) else P.dense()
+    gx, gy = torch.autograd.grad(_probe(P, Z, W), (x, y))
+    no_host_reads["on"] = False
+    kern = (P._kernels if isinstance(P, SoftMap) else soft_map(x, y, block_elems=100)._kernels)[0]
+    assert kern.path == ("online" if mode == "online" else "log")
+    assert kern.contract_ref is None
+    for a, b in zip((dense.detach(), gx, gy), ref, strict=True):
+        assert _rel(a, b) < 1e-9
+
+
+def test_sync_free_chain_and_float32(no_host_reads):
+    # The fused Eq. 3 -> 7 chain as a GPU training step runs it, in float32, batched.
+    x, y = _pair(120, 90, 16, 3, torch.float32)
+    ex = torch.randn(2, 120, 10, generator=_gen(1))
+    ey = torch.randn(2, 90, 10, generator=_gen(2))
+    mass = torch.rand(2, 120, generator=_gen(3)) + 0.5
+    lx = torch.sort(torch.rand(2, 10, generator=_gen(4)) * 50).values
+    ly = torch.sort(torch.rand(2, 10, generator=_gen(5)) * 50).values
+
+    def run(mode):
+        xb, yb = torch.stack([x, 0.8 * x]), torch.stack([y, y + 0.1])
+        out = soft_fmap_chain(xb, yb, ex, ey, mass, lx, ly, mode=mode, block_elems=3000)
+        return (out.C.detach(), *torch.autograd.grad(out.loss, (x, y)))
+
+    no_host_reads["on"] = False
+    ref = run("naive")
+    for mode in ("dense", "lean", "online"):
+        no_host_reads["on"] = True
+        got = run(mode)
+        no_host_reads["on"] = False
+        errors = [_rel(a, b) for a, b in zip(got, ref, strict=True)]
+        assert max(errors) < 1e-4, (mode, errors)
+
+
+def test_host_read_guard_catches_the_cpu_fast_path(monkeypatch):
+    # The guard of the two tests above works: the CPU fast path does read potentials (its range
+    # checks), and the guard says so.
+    armed = {"on": True}
+    original = torch.Tensor.__float__
+
+    def wrapped(self):
+        if armed["on"]:
+            raise _HostReadError("host read")
+        return original(self)
+
+    monkeypatch.setattr(torch.Tensor, "__float__", wrapped)
+    x, y = _pair(20, 15, 4, 2)
+    with pytest.raises(_HostReadError):
+        soft_map(x, y)
+    armed["on"] = False
+
+
+def test_kernels_stay_exact_under_reduced_matmul_precision():
+    # matmul_precision=medium makes float32 products bfloat16 (also on AVX-512 BF16 CPUs; TF32
+    # with "high" on GPUs). The Sinkhorn kernels compute theirs at full precision regardless:
+    # a reduced-precision cost would put an error of ~0.05 * 50 into log P.
+    x, y = _pair(200, 150, 64, 11, torch.float32)
+    Z = torch.randn(150, 6, generator=_gen(12))
+    W = torch.randn(200, 150, generator=_gen(13))
+
+    def run(fn):  # P @ Z only through the lean product: a torch matmul would be bf16 itself
+        P = fn(x, y)
+        dense = P if isinstance(P, torch.Tensor) else P.dense()
+        out = (dense * W).sum() + (dense * W).square().sum()
+        if isinstance(P, SoftMap):
+            out = out + (P @ Z).square().sum()
+        return (dense.detach(), *torch.autograd.grad(out, (x, y)))
+
+    ref = {mode: run(fn) for mode, fn in MODES.items()}
+    with matmul_precision("medium"):
+        assert torch.get_float32_matmul_precision() == "medium"
+        got = {mode: run(fn) for mode, fn in MODES.items()}
+        a = torch.randn(300, 258, generator=_gen(14))
+        bf16_like = _rel(a @ a.T, (a.double() @ a.double().T).float())
+        assert torch.get_float32_matmul_precision() == "medium"  # restored after each kernel
+    for mode, vals in got.items():
+        errors = [_rel(g, r) for g, r in zip(vals, ref[mode], strict=True)]
+        assert max(errors) < 1e-6, (mode, errors)
+    if bf16_like > 1e-4:  # this CPU honours the setting: naive would not have stayed exact
+        naive = run(sinkhorn_naive)
+        with matmul_precision("medium"):
+            naive_bf16 = run(sinkhorn_naive)
+        assert _rel(naive_bf16[0], naive[0]) > 1e-3
+
+
+def test_matmul_precision_setting():
+    before = torch.get_float32_matmul_precision()
+    with torch_settings(precision="high"):
+        assert torch.get_float32_matmul_precision() == "high"
+    assert torch.get_float32_matmul_precision() == before
+    with pytest.raises(ConfigError, match="matmul_precision"), torch_settings(precision="tf32"):
+        pass

@@ -45,7 +45,11 @@ Storage (``storage=``) and the fmap modes built on it (:func:`build_soft_map`):
   Memory ``O((m + n) q + block)``, for pairs beyond what a dense buffer allows. fmap mode
   ``online``.
 
-CPU tensors only (fmap mode ``dense`` falls back to ``sinkhorn_naive`` on a GPU).
+Devices. On CPU the stabilized kernel above is the fast path. On any other device (a GPU) the
+range checks would read potentials on the host, and each read stalls the stream; there the kernels
+run in the log domain from the start (buffer ``L0 - alpha``, one exponential per stage and entry,
+which a GPU does at memory speed), with no host read anywhere in forward or backward. Values and
+gradients are the same; the ``dense`` mode then returns ``P`` in a new tensor beside the buffer.
 
 Lazy soft map. :class:`SoftMap` is ``P`` as an operator: ``P @ Z`` and ``P.dense()`` are autograd
 nodes on top of the potentials. Every product folds its contribution to the feature gradient into
@@ -78,7 +82,7 @@ from rfmnet.fmap.meyer import DEFAULT_N_SCALES
 from rfmnet.fmap.sinkhorn import DEFAULT_COLLAPSE_EPS, DEFAULT_N_ITER, DEFAULT_SIGMA
 from rfmnet.fmap.spectral import spectral_project
 from rfmnet.fmap.wavelet import wavelet_filter
-from rfmnet.runtime import denormals_flushed_to_zero
+from rfmnet.runtime import denormals_flushed_to_zero, exact_matmul
 
 STORAGES = ("lean", "online")
 FMAP_MODES = ("naive", "dense", "lean", "online")
@@ -87,6 +91,15 @@ DEFAULT_BLOCK_ELEMS = 1 << 22  # entries per temporary block (16 MiB in float32)
 #: the chain reads and writes memory once instead of once per pass
 TILE_ELEMS = 1 << 18
 RANGE_LIMIT = 55.0  # float32; float64 gets 12x (see _limit)
+
+
+def _sync_free(device: torch.device) -> bool:
+    """Whether the kernels on ``device`` must not read device values on the host.
+
+    On a GPU every such read (``float(t)``, ``bool(t)``) stalls the CUDA stream; there the
+    kernels run in the log domain throughout, which needs no range checks (module docstring).
+    """
+    return device.type != "cpu"
 
 
 class _OutOfRange(Exception):
@@ -123,7 +136,7 @@ def _exp_(blk: torch.Tensor) -> torch.Tensor:
     underflow becomes the smallest normal float instead of 0: an absolute change below ``1.2e-38``
     (float32) in entries that are at most 1 (every block here is shifted by its maximum or is a
     normalized stage)."""
-    floor = _EXP_FLOOR.get(blk.dtype)
+    floor = _EXP_FLOOR.get(blk.dtype) if blk.device.type == "cpu" else None
     if floor is not None:
         blk.clamp_min_(floor)
     return blk.exp_()
@@ -153,8 +166,10 @@ def _single_thread() -> Iterator[None]:
         torch.set_num_threads(n)
 
 
-def _no_denormals(fn):
-    """Run ``fn`` with denormal floats flushed to zero (x86 FTZ/DAZ), then restore the mode.
+def _kernel_mode(fn):
+    """Run ``fn`` with full-precision float32 matrix products (no TF32 / bf16: see
+    :mod:`rfmnet.runtime`) and, on CPU, denormal floats flushed to zero (x86 FTZ/DAZ); restore
+    both after.
 
     The stabilized kernel ``exp(L0 - rowmax)`` of trained features has many entries below
     float32's normal range (``e^-87``); arithmetic on such denormals is 10-100x slower on x86
@@ -165,20 +180,26 @@ def _no_denormals(fn):
 
     @functools.wraps(fn)
     def wrapped(*args, **kwargs):
-        with denormals_flushed_to_zero():
+        first = next(a for a in args if isinstance(a, torch.Tensor))
+        cpu = not _sync_free(first.device)  # GPU work: the CPU's float mode does not matter
+        with exact_matmul(), denormals_flushed_to_zero(cpu):
             return fn(*args, **kwargs)
 
     return wrapped
 
 
 def _vexp(t: torch.Tensor) -> torch.Tensor:
-    """``exp`` of a vector (a new tensor), single-threaded."""
+    """``exp`` of a vector (a new tensor), single-threaded on CPU."""
+    if t.device.type != "cpu":
+        return t.exp()
     with _single_thread():
         return t.exp()
 
 
 def _vlog(t: torch.Tensor) -> torch.Tensor:
-    """``log`` of a vector (a new tensor), single-threaded."""
+    """``log`` of a vector (a new tensor), single-threaded on CPU."""
+    if t.device.type != "cpu":
+        return t.log()
     with _single_thread():
         return t.log()
 
@@ -195,15 +216,17 @@ class _Kernel:
     Args:
         xc: ``[m, q]`` centred features of M (detached).
         yc: ``[n, q]`` centred features of N (detached).
-        scale: ``1 / (2 sigma^2 mean(d))``.
+        scale: ``1 / (2 sigma^2 mean(d))``, a 0-dim tensor (no host read on a GPU).
         buf: ``[m, n]`` storage (``storage="lean"``) or ``None`` (``"online"``).
         block_elems: entries per temporary block (at least a third of the matrix with a buffer).
     """
 
     def __init__(
-        self, xc: torch.Tensor, yc: torch.Tensor, scale: float, buf, block_elems: int
+        self, xc: torch.Tensor, yc: torch.Tensor, scale: torch.Tensor, buf, block_elems: int
     ) -> None:
         self.m, self.n = xc.shape[0], yc.shape[0]
+        self.device = xc.device
+        self.sync_free = _sync_free(xc.device)
         self.xc, self.yc, self.scale = xc, yc, scale
         xsq = xc.square().sum(-1, keepdim=True)  # [m, 1]
         ysq = yc.square().sum(-1, keepdim=True)  # [n, 1]
@@ -215,6 +238,8 @@ class _Kernel:
         self.cols = max(1, block_elems // max(self.m, 1))
         # rows per cache-sized tile (smaller blocks, as in the tests, give smaller tiles)
         self.tile = max(1, min(TILE_ELEMS, block_elems) // max(self.n, 1))
+        if self.device.type != "cpu":  # no cache to fit in: one launch per block
+            self.tile = self.rows
         if buf is not None:  # few, big blocks (each op has a fixed cost): scratch <= m n / 3
             self.rows = max(self.rows, -(-self.m // 3))
             self.cols = max(self.cols, -(-self.n // 3))
@@ -250,7 +275,7 @@ class _Kernel:
         """
         if name not in self._blocks:
             rows = min(self.tile if name == "tile" else self.rows, self.m)
-            self._blocks[name] = torch.empty(rows, self.n, dtype=self.xc.dtype)
+            self._blocks[name] = torch.empty(rows, self.n, dtype=self.xc.dtype, device=self.device)
         return self._blocks[name][: i1 - i0]
 
     def _compute_block(self, i0: int, i1: int, out: torch.Tensor) -> torch.Tensor:
@@ -302,29 +327,31 @@ class _Kernel:
         ``shift=False`` (fallbacks, buffer only) refills it with ``L0 - alpha`` (log mode) and
         returns garbage for ``f_1``, which the caller already has.
         """
-        dt = self.xc.dtype
-        f1 = torch.empty(self.m, dtype=dt)
-        rowsum = torch.empty(self.m, dtype=dt)
+        dt, dev = self.xc.dtype, self.device
+        f1 = torch.empty(self.m, dtype=dt, device=dev)
+        rowsum = torch.empty(self.m, dtype=dt, device=dev)
         first = self.alpha is None
         if first:
-            self.alpha = torch.zeros(self.m, dtype=dt)
+            self.alpha = torch.zeros(self.m, dtype=dt, device=dev)
+            self.clamp = self.sync_free  # the clamp is a no-op where d >= 0: no need to look
         for i0, i1 in self._row_spans():
             out = self.block("work", i0, i1) if self.buf is None else self.buf[i0:i1]
             if first:
                 blk = torch.mm(self.xa[i0:i1], self.ya.T, out=out)
                 amax = blk.amax(dim=1)
-                if bool((amax > 0).any()):  # d < 0 by rounding somewhere: clamp d >= 0
+                if self.clamp or bool((amax > 0).any()):  # d < 0 by rounding: clamp d >= 0
                     self.clamp = True
                     amax.clamp_max_(0.0)
                 self.alpha[i0:i1] = amax
             else:
                 blk = self._compute_block(i0, i1, out=out)
-            if self.buf is None:
+            if self.buf is None or self.sync_free:  # log mode: f_1 from an LSE per row
                 if first:
                     if self.clamp:
                         blk.clamp_max_(0.0)
                     blk.sub_(amax[:, None])
-                f1[i0:i1] = -_lse_rows_(blk)
+                lse_in = blk if self.buf is None else self.block("work", i0, i1).copy_(blk)
+                f1[i0:i1] = -_lse_rows_(lse_in)
                 continue
             for t0, t1 in self._tiles(i0, i1):  # the elementwise chain, one tile in cache
                 tile = blk[t0 - i0 : t1 - i0]
@@ -334,9 +361,13 @@ class _Kernel:
                     tile.sub_(self.alpha[t0:t1, None])
                 if shift:
                     torch.sum(_exp_(tile), dim=1, out=rowsum[t0:t1])
-        if shift and self.buf is not None:
+        if shift and self.buf is not None and not self.sync_free:
             f1 = -_vlog(rowsum)
-            self._set_ref("exp", (torch.zeros(self.m, dtype=dt), torch.zeros(self.n, dtype=dt)))
+            zeros = (
+                torch.zeros(self.m, dtype=dt, device=dev),
+                torch.zeros(self.n, dtype=dt, device=dev),
+            )
+            self._set_ref("exp", zeros)
         else:
             self._set_ref("log", None)
         return f1
@@ -346,7 +377,7 @@ class _Kernel:
 
         Works in column blocks in the log domain, so no column is lost to underflow.
         """
-        g1 = torch.empty(self.n, dtype=self.xc.dtype)
+        g1 = torch.empty(self.n, dtype=self.xc.dtype, device=self.device)
         for j0, j1 in _spans(self.n, self.cols):
             blk = self.buf[:, j0:j1] + f1[:, None]  # [m, c]
             cmax = blk.amax(dim=0)
@@ -383,7 +414,7 @@ class _Kernel:
             if not float(db.max()) <= _limit(db.dtype):
                 raise _OutOfRange
             return _vlog(torch.mv(self.buf, _vexp(db))).sub_(self.ref[0])
-        out = torch.empty(self.m, dtype=self.xc.dtype)
+        out = torch.empty(self.m, dtype=self.xc.dtype, device=self.device)
         for i0, i1 in self._row_spans():
             out[i0:i1] = _lse_rows_(self.log_block(i0, i1).add_(g[None, :]))
         return out
@@ -395,8 +426,8 @@ class _Kernel:
             if not float(da.max()) <= _limit(da.dtype):
                 raise _OutOfRange
             return _vlog(torch.mv(self.buf.T, _vexp(da))).sub_(self.ref[1])
-        cmax = torch.full((self.n,), -torch.inf, dtype=self.xc.dtype)
-        csum = torch.zeros(self.n, dtype=self.xc.dtype)
+        cmax = torch.full((self.n,), -torch.inf, dtype=self.xc.dtype, device=self.device)
+        csum = torch.zeros(self.n, dtype=self.xc.dtype, device=self.device)
         for i0, i1 in self._row_spans():
             blk = self.log_block(i0, i1).add_(f[i0:i1, None])
             new = torch.maximum(cmax, blk.amax(dim=0))
@@ -433,11 +464,12 @@ class _Kernel:
         """Run the Sinkhorn iterations, keeping the potentials of every stage.
 
         Fast path: exp mode on ``exp(L0 - rowmax)``. If a stage leaves its exact range: exp
-        mode on ``B_1`` (built in the log domain); if that fails too: log mode.
+        mode on ``B_1`` (built in the log domain); if that fails too: log mode. Sync-free
+        kernels (GPU) run in log mode from the start: no range check, no host read.
         """
-        zeros = torch.zeros(self.n, dtype=self.xc.dtype)
+        zeros = torch.zeros(self.n, dtype=self.xc.dtype, device=self.device)
         f1 = self.build(shift=True)
-        self.path = "rowmax" if self.buf is not None else "online"
+        self.path = "online" if self.buf is None else "log" if self.sync_free else "rowmax"
         if n_iter == 0:
             self.fs, self.gs, self.f_star = [], [zeros], f1
         else:
@@ -480,6 +512,8 @@ class _Kernel:
         """Pick the reference of the final contraction pass (``None``: one exp per stage)."""
         if self.mode == "exp":  # every stage was checked against it
             self.contract_ref = self.ref
+        elif self.sync_free:  # checking a reference would read the potentials on the host
+            self.contract_ref = None
         else:
             stages = self.stages()
             cands = [(self.f_star, self.g_last)] + ([(self.fs[0], self.gs[1])] if self.fs else [])
@@ -493,7 +527,7 @@ class _Kernel:
     def make_final(self) -> bool:
         """Turn the buffer into ``P`` itself if that is exact; return whether it holds ``P``."""
         final = (self.f_star, self.g_last)
-        if self.buf is None:
+        if self.buf is None or self.sync_free:  # log-mode buffer: L0 is needed for backward
             return False
         if self.mode == "exp" and self.ref[0] is final[0] and self.ref[1] is final[1]:
             return True
@@ -515,8 +549,8 @@ class _Kernel:
             )
         terms = self.pending
         self.pending = []
-        ones_m = torch.ones(self.m, 1, dtype=fbar.dtype)
-        ones_n = torch.ones(self.n, 1, dtype=fbar.dtype)
+        ones_m = torch.ones(self.m, 1, dtype=fbar.dtype, device=self.device)
+        ones_n = torch.ones(self.n, 1, dtype=fbar.dtype, device=self.device)
         terms.append((self.f_star, self.g_last, -fbar[:, None], ones_n, None))
         if self.fs:
             gbar = gbar - self.rmv(self.f_star, self.g_last, fbar)
@@ -531,9 +565,8 @@ class _Kernel:
 
     def _contract(self, terms):
         """Contract ``Lbar = sum_terms exp(L0 + f + g) * (R S^T or G)`` with the features."""
-        dt = self.xc.dtype
-        x1 = torch.cat([self.xc, torch.ones(self.m, 1, dtype=dt)], dim=1)  # [m, q + 1]
-        y1 = torch.cat([self.yc, torch.ones(self.n, 1, dtype=dt)], dim=1)  # [n, q + 1]
+        x1 = torch.cat([self.xc, self.xc.new_ones(self.m, 1)], dim=1)  # [m, q + 1]
+        y1 = torch.cat([self.yc, self.yc.new_ones(self.n, 1)], dim=1)  # [n, q + 1]
         ly = torch.empty_like(x1)  # [Lbar @ y, rowsum Lbar]
         ltx = torch.zeros_like(y1)  # [Lbar^T @ x, colsum Lbar]
         ref = self.contract_ref
@@ -588,21 +621,32 @@ class _Kernel:
 
 
 # --------------------------------------------------------------------- autograd functions
+def _stamp(kernels: list[_Kernel]) -> None:
+    """Record the buffers' version after the last write of the forward pass.
+
+    The buffers of a batch are views of one tensor and share its version counter, so each
+    kernel's own record is stale once the next pair's kernel has written its buffer.
+    """
+    for k in kernels:
+        if k.buf is not None:
+            k.version = k.buf._version
+
+
 class _PotentialsFn(torch.autograd.Function):
     """``(xc, yc, scale) -> (f_*, g_T)``; the kernels are handed out through ``sink``."""
 
     @staticmethod
-    @_no_denormals
+    @_kernel_mode
     def forward(ctx, xc, yc, scale, n_iter, storage, block_elems, sink):
         bsz, m, n = xc.shape[0], xc.shape[1], yc.shape[1]
-        bufs = torch.empty(bsz, m, n, dtype=xc.dtype) if storage == "lean" else None
+        lean = storage == "lean"
+        bufs = torch.empty(bsz, m, n, dtype=xc.dtype, device=xc.device) if lean else None
         kernels = []
         for b in range(bsz):
-            kern = _Kernel(
-                xc[b], yc[b], float(scale[b]), None if bufs is None else bufs[b], block_elems
-            )
+            kern = _Kernel(xc[b], yc[b], scale[b], None if bufs is None else bufs[b], block_elems)
             kern.forward(n_iter)
             kernels.append(kern)
+        _stamp(kernels)
         ctx.kernels = kernels
         sink.append((kernels, bufs))
         f = torch.stack([k.f_star for k in kernels])
@@ -611,7 +655,7 @@ class _PotentialsFn(torch.autograd.Function):
 
     @staticmethod
     @once_differentiable
-    @_no_denormals
+    @_kernel_mode
     def backward(ctx, fbar, gbar):
         grads = [k.backward(fbar[b], gbar[b]) for b, k in enumerate(ctx.kernels)]
         gx = torch.stack([gr[0] for gr in grads])
@@ -624,7 +668,7 @@ class _ApplyFn(torch.autograd.Function):
     """``(f_*, g_T, Z) -> P @ Z``; the feature part of its gradient goes to the potentials."""
 
     @staticmethod
-    @_no_denormals
+    @_kernel_mode
     def forward(ctx, f, g, z, kernels):
         q = torch.stack([k.mv(k.f_star, k.g_last, z[b]) for b, k in enumerate(kernels)])
         ctx.kernels = kernels
@@ -633,7 +677,7 @@ class _ApplyFn(torch.autograd.Function):
 
     @staticmethod
     @once_differentiable
-    @_no_denormals
+    @_kernel_mode
     def backward(ctx, u):
         z, q = ctx.saved_tensors
         gf, gg, gz = [], [], []
@@ -651,12 +695,15 @@ class _DenseFn(torch.autograd.Function):
     """``(f_*, g_T) -> P [B, m, n]`` (the lean buffer itself when it holds ``P``)."""
 
     @staticmethod
-    @_no_denormals
+    @_kernel_mode
     def forward(ctx, f, g, kernels, bufs):
         ctx.kernels = kernels
-        if bufs is not None and all([k.make_final() for k in kernels]):
-            return bufs.view_as(bufs)
-        out = torch.empty(len(kernels), kernels[0].m, kernels[0].n, dtype=f.dtype)
+        if bufs is not None:
+            final = all([k.make_final() for k in kernels])
+            _stamp(kernels)
+            if final:
+                return bufs.view_as(bufs)
+        out = f.new_empty(len(kernels), kernels[0].m, kernels[0].n)
         for b, k in enumerate(kernels):
             for i0, i1 in k._row_spans():
                 out[b, i0:i1] = k.stage_block(k.f_star, k.g_last, i0, i1)
@@ -664,11 +711,11 @@ class _DenseFn(torch.autograd.Function):
 
     @staticmethod
     @once_differentiable
-    @_no_denormals
+    @_kernel_mode
     def backward(ctx, grad_p):
         gf, gg = [], []
         for b, k in enumerate(ctx.kernels):
-            rows, cols = torch.empty(k.m, dtype=grad_p.dtype), torch.zeros(k.n, dtype=grad_p.dtype)
+            rows, cols = grad_p.new_empty(k.m), grad_p.new_zeros(k.n)
             for i0, i1 in k._row_spans():
                 p_blk = k.stage_block(k.f_star, k.g_last, i0, i1)
                 for t0, t1 in k._tiles(i0, i1):  # P * grad in a cache-sized scratch tile
@@ -808,8 +855,6 @@ def soft_map(
     (fx, fy), batched = add_batch([feat_x, feat_y], [2, 2], ["feat_x", "feat_y"])
     if fx.shape[0] != fy.shape[0]:
         raise ShapeError(f"batch sizes differ: feat_x {tuple(fx.shape)}, feat_y {tuple(fy.shape)}")
-    if fx.device.type != "cpu":
-        raise ConfigError("the lean Sinkhorn runs on CPU tensors; use fmap mode='naive' on GPU")
     mu = torch.cat([fx, fy], dim=1).mean(dim=1, keepdim=True).detach()  # [B, 1, q]
     xc, yc = fx - mu, fy - mu
     xm, ym = xc.mean(dim=1), yc.mean(dim=1)  # [B, q]
@@ -881,10 +926,6 @@ def build_soft_map(
             raise ConfigError(f"sinkhorn sigma must be > 0, got {sigma}; the default is 0.1")
         return sinkhorn_naive(feat_x, feat_y, sigma=sigma, n_iter=n_iter)
     if mode == "dense":
-        if feat_x.device.type != "cpu":  # the lean nodes are CPU-only; keep GPU training working
-            from rfmnet.fmap.sinkhorn import sinkhorn_naive
-
-            return sinkhorn_naive(feat_x, feat_y, sigma=sigma, n_iter=n_iter)
         return sinkhorn_lean(feat_x, feat_y, sigma, n_iter, block_elems=block_elems)
     if mode in STORAGES:
         return soft_map(feat_x, feat_y, sigma, n_iter, storage=mode, block_elems=block_elems)

@@ -139,12 +139,11 @@ def sinkhorn(
 
     Same values and gradients as :func:`sinkhorn_naive`, computed by the memory-lean custom
     autograd nodes of :mod:`rfmnet.fmap.lean` (only the dual potentials of each iteration are
-    kept; peak extra memory about ``P`` plus its gradient). CPU tensors only.
+    kept; peak extra memory about ``P`` plus its gradient on CPU). On a GPU the kernels run in the
+    log domain without host reads (see :mod:`rfmnet.fmap.lean`).
     """
     if sigma <= 0:
         raise ConfigError(f"sinkhorn sigma must be > 0, got {sigma}; the default is 0.1")
-    if feat_x.device.type != "cpu":
-        return sinkhorn_naive(feat_x, feat_y, sigma=sigma, n_iter=n_iter, eps=eps)
     from rfmnet.fmap.lean import sinkhorn_lean  # lean.py imports this module's constants
 
     return sinkhorn_lean(feat_x, feat_y, sigma=sigma, n_iter=n_iter, eps=eps)
