@@ -125,13 +125,27 @@ class PeakSampler(threading.Thread):
         return max(self.peak, rss_bytes())
 
 
-def measure(fn) -> tuple[float, int, int]:
+def measure(fn, device: str = "cpu") -> tuple[float, int, int]:
     """Wall time of ``fn()``, growth of resident memory above the level before it, peak RSS.
 
     The peak is the larger of a 1 ms sampler and the kernel's high-water mark (``ru_maxrss``)
-    when the latter rose during the call.
+    when the latter rose during the call. On a GPU: the time until the device has finished, and
+    the peak of allocated device memory above the level before the call (third value: the
+    device's peak allocation).
     """
     gc.collect()
+    if device != "cpu":
+        import torch
+
+        torch.cuda.synchronize()
+        base = torch.cuda.memory_allocated()
+        torch.cuda.reset_peak_memory_stats()
+        t0 = time.perf_counter()
+        fn()
+        torch.cuda.synchronize()
+        elapsed = time.perf_counter() - t0
+        peak = torch.cuda.max_memory_allocated()
+        return elapsed, max(0, peak - base), peak
     base = rss_bytes()
     hw_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     sampler = PeakSampler()
@@ -147,21 +161,21 @@ def measure(fn) -> tuple[float, int, int]:
 
 
 # -------------------------------------------------------------------------------- worker
-def _features(n: int, seed: int, torch):
+def _features(n: int, seed: int, torch, device: str = "cpu"):
     g = torch.Generator().manual_seed(seed)
-    return torch.randn(n, Q, generator=g).requires_grad_()
+    return torch.randn(n, Q, generator=g).to(device).requires_grad_()
 
 
-def _spectral(n: int, seed: int, torch):
+def _spectral(n: int, seed: int, torch, device: str = "cpu"):
     g = torch.Generator().manual_seed(seed)
     evecs = torch.linalg.qr(torch.randn(n, K, generator=g))[0] * (n**0.5)
     mass = torch.full((n,), 1.0 / n)
     evals = torch.sort(torch.rand(K, generator=g) * 200).values
     evals[0] = 0.0
-    return evecs, mass, evals
+    return evecs.to(device), mass.to(device), evals.to(device)
 
 
-def make_op(op: str, mode: str, n: int, data: str | None):
+def make_op(op: str, mode: str, n: int, data: str | None, device: str = "cpu"):
     """Return a zero-argument function that runs one forward + backward of ``op``."""
     import torch
 
@@ -170,8 +184,8 @@ def make_op(op: str, mode: str, n: int, data: str | None):
     from rfmnet.losses.unsupervised import rfm_unsup_loss
 
     if op == "sinkhorn":
-        x, y = _features(n, 0, torch), _features(n, 1, torch)
-        grad = torch.randn(n, n, generator=torch.Generator().manual_seed(2))
+        x, y = _features(n, 0, torch, device), _features(n, 1, torch, device)
+        grad = torch.randn(n, n, generator=torch.Generator().manual_seed(2)).to(device)
         fn = sinkhorn_naive if mode == "naive" else sinkhorn
 
         def run():
@@ -181,8 +195,8 @@ def make_op(op: str, mode: str, n: int, data: str | None):
         return run
     fmap = WaveletFmap(mode=mode)
     if op == "chain":
-        x, y = _features(n, 0, torch), _features(n, 1, torch)
-        (ex, mx, lx), (ey, my, ly) = _spectral(n, 3, torch), _spectral(n, 4, torch)
+        x, y = _features(n, 0, torch, device), _features(n, 1, torch, device)
+        (ex, mx, lx), (ey, my, ly) = _spectral(n, 3, torch, device), _spectral(n, 4, torch, device)
 
         def run():
             out = fmap(x, y, ex, ey, mx, my, lx, ly)
@@ -195,8 +209,11 @@ def make_op(op: str, mode: str, n: int, data: str | None):
     sx, sy = torch.load(data, weights_only=False)
     for s in (sx, sy):
         s["gradX"], s["gradY"] = to_torch_sparse(s["gradX"]), to_torch_sparse(s["gradY"])
+        for key, value in s.items():
+            if isinstance(value, torch.Tensor):
+                s[key] = value.to(device)
     torch.manual_seed(0)
-    net = DiffusionNet(in_channels=16, out_channels=Q)
+    net = DiffusionNet(in_channels=16, out_channels=Q).to(device)
     opt = torch.optim.Adam(net.parameters(), lr=1e-3)
 
     def run():
@@ -215,19 +232,20 @@ def worker(spec: dict) -> dict:
     from rfmnet.runtime import torch_settings
 
     # as train.py does (flush_denormal=true), for every mode, unless --keep-denormals
-    with torch_settings(spec["threads"], flush_denormal=spec["flush"]):
+    with torch_settings(spec["threads"], spec["flush"], spec.get("precision")):
         return _measure_spec(spec)
 
 
 def _measure_spec(spec: dict) -> dict:
+    device = spec.get("device", "cpu")
     if spec["op"] != "step":  # warm up the same code path on a tiny problem (lazy inits)
-        make_op(spec["op"], spec["mode"], 300, None)()
+        make_op(spec["op"], spec["mode"], 300, None, device)()
     else:
-        make_op("chain", spec["mode"], 300, None)()
-    run = make_op(spec["op"], spec["mode"], spec["n"], spec.get("data"))
+        make_op("chain", spec["mode"], 300, None, device)()
+    run = make_op(spec["op"], spec["mode"], spec["n"], spec.get("data"), device)
     if spec["op"] == "step":  # the first step allocates Adam's state: not what we measure
         run()
-    elapsed, peak, rss = measure(run)
+    elapsed, peak, rss = measure(run, device)
     return {"time": elapsed, "peak": peak, "rss": rss}
 
 
@@ -287,6 +305,13 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="do not flush float32 denormals to zero (train.py's flush_denormal=false), all modes",
     )
+    ap.add_argument("--device", default="cpu", help="cpu or cuda (peak = device memory there)")
+    ap.add_argument(
+        "--matmul-precision",
+        choices=("highest", "high", "medium"),
+        default="highest",
+        help="float32 matmul precision (high: TF32 on GPUs); the Sinkhorn kernels stay exact",
+    )
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
@@ -294,11 +319,18 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     sizes = args.sizes or ([2000, 5000] if args.quick else [2000, 5000, 10000, 20000])
-    limit = min(args.mem_limit_gb * 2**30, 0.85 * mem_available())
     import torch
 
+    if args.device == "cpu":
+        where, free = f"{os.cpu_count()} cores", mem_available()
+    elif args.device.startswith("cuda") and torch.cuda.is_available():
+        where, free = torch.cuda.get_device_name(args.device), torch.cuda.mem_get_info()[0]
+    else:
+        ap.error(f"--device {args.device}: no such device here (cpu or cuda)")
+    limit = min(args.mem_limit_gb * 2**30, 0.85 * free)
     print(
-        f"# rfmnet bench: torch {torch.__version__}, {args.threads} threads, "
+        f"# rfmnet bench on {args.device} ({where}), matmul {args.matmul_precision}: "
+        f"torch {torch.__version__}, {args.threads} threads, "
         f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}, "
         f"memory limit {limit / 2**30:.1f} GB, "
         f"THP_MEM_ALLOC_ENABLE={os.environ.get('THP_MEM_ALLOC_ENABLE')}, "
@@ -343,6 +375,8 @@ def main(argv: list[str] | None = None) -> int:
                         "threads": args.threads,
                         "data": data,
                         "flush": not args.keep_denormals,
+                        "device": args.device,
+                        "precision": args.matmul_precision,
                     }
                     res = run_worker(spec, timeout=args.max_seconds * 2 + 120)
                     if "error" in res:

@@ -369,3 +369,22 @@ def test_train_entry_point_and_ddp_with_two_cpu_processes(tiny_root, tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert (run / "checkpoints" / "last.ckpt").exists()
     assert (run / "train_ddp_process_1.log").exists()  # the second rank really ran
+
+
+def test_gpu_trainer_reads_values_every_25_steps_not_every_step(tiny_root):
+    # On a GPU every read of the logged loss waits for the device: trainer=gpu logs and
+    # refreshes the progress bar every 25 steps; the CPU default keeps every step.
+    from lightning.pytorch.callbacks import TQDMProgressBar
+
+    from rfmnet.train_cli import _progress_bar
+
+    bar_on = "trainer.enable_progress_bar=true"  # debug=tiny turns it off
+    gpu = train_cfg(tiny_root, "TINY", "trainer=gpu", bar_on).trainer
+    cpu = train_cfg(tiny_root, "TINY", bar_on).trainer
+    assert gpu.log_every_n_steps == 25
+    (bar,) = _progress_bar(gpu, [])
+    assert isinstance(bar, TQDMProgressBar) and bar.refresh_rate == 25
+    assert _progress_bar(cpu, [])[0].refresh_rate == cpu.log_every_n_steps
+    assert _progress_bar(cpu, [bar]) == []  # the run's own bar is kept
+    quiet = train_cfg(tiny_root, "TINY").trainer
+    assert _progress_bar(quiet, []) == []

@@ -79,6 +79,7 @@ def _run_training(cfg: DictConfig, run_dir: Path) -> dict:
     callbacks = [
         _instantiate_in(c, run_dir, "dirpath", "checkpoints") for c in _group(cfg, "callbacks")
     ]
+    callbacks += _progress_bar(cfg.trainer, callbacks)
     loggers = [_instantiate_in(c, run_dir, "save_dir", "") for c in _group(cfg, "logger")]
     trainer = instantiate(
         cfg.trainer,
@@ -100,6 +101,19 @@ def _run_training(cfg: DictConfig, run_dir: Path) -> dict:
             load_model(best), dm, run_dir / "test", method=_method_name(cfg)
         )
     return result
+
+
+def _progress_bar(trainer_cfg: DictConfig, callbacks: list) -> list:
+    """A progress bar that refreshes every ``log_every_n_steps`` steps (Lightning's refreshes
+    every step, and reading the shown loss waits for the GPU each time); none when the run
+    disables it or its callbacks bring their own."""
+    from lightning.pytorch.callbacks import ProgressBar, TQDMProgressBar
+
+    if not trainer_cfg.get("enable_progress_bar", True):
+        return []
+    if any(isinstance(cb, ProgressBar) for cb in callbacks):
+        return []
+    return [TQDMProgressBar(refresh_rate=max(1, int(trainer_cfg.get("log_every_n_steps") or 1)))]
 
 
 def _group(cfg: DictConfig, key: str) -> list:
