@@ -177,6 +177,28 @@ def test_to_torch_sparse_and_apply_operator() -> None:
         apply_operator([t], xb)
 
 
+@pytest.mark.parametrize("layout", ["coo", "csr"])
+def test_sparse_operator_product_gradients_and_conversion_cache(layout) -> None:
+    # The CSR product (forward) and its transpose (backward) are the exact operator products,
+    # the CSR pair is converted once per operator tensor, and an in-place edit invalidates it.
+    rng = np.random.default_rng(1)
+    mat = scipy.sparse.random(9, 9, density=0.3, random_state=rng, format="csr")
+    op = to_torch_sparse(mat, dtype=torch.float64, layout=layout)
+    dense = torch.from_numpy(mat.toarray())
+    x = torch.randn(9, 4, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda v: apply_operator(op, v), (x,))
+    g = torch.randn(9, 4, dtype=torch.float64)
+    (gx,) = torch.autograd.grad(apply_operator(op, x), x, g)
+    torch.testing.assert_close(gx, dense.T @ g)
+    first = op._rfmnet_csr
+    apply_operator(op, x)
+    assert op._rfmnet_csr is first  # converted once
+    if layout == "coo":
+        op.values().mul_(2.0)  # an edited operator is converted again
+        torch.testing.assert_close(apply_operator(op, x), 2.0 * dense @ x)
+        assert op._rfmnet_csr is not first
+
+
 # ----------------------------------------------------------------------------------------------
 # DiffusionNet
 # ----------------------------------------------------------------------------------------------

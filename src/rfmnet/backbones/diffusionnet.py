@@ -31,6 +31,7 @@ import numpy as np
 import scipy.sparse
 import torch
 from torch import nn
+from torch.autograd.function import once_differentiable
 
 from rfmnet.backbones.dropout import FastDropout
 from rfmnet.errors import ConfigError, ShapeError
@@ -131,11 +132,47 @@ def spectral_diffusion(
     return evecs @ (coefs * x_spec)  # [B, V, C]
 
 
+class _FixedSparseMM(torch.autograd.Function):
+    """``op @ x`` for a constant sparse operator, given as CSR and with its transpose as CSR.
+
+    torch's own product with a COO operator, and its backward (which transposes and re-sorts the
+    operator every time), took 6.4 ms for a 5K-vertex gradient operator and 128 channels on 2
+    CPU cores; the two CSR products take 1.5 ms.
+    """
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, csr: torch.Tensor, csr_t: torch.Tensor) -> torch.Tensor:
+        ctx.csr_t = csr_t
+        return csr @ x
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad: torch.Tensor):
+        return ctx.csr_t @ grad, None, None
+
+
+def _csr_pair(op: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(op, op^T)`` as CSR, converted once per operator tensor (kept on the tensor itself, so
+    it lives exactly as long as the operator; recomputed if the operator was edited in place)."""
+    cached = getattr(op, "_rfmnet_csr", None)
+    if cached is not None and cached[0] == op._version:
+        return cached[1], cached[2]
+    with warnings.catch_warnings():  # torch's "CSR support is in beta" notice
+        warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
+        coo = op.to_sparse_coo().coalesce() if op.layout != torch.sparse_coo else op.coalesce()
+        pair = (coo.to_sparse_csr(), coo.t().coalesce().to_sparse_csr())
+    op._rfmnet_csr = (op._version, *pair)
+    return pair
+
+
 def _apply_one(op: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     """``op [V, V] @ x [V, C]`` for a sparse (any layout) or dense ``op``."""
     if op.layout == torch.strided:
         return op @ x
-    return torch.sparse.mm(op, x)
+    if op.requires_grad or x.dtype != op.dtype:  # a learned operator: torch's own product
+        return torch.sparse.mm(op, x)
+    csr, csr_t = _csr_pair(op)
+    return _FixedSparseMM.apply(x, csr, csr_t)
 
 
 def apply_operator(op: SparseOps, x: torch.Tensor) -> torch.Tensor:

@@ -24,6 +24,17 @@ from rfmnet.errors import ConfigError
 _BITS = 32
 
 
+def _keep(like: torch.Tensor, p: float) -> torch.Tensor:
+    """1 where an entry is kept (probability ``1 - p``), 0 where dropped: int64 or bool."""
+    if p == 0.5:
+        n = like.numel()
+        words = torch.randint(0, 1 << _BITS, (-(-n // _BITS), 1), device=like.device)
+        shifts = torch.arange(_BITS, device=like.device)
+        bits = ((words >> shifts) & 1).flatten()[:n]
+        return bits.view(like.shape)
+    return torch.rand(like.shape, device=like.device) >= p
+
+
 def dropout_mask(like: torch.Tensor, p: float) -> torch.Tensor:
     """A boolean keep-mask shaped like ``like``; each entry is kept with probability ``1 - p``.
 
@@ -34,20 +45,18 @@ def dropout_mask(like: torch.Tensor, p: float) -> torch.Tensor:
     Returns:
         ``bool`` tensor, same shape and device as ``like``.
     """
-    if p == 0.5:
-        n = like.numel()
-        words = torch.randint(0, 1 << _BITS, (-(-n // _BITS), 1), device=like.device)
-        shifts = torch.arange(_BITS, device=like.device)
-        bits = ((words >> shifts) & 1).flatten()[:n]
-        return bits.view(like.shape).bool()
-    return torch.rand(like.shape, device=like.device) >= p
+    return _keep(like, p).bool()
 
 
 def fast_dropout(x: torch.Tensor, p: float, training: bool = True) -> torch.Tensor:
-    """Inverted dropout: ``x * mask / (1 - p)`` while training, ``x`` otherwise."""
+    """Inverted dropout: ``x * mask / (1 - p)`` while training, ``x`` otherwise.
+
+    The mask is made in ``x``'s dtype with the scale folded in, so the forward pass is one
+    product and the backward pass reuses it (no bool-to-float conversion in either).
+    """
     if not training or p == 0.0:
         return x
-    return x * dropout_mask(x, p) * (1.0 / (1.0 - p))
+    return x * _keep(x, p).to(x.dtype).mul_(1.0 / (1.0 - p))
 
 
 class FastDropout(nn.Module):
