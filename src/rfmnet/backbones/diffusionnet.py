@@ -284,7 +284,14 @@ class SpatialGradientFeatures(nn.Module):
         Returns:
             ``[..., V, C]``.
         """
-        gx, gy = grads[..., 0], grads[..., 1]
+        return self.from_components(grads[..., 0], grads[..., 1])
+
+    def from_components(self, gx: torch.Tensor, gy: torch.Tensor) -> torch.Tensor:
+        """:meth:`forward` from the two components ``[..., V, C]`` as separate tensors.
+
+        Contiguous components spare the linear layers a copy of each strided slice of a
+        ``[..., V, C, 2]`` stack (forward and backward).
+        """
         if self.with_gradient_rotations:
             hx = self.A_re(gx) - self.A_im(gy)
             hy = self.A_re(gy) + self.A_im(gx)
@@ -372,10 +379,8 @@ class DiffusionNetBlock(nn.Module):
         x_diffuse = self.diffusion(x, mass, evals, evecs)
         parts = [x, x_diffuse]
         if self.with_gradient_features:
-            grads = torch.stack(
-                [apply_operator(gradX, x_diffuse), apply_operator(gradY, x_diffuse)], dim=-1
-            )  # [B, V, C, 2]
-            parts.append(self.gradient_features(grads))
+            gx, gy = apply_operator(gradX, x_diffuse), apply_operator(gradY, x_diffuse)
+            parts.append(self.gradient_features.from_components(gx, gy))  # [B, V, C]
         return x + self.mlp(torch.cat(parts, dim=-1))
 
 
