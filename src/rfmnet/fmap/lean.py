@@ -588,16 +588,16 @@ class _Kernel:
         for i0, i1 in self._row_spans():
             if ref is not None:
                 stage = self.stage_block(ref[0], ref[1], i0, i1)
-                w = self.block("acc", i0, i1)
-                first = bool(dense) and dense[0][0]  # a dense term of the reference stage
-                for t0, t1 in self._tiles(i0, i1):  # build the tile in cache, then scale it
+                # the low-rank part in one GEMM per block (per tile, the [n, rank] factor would
+                # be read again for every tile), then the dense terms and the scaling per tile
+                w = torch.mm(r_all[i0:i1], s_all.T, out=self.block("acc", i0, i1))
+                for t0, t1 in self._tiles(i0, i1):
                     wt = w[t0 - i0 : t1 - i0]
-                    if first:
-                        torch.addmm(dense[0][3][t0:t1], r_all[t0:t1], s_all.T, out=wt)
-                    else:
-                        torch.mm(r_all[t0:t1], s_all.T, out=wt)  # [rows, n]
-                    for _, a, b, gg in dense[1:] if first else dense:
-                        wt.addcmul_(gg[t0:t1] * b[None, :], a[t0:t1, None])
+                    for is_ref, a, b, gg in dense:
+                        if is_ref:  # scalings of 1
+                            wt.add_(gg[t0:t1])
+                        else:
+                            wt.addcmul_(gg[t0:t1] * b[None, :], a[t0:t1, None])
                     wt.mul_(stage[t0 - i0 : t1 - i0])
             else:
                 w = self.block("acc", i0, i1).zero_()
