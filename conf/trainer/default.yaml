@@ -3,7 +3,7 @@ _target_: lightning.pytorch.Trainer
 accelerator: auto
 devices: 1
 max_epochs: -1      # no epoch limit: stop at max_steps (the progress bar then counts to it)
-max_steps: 1000     # the default CPU schedule: 27 min for all of train.py on 2 cores at 5K vertices
+max_steps: 1000     # the default CPU schedule: 24 min for all of train.py on 2 cores at 5K vertices
 val_check_interval: 250
 check_val_every_n_epoch: null
 num_sanity_val_steps: 0
