@@ -445,7 +445,7 @@ def test_host_read_guard_catches_the_cpu_fast_path(monkeypatch):
 def test_kernels_stay_exact_under_reduced_matmul_precision():
     # matmul_precision=medium makes float32 products bfloat16 (also on AVX-512 BF16 CPUs; TF32
     # with "high" on GPUs). The Sinkhorn kernels compute theirs at full precision regardless:
-    # a reduced-precision cost would put an error of ~0.05 * 50 into log P.
+    # a reduced-precision cost would be off by 0.03 or more in log P (terms of ~50 and more).
     x, y = _pair(200, 150, 64, 11, torch.float32)
     Z = torch.randn(150, 6, generator=_gen(12))
     W = torch.randn(200, 150, generator=_gen(13))
