@@ -15,7 +15,8 @@ the speed-up to reach every thread.
 TF32 on recent NVIDIA GPUs (``high``) or bfloat16 (``medium``, also on CPUs with AVX-512 BF16).
 The Sinkhorn kernels of :mod:`rfmnet.fmap.lean` always compute at full precision whatever the
 setting (:func:`exact_matmul`): TF32 keeps 10 mantissa bits (relative error ~5e-4), and the
-terms of the log kernel ``-scale * d`` are ~50 and larger, so ``log P`` would be off by 0.03 or more.
+terms of the log kernel ``-scale * d`` are ~50 and larger, so ``log P`` would be off by 0.03 or
+more.
 """
 
 from __future__ import annotations
