@@ -197,6 +197,9 @@ def test_sparse_operator_product_gradients_and_conversion_cache(layout) -> None:
         op.values().mul_(2.0)  # an edited operator is converted again
         torch.testing.assert_close(apply_operator(op, x), 2.0 * dense @ x)
         assert op._rfmnet_csr is not first
+        learned = op.detach().clone().requires_grad_()  # a learned operator keeps its gradient
+        apply_operator(learned, x).sum().backward()
+        assert learned.grad is not None and not hasattr(learned, "_rfmnet_csr")
 
 
 # ----------------------------------------------------------------------------------------------

@@ -169,7 +169,7 @@ def _apply_one(op: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     """``op [V, V] @ x [V, C]`` for a sparse (any layout) or dense ``op``."""
     if op.layout == torch.strided:
         return op @ x
-    if op.requires_grad or x.dtype != op.dtype:  # a learned operator: torch's own product
+    if op.requires_grad:  # a learned operator: torch's own product, with its gradient
         return torch.sparse.mm(op, x)
     csr, csr_t = _csr_pair(op)
     return _FixedSparseMM.apply(x, csr, csr_t)
