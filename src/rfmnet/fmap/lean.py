@@ -249,7 +249,7 @@ class _Kernel:
         self.contract_ref: tuple[torch.Tensor, torch.Tensor] | None = None
         self._scal: dict[int, torch.Tensor] = {}  # id(potential) -> exp(potential - reference)
         self.pending: list[tuple] = []  # gradient terms deposited by products with P
-        self.version = -1
+        self.version = -1  # the buffer's version after the forward pass (set by _stamp)
         self.fs: list[torch.Tensor] = []
         self.gs: list[torch.Tensor] = []
         self.f_star = self.g_last = None
@@ -399,7 +399,6 @@ class _Kernel:
                 _exp_(blk.add_(f[i0:i1, None]).add_(g[None, :]))
         self._set_ref("exp", (f, g))
         self.contract_ref = (f, g)
-        self.version = self.buf._version
 
     # -------------------------------------------------------------------- LSEs and products
     def check(self, f: torch.Tensor, g: torch.Tensor) -> None:
@@ -521,8 +520,6 @@ class _Kernel:
                 if all(_fits(f, g, cand) for f, g in stages):
                     self.contract_ref = cand
                     break
-        if self.buf is not None:
-            self.version = self.buf._version
 
     def make_final(self) -> bool:
         """Turn the buffer into ``P`` itself if that is exact; return whether it holds ``P``."""
