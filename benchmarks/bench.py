@@ -8,7 +8,10 @@ table. This is a benchmark, never a test: it asserts nothing.
 Ops (``m = n = V``, features ``q = 256``, ``k = 128`` eigenpairs, sigma 0.1, 10 iterations):
 
 - ``sinkhorn``: ``P = sinkhorn(x, y)``, ``P.backward(G)`` with a fixed ``G [V, V]`` allocated
-  before the measurement (modes ``naive`` and ``dense``: the two that return ``P``);
+  before the measurement (modes ``naive`` and ``dense``: the two that return ``P``), and the
+  ``floor``: the three ``V x V x q`` matrix products that any exact method on dense features must
+  do (the cost ``x y^T``, and ``Lbar y``, ``Lbar^T x`` for the feature gradients; nothing else), so
+  ``naive / floor`` bounds the speed-up any such implementation can reach on this machine;
 - ``chain``: Eq. 3 -> 4 -> 6 -> 7 (``WaveletFmap(mode)`` + ``rfm_unsup_loss``) forward + backward
   from fixed features (all modes);
 - ``step``: one training step: DiffusionNet on both shapes (HKS in) + ``chain`` + Adam (all modes);
@@ -42,11 +45,12 @@ import numpy as np
 os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
 
 MODES = ("naive", "dense", "lean", "online")
+FLOOR = "floor"  # not an fmap mode: the products every exact Sinkhorn does (module docstring)
 OPS = ("sinkhorn", "chain", "step", "preprocess")
-OP_MODES = {"sinkhorn": ("naive", "dense"), "chain": MODES, "step": MODES}
+OP_MODES = {"sinkhorn": ("naive", "dense", FLOOR), "chain": MODES, "step": MODES}
 Q, K = 256, 128
 # Peak extra bytes per entry of P (m * n) assumed before a smaller size has been measured.
-DEFAULT_BYTES_PER_ENTRY = {"naive": 200.0, "dense": 16.0, "lean": 8.0, "online": 1.0}
+DEFAULT_BYTES_PER_ENTRY = {"naive": 200.0, "dense": 16.0, "lean": 8.0, "online": 1.0, FLOOR: 4.0}
 PAGE = os.sysconf("SC_PAGE_SIZE")
 
 
@@ -183,6 +187,16 @@ def make_op(op: str, mode: str, n: int, data: str | None, device: str = "cpu"):
     from rfmnet.fmap.sinkhorn import sinkhorn, sinkhorn_naive
     from rfmnet.losses.unsupervised import rfm_unsup_loss
 
+    if op == "sinkhorn" and mode == FLOOR:
+        x, y = _features(n, 0, torch, device).detach(), _features(n, 1, torch, device).detach()
+        lbar = torch.empty(n, n, device=device)  # stands for the cost, then for its gradient
+
+        def run():
+            torch.mm(x, y.T, out=lbar)
+            torch.mm(lbar, y)
+            torch.mm(lbar.T, x)
+
+        return run
     if op == "sinkhorn":
         x, y = _features(n, 0, torch, device), _features(n, 1, torch, device)
         grad = torch.randn(n, n, generator=torch.Generator().manual_seed(2)).to(device)
@@ -293,7 +307,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sizes", type=int, nargs="+", help="vertex counts V (default 2K 5K 10K 20K)")
     ap.add_argument("--quick", action="store_true", help="V = 2K, 5K; one round; 1 mesh")
     ap.add_argument("--ops", nargs="+", choices=OPS, default=list(OPS))
-    ap.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES))
+    ap.add_argument(
+        "--modes",
+        nargs="+",
+        choices=(*MODES, FLOOR),
+        default=[*MODES, FLOOR],
+        help=f"fmap modes, and {FLOOR!r} (sinkhorn: the products every exact method does)",
+    )
     ap.add_argument("--rounds", type=int, help="repetitions (default 3 up to 5K, then 1)")
     ap.add_argument("--threads", type=int, default=os.cpu_count(), help="torch threads")
     ap.add_argument("--mem-limit-gb", type=float, default=20.0, help="skip configs above this")
@@ -438,6 +458,12 @@ def print_table(results: list[dict], prep: dict | None) -> None:
                 ],
                 widths,
             )
+        )
+    if any(r["mode"] == FLOOR and "time" in r for r in results):
+        print(
+            f"\n{FLOOR}: the three V x V x {Q} matrix products of the Sinkhorn op alone (the cost "
+            "and the two feature gradients); its 'x naive' is the most any exact implementation "
+            "can gain here"
         )
     if prep:
         rate = prep["meshes"] / prep["time"]
