@@ -1,0 +1,88 @@
+"""A whole training step on a GPU: no host syncs once warm, and the same result as on CPU.
+
+Skipped without CUDA (the CI machines have none). On a GPU machine:
+``python -m pytest -q tests/test_cuda_step.py`` (or ``bash benchmarks/gpu_check.sh``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from synthdata import deform, template_mesh
+
+from rfmnet.backbones.diffusionnet import DiffusionNet, to_torch_sparse
+from rfmnet.fmap.modules import WaveletFmap
+from rfmnet.geometry.preprocess import PreprocessConfig, preprocess_arrays
+from rfmnet.losses.unsupervised import rfm_unsup_loss
+
+pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA GPU")
+
+K = 30
+
+
+def _shapes() -> list[dict]:
+    v0, f0 = template_mesh(3)
+    rng = np.random.default_rng(0)
+    out = []
+    for i, v in enumerate([v0, deform(v0, rng)]):
+        s = preprocess_arrays(v, f0, PreprocessConfig(k=K), name=f"s{i}")
+        out.append(
+            {
+                "hks": torch.from_numpy(s.descriptor("hks")).float(),
+                "mass": torch.from_numpy(s.mass).float(),
+                "evals": torch.from_numpy(s.evals).float(),
+                "evecs": torch.from_numpy(s.evecs).float(),
+                "gradX": to_torch_sparse(s.gradX),
+                "gradY": to_torch_sparse(s.gradY),
+            }
+        )
+    return out
+
+
+def _setup(device: str, mode: str):
+    shapes = [{k: v.to(device) for k, v in s.items()} for s in _shapes()]
+    torch.manual_seed(0)
+    net = DiffusionNet(in_channels=16, out_channels=32, width=32, dropout=0.0).to(device)
+    fmap = WaveletFmap(mode=mode)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3, fused=device != "cpu")
+    return shapes, net, fmap, opt
+
+
+def _step(shapes, net, fmap, opt) -> torch.Tensor:
+    sx, sy = shapes
+    opt.zero_grad(set_to_none=True)
+    fx = net(sx["hks"], **{k: v for k, v in sx.items() if k != "hks"})
+    fy = net(sy["hks"], **{k: v for k, v in sy.items() if k != "hks"})
+    out = fmap(fx, fy, sx["evecs"], sy["evecs"], sx["mass"], sy["mass"], sx["evals"], sy["evals"])
+    loss = rfm_unsup_loss(out.P, sx["evecs"], sy["evecs"], out.C, p_evecs_y=out.P_evecs_y)
+    loss.backward()
+    opt.step()
+    return loss.detach()
+
+
+@pytest.mark.parametrize("mode", ["dense", "lean"])
+def test_gpu_training_step_has_no_host_syncs(mode):
+    """DiffusionNet (CSR gradient operators) + Sinkhorn + wavelet fmap + Eq. 7 + fused Adam.
+
+    The first step converts the operators to CSR and allocates Adam's state; every later step
+    must queue its work without waiting for the device.
+    """
+    setup = _setup("cuda", mode)
+    _step(*setup)
+    torch.cuda.synchronize()
+    torch.cuda.set_sync_debug_mode("error")
+    try:
+        losses = [_step(*setup) for _ in range(2)]
+    finally:
+        torch.cuda.set_sync_debug_mode("default")
+    assert all(bool(torch.isfinite(v)) for v in losses)
+
+
+def test_gpu_training_steps_match_cpu():
+    """Three steps on CPU and on the GPU from the same weights give the same losses."""
+    cpu, gpu = _setup("cpu", "dense"), _setup("cuda", "dense")
+    gpu[1].load_state_dict(cpu[1].state_dict())
+    got = [float(_step(*gpu)) for _ in range(3)]
+    ref = [float(_step(*cpu)) for _ in range(3)]
+    np.testing.assert_allclose(got, ref, rtol=1e-4)
