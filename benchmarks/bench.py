@@ -410,6 +410,11 @@ def main(argv: list[str] | None = None) -> int:
                     row["peak"] = statistics.median(r["peak"] for r in runs[mode])
                     row["rss"] = max(r["rss"] for r in runs[mode])
                     row["rounds"] = len(runs[mode])
+                    if mode != "naive" and runs.get("naive") and "naive" not in skip:
+                        # round r ran naive and this mode one after the other: their ratio is
+                        # what a single run would have reported, so the spread shows the noise
+                        pairs = zip(runs["naive"], runs[mode], strict=False)
+                        row["round_ratios"] = [a["time"] / b["time"] for a, b in pairs]
                     per_entry[(op, mode)] = 1.2 * max(row["peak"] / (n * n), 1.0)
                     per_time[(op, mode)] = (n, row["time"])
                 else:
@@ -459,6 +464,12 @@ def print_table(results: list[dict], prep: dict | None) -> None:
                 widths,
             )
         )
+    spread = [r for r in results if len(r.get("round_ratios", [])) > 1]
+    if spread:
+        print("\nx naive round by round (naive and the mode measured one after the other):")
+        for r in spread:
+            ratios = ", ".join(f"{v:.1f}x" for v in r["round_ratios"])
+            print(f"  {r['op']} V={r['n']} {r['mode']}: {ratios}")
     if any(r["mode"] == FLOOR and "time" in r for r in results):
         print(
             f"\n{FLOOR}: the three V x V x {Q} matrix products of the Sinkhorn op alone (the cost "
