@@ -40,8 +40,13 @@ def _shapes() -> list[dict]:
     return out
 
 
+def _to(shapes: list[dict], device: str) -> list[dict]:
+    """The batch on ``device``: new tensors every call, as Lightning copies every batch."""
+    return [{k: v.to(device) for k, v in s.items()} for s in shapes]
+
+
 def _setup(device: str, mode: str):
-    shapes = [{k: v.to(device) for k, v in s.items()} for s in _shapes()]
+    shapes = _shapes()
     torch.manual_seed(0)
     net = DiffusionNet(in_channels=16, out_channels=32, width=32, dropout=0.0).to(device)
     fmap = WaveletFmap(mode=mode)
@@ -50,7 +55,7 @@ def _setup(device: str, mode: str):
 
 
 def _step(shapes, net, fmap, opt) -> torch.Tensor:
-    sx, sy = shapes
+    sx, sy = shapes  # already on the model's device
     opt.zero_grad(set_to_none=True)
     fx = net(sx["hks"], **{k: v for k, v in sx.items() if k != "hks"})
     fy = net(sy["hks"], **{k: v for k, v in sy.items() if k != "hks"})
@@ -65,24 +70,29 @@ def _step(shapes, net, fmap, opt) -> torch.Tensor:
 def test_gpu_training_step_has_no_host_syncs(mode):
     """DiffusionNet (CSR gradient operators) + Sinkhorn + wavelet fmap + Eq. 7 + fused Adam.
 
-    The first step converts the operators to CSR and allocates Adam's state; every later step
-    must queue its work without waiting for the device.
+    The first step allocates Adam's state. Every later step gets its batch copied to the device
+    anew (as from a DataLoader), so it also converts the new operator tensors to CSR; it must
+    queue all its work without waiting for the device.
     """
-    setup = _setup("cuda", mode)
-    _step(*setup)
-    torch.cuda.synchronize()
-    torch.cuda.set_sync_debug_mode("error")
-    try:
-        losses = [_step(*setup) for _ in range(2)]
-    finally:
-        torch.cuda.set_sync_debug_mode("default")
+    shapes, net, fmap, opt = _setup("cuda", mode)
+    _step(_to(shapes, "cuda"), net, fmap, opt)
+    losses = []
+    for _ in range(2):
+        batch = _to(shapes, "cuda")  # the copy is Lightning's, before the step
+        torch.cuda.synchronize()
+        torch.cuda.set_sync_debug_mode("error")
+        try:
+            losses.append(_step(batch, net, fmap, opt))
+        finally:
+            torch.cuda.set_sync_debug_mode("default")
     assert all(bool(torch.isfinite(v)) for v in losses)
 
 
 def test_gpu_training_steps_match_cpu():
     """Three steps on CPU and on the GPU from the same weights give the same losses."""
-    cpu, gpu = _setup("cpu", "dense"), _setup("cuda", "dense")
-    gpu[1].load_state_dict(cpu[1].state_dict())
-    got = [float(_step(*gpu)) for _ in range(3)]
-    ref = [float(_step(*cpu)) for _ in range(3)]
+    (shapes, *cpu), (_, *gpu) = _setup("cpu", "dense"), _setup("cuda", "dense")
+    gpu[0].load_state_dict(cpu[0].state_dict())
+    on_gpu = _to(shapes, "cuda")
+    got = [float(_step(on_gpu, *gpu)) for _ in range(3)]
+    ref = [float(_step(shapes, *cpu)) for _ in range(3)]
     np.testing.assert_allclose(got, ref, rtol=1e-4)

@@ -16,6 +16,7 @@ from rfmnet.backbones import BACKBONES, DiffusionNet, ResMLP, build_backbone, to
 from rfmnet.backbones.diffusionnet import (
     LearnedTimeDiffusion,
     SpatialGradientFeatures,
+    _csr_pair,
     apply_operator,
     spectral_diffusion,
 )
@@ -200,6 +201,30 @@ def test_sparse_operator_product_gradients_and_conversion_cache(layout) -> None:
         learned = op.detach().clone().requires_grad_()  # a learned operator keeps its gradient
         apply_operator(learned, x).sum().backward()
         assert learned.grad is not None and not hasattr(learned, "_rfmnet_csr")
+
+
+def test_operator_conversion_does_not_coalesce_a_coalesced_operator(monkeypatch) -> None:
+    # On a GPU every step converts the operators it was sent: coalesce() would read the number
+    # of distinct entries on the host. A flagged operator (to_torch_sparse's) never calls it; an
+    # unflagged one still converts correctly.
+    rng = np.random.default_rng(2)
+    mat = scipy.sparse.random(40, 30, density=0.2, random_state=rng, format="csr")
+    dense = torch.from_numpy(mat.toarray())
+    op = to_torch_sparse(mat, dtype=torch.float64)
+    assert op.is_coalesced()
+    unflagged = torch.sparse_coo_tensor(op.indices(), op.values(), op.shape)
+    original = torch.Tensor.coalesce
+
+    def no_coalesce(t):
+        raise AssertionError("coalesce() called")
+
+    monkeypatch.setattr(torch.Tensor, "coalesce", no_coalesce)
+    csr, csr_t = _csr_pair(op)
+    torch.testing.assert_close(csr.to_dense(), dense, rtol=0, atol=0)
+    torch.testing.assert_close(csr_t.to_dense(), dense.T, rtol=0, atol=0)
+    monkeypatch.setattr(torch.Tensor, "coalesce", original)
+    csr, csr_t = _csr_pair(unflagged)
+    torch.testing.assert_close(csr_t.to_dense(), dense.T, rtol=0, atol=0)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -153,14 +153,30 @@ class _FixedSparseMM(torch.autograd.Function):
 
 def _csr_pair(op: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """``(op, op^T)`` as CSR, converted once per operator tensor (kept on the tensor itself, so
-    it lives exactly as long as the operator; recomputed if the operator was edited in place)."""
+    it lives exactly as long as the operator; recomputed if the operator was edited in place).
+
+    On a GPU a training step gets new operator tensors every step (the batch is copied to the
+    device), so the conversion runs inside the step there and must not wait for the device: the
+    transpose is ordered by a sort of known size instead of ``coalesce()``, whose output size
+    (the number of distinct entries) would be read on the host. The operators of
+    :func:`to_torch_sparse` are flagged coalesced, and the flag survives ``.to(device)``.
+    """
     cached = getattr(op, "_rfmnet_csr", None)
     if cached is not None and cached[0] == op._version:
         return cached[1], cached[2]
     with warnings.catch_warnings():  # torch's "CSR support is in beta" notice
         warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
-        coo = op.to_sparse_coo().coalesce() if op.layout != torch.sparse_coo else op.coalesce()
-        pair = (coo.to_sparse_csr(), coo.t().coalesce().to_sparse_csr())
+        coo = op if op.layout == torch.sparse_coo else op.to_sparse_coo()
+        if not coo.is_coalesced():  # may read a device value on the host: only unflagged input
+            coo = coo.coalesce()
+        (rows, cols), vals = coo.indices(), coo.values()
+        n_rows, n_cols = coo.shape
+        order = torch.argsort(cols * n_rows + rows)  # column-major order: distinct keys
+        t_indices = torch.stack([cols[order], rows[order]])
+        coo_t = torch.sparse_coo_tensor(  # valid by construction: checking would read it back
+            t_indices, vals[order], (n_cols, n_rows), is_coalesced=True, check_invariants=False
+        )
+        pair = (coo.to_sparse_csr(), coo_t.to_sparse_csr())
     op._rfmnet_csr = (op._version, *pair)
     return pair
 
