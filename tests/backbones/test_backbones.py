@@ -213,7 +213,6 @@ def test_operator_conversion_does_not_coalesce_a_coalesced_operator(monkeypatch)
     op = to_torch_sparse(mat, dtype=torch.float64)
     assert op.is_coalesced()
     unflagged = torch.sparse_coo_tensor(op.indices(), op.values(), op.shape)
-    original = torch.Tensor.coalesce
 
     def no_coalesce(t):
         raise AssertionError("coalesce() called")
@@ -222,7 +221,7 @@ def test_operator_conversion_does_not_coalesce_a_coalesced_operator(monkeypatch)
     csr, csr_t = _csr_pair(op)
     torch.testing.assert_close(csr.to_dense(), dense, rtol=0, atol=0)
     torch.testing.assert_close(csr_t.to_dense(), dense.T, rtol=0, atol=0)
-    monkeypatch.setattr(torch.Tensor, "coalesce", original)
+    monkeypatch.undo()
     csr, csr_t = _csr_pair(unflagged)
     torch.testing.assert_close(csr_t.to_dense(), dense.T, rtol=0, atol=0)
 
