@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The GPU checks of rfmnet in one go (about 8 minutes on one H100-class GPU):
 #   1. the CUDA tests: the Sinkhorn layer and a whole training step, same values as on CPU, no
-#      host syncs (tests/fmap/test_fmap_cuda.py, tests/test_cuda_step.py);
+#      host syncs (tests/fmap/test_fmap_cuda.py, tests/test_gpu_step.py);
 #   2. the bench on the GPU: Sinkhorn op and training step at 5K and 20K vertices;
 #   3. a short `python train.py trainer=gpu` run on the embedded humans, if data/HUMANS is there.
 #
@@ -58,7 +58,7 @@ cat "$out/env.txt"
 
 echo "== 1. CUDA tests"
 timeout 240 "$PY" -m pytest -q -p no:cacheprovider tests/fmap/test_fmap_cuda.py \
-  tests/test_cuda_step.py 2>&1 | tee "$out/cuda_tests.log"
+  tests/test_gpu_step.py 2>&1 | tee "$out/cuda_tests.log"
 status=${PIPESTATUS[0]}
 
 echo "== 2. bench on the GPU"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from hostreads import HostReadError, host_read_guard
 
 import rfmnet.fmap.lean as lean
 from rfmnet.errors import ConfigError, ShapeError
@@ -352,30 +353,12 @@ def test_floored_exp_is_normal_and_keeps_a_sharp_kernel_exact():
         assert all(e <= 1.5 * e0 + 1e-6 for e, e0 in zip(errors, naive, strict=True)), mode
 
 
-class _HostReadError(AssertionError):
-    pass
-
-
 @pytest.fixture
 def no_host_reads(monkeypatch):
     """Run the kernels as on a GPU (sync-free) and fail on any read of a tensor's value on the
     host (``float(t)``, ``bool(t)``, ``t.item()``, ...): each would stall a CUDA stream."""
     monkeypatch.setattr(lean, "_sync_free", lambda device: True)
-    armed = {"on": False}
-
-    def guard(name):
-        original = getattr(torch.Tensor, name)
-
-        def wrapped(self, *args, **kwargs):
-            if armed["on"]:
-                raise _HostReadError(f"host read Tensor.{name} in a sync-free kernel")
-            return original(self, *args, **kwargs)
-
-        monkeypatch.setattr(torch.Tensor, name, wrapped)
-
-    for name in ("__bool__", "__float__", "__int__", "__index__", "item", "tolist", "numpy"):
-        guard(name)
-    return armed
+    return host_read_guard(monkeypatch)
 
 
 @pytest.mark.parametrize("mode", ["dense", "lean", "online"])
@@ -427,17 +410,10 @@ def test_sync_free_chain_and_float32(no_host_reads):
 def test_host_read_guard_catches_the_cpu_fast_path(monkeypatch):
     # The guard of the two tests above works: the CPU fast path does read potentials (its range
     # checks), and the guard says so.
-    armed = {"on": True}
-    original = torch.Tensor.__float__
-
-    def wrapped(self):
-        if armed["on"]:
-            raise _HostReadError("host read")
-        return original(self)
-
-    monkeypatch.setattr(torch.Tensor, "__float__", wrapped)
+    armed = host_read_guard(monkeypatch, reads=("__float__",))
+    armed["on"] = True
     x, y = _pair(20, 15, 4, 2)
-    with pytest.raises(_HostReadError):
+    with pytest.raises(HostReadError):
         soft_map(x, y)
     armed["on"] = False
 

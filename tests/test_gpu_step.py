@@ -1,7 +1,9 @@
-"""A whole training step on a GPU: no host syncs once warm, and the same result as on CPU.
+"""A whole training step as a GPU runs it: no host syncs once warm, the same result as on CPU.
 
-Skipped without CUDA (the CI machines have none). On a GPU machine:
-``python -m pytest -q tests/test_cuda_step.py`` (or ``bash benchmarks/gpu_check.sh``).
+The CUDA tests are skipped without a GPU (the CI machines have none); on a GPU machine run
+``python -m pytest -q tests/test_gpu_step.py`` (or ``bash benchmarks/gpu_check.sh``). The first
+test runs everywhere: the same step on CPU, with the Sinkhorn kernels on their GPU path and a
+guard that fails on any read of a tensor's value on the host.
 """
 
 from __future__ import annotations
@@ -9,14 +11,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from hostreads import host_read_guard
 from synthdata import deform, template_mesh
 
+import rfmnet.fmap.lean as lean
 from rfmnet.backbones.diffusionnet import DiffusionNet, to_torch_sparse
 from rfmnet.fmap.modules import WaveletFmap
 from rfmnet.geometry.preprocess import PreprocessConfig, preprocess_arrays
 from rfmnet.losses.unsupervised import rfm_unsup_loss
 
-pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA GPU")
+needs_cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA GPU")
 
 K = 30
 
@@ -42,13 +46,13 @@ def _shapes() -> list[dict]:
 
 def _to(shapes: list[dict], device: str) -> list[dict]:
     """The batch on ``device``: new tensors every call, as Lightning copies every batch."""
-    return [{k: v.to(device) for k, v in s.items()} for s in shapes]
+    return [{k: v.to(device, copy=True) for k, v in s.items()} for s in shapes]
 
 
-def _setup(device: str, mode: str):
+def _setup(device: str, mode: str, dropout: float = 0.0):
     shapes = _shapes()
     torch.manual_seed(0)
-    net = DiffusionNet(in_channels=16, out_channels=32, width=32, dropout=0.0).to(device)
+    net = DiffusionNet(in_channels=16, out_channels=32, width=32, dropout=dropout).to(device)
     fmap = WaveletFmap(mode=mode)
     opt = torch.optim.Adam(net.parameters(), lr=1e-3, fused=device != "cpu")
     return shapes, net, fmap, opt
@@ -66,6 +70,26 @@ def _step(shapes, net, fmap, opt) -> torch.Tensor:
     return loss.detach()
 
 
+@pytest.mark.parametrize("mode", ["dense", "lean"])
+def test_training_step_reads_nothing_on_the_host_on_the_gpu_path(monkeypatch, mode):
+    """On CPU: the Sinkhorn kernels as on a GPU (log domain, no range checks), fused Adam,
+    dropout on, a fresh copy of the batch every step; no tensor value is read on the host."""
+    monkeypatch.setattr(lean, "_sync_free", lambda device: True)
+    guard = host_read_guard(monkeypatch)
+    shapes, net, fmap, opt = _setup("cpu", mode, dropout=0.5)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3, fused=True)
+    _step(_to(shapes, "cpu"), net, fmap, opt)  # Adam's state is created here
+    for _ in range(2):
+        batch = _to(shapes, "cpu")
+        guard["on"] = True
+        try:
+            loss = _step(batch, net, fmap, opt)
+        finally:
+            guard["on"] = False
+        assert torch.isfinite(loss)
+
+
+@needs_cuda
 @pytest.mark.parametrize("mode", ["dense", "lean"])
 def test_gpu_training_step_has_no_host_syncs(mode):
     """DiffusionNet (CSR gradient operators) + Sinkhorn + wavelet fmap + Eq. 7 + fused Adam.
@@ -88,6 +112,7 @@ def test_gpu_training_step_has_no_host_syncs(mode):
     assert all(bool(torch.isfinite(v)) for v in losses)
 
 
+@needs_cuda
 def test_gpu_training_steps_match_cpu():
     """Three steps on CPU and on the GPU from the same weights give the same losses."""
     (shapes, *cpu), (_, *gpu) = _setup("cpu", "dense"), _setup("cuda", "dense")
