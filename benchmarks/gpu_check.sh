@@ -18,7 +18,7 @@ cd "$(dirname "$0")/.."
 
 PY=${PYTHON:-python3}
 WHEELS=.whl
-# the dependencies that a PyTorch image usually lacks (pinned to what CI installs)
+# the dependencies that a PyTorch image usually lacks, at the versions tested here (2026-12)
 NEEDED="hydra-core==1.3.8 omegaconf==2.3.1 antlr4-python3-runtime==4.9.3 potpourri3d==1.4.0
 robust_laplacian==1.1.0 trimesh==5.2.4"
 

@@ -25,7 +25,9 @@ needs_cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a C
 K = 30
 
 
-def _shapes() -> list[dict]:
+@pytest.fixture(scope="module")
+def shapes() -> list[dict]:
+    """Two preprocessed shapes (a template and a deformed copy), on CPU."""
     v0, f0 = template_mesh(3)
     rng = np.random.default_rng(0)
     out = []
@@ -49,13 +51,12 @@ def _to(shapes: list[dict], device: str) -> list[dict]:
     return [{k: v.to(device, copy=True) for k, v in s.items()} for s in shapes]
 
 
-def _setup(device: str, mode: str, dropout: float = 0.0):
-    shapes = _shapes()
+def _model(device: str, mode: str, dropout: float = 0.0):
+    """The same initial network on every device (built on CPU from seed 0), its fmap, fused Adam
+    (the optimizer of a GPU run: ``nonfinite_check=deferred``)."""
     torch.manual_seed(0)
     net = DiffusionNet(in_channels=16, out_channels=32, width=32, dropout=dropout).to(device)
-    fmap = WaveletFmap(mode=mode)
-    opt = torch.optim.Adam(net.parameters(), lr=1e-3, fused=device != "cpu")
-    return shapes, net, fmap, opt
+    return net, WaveletFmap(mode=mode), torch.optim.Adam(net.parameters(), lr=1e-3, fused=True)
 
 
 def _step(shapes, net, fmap, opt) -> torch.Tensor:
@@ -71,13 +72,12 @@ def _step(shapes, net, fmap, opt) -> torch.Tensor:
 
 
 @pytest.mark.parametrize("mode", ["dense", "lean"])
-def test_training_step_reads_nothing_on_the_host_on_the_gpu_path(monkeypatch, mode):
+def test_training_step_reads_nothing_on_the_host_on_the_gpu_path(shapes, monkeypatch, mode):
     """On CPU: the Sinkhorn kernels as on a GPU (log domain, no range checks), fused Adam,
     dropout on, a fresh copy of the batch every step; no tensor value is read on the host."""
     monkeypatch.setattr(lean, "_sync_free", lambda device: True)
     guard = host_read_guard(monkeypatch)
-    shapes, net, fmap, opt = _setup("cpu", mode, dropout=0.5)
-    opt = torch.optim.Adam(net.parameters(), lr=1e-3, fused=True)
+    net, fmap, opt = _model("cpu", mode, dropout=0.5)
     _step(_to(shapes, "cpu"), net, fmap, opt)  # Adam's state is created here
     for _ in range(2):
         batch = _to(shapes, "cpu")
@@ -91,14 +91,14 @@ def test_training_step_reads_nothing_on_the_host_on_the_gpu_path(monkeypatch, mo
 
 @needs_cuda
 @pytest.mark.parametrize("mode", ["dense", "lean"])
-def test_gpu_training_step_has_no_host_syncs(mode):
+def test_gpu_training_step_has_no_host_syncs(shapes, mode):
     """DiffusionNet (CSR gradient operators) + Sinkhorn + wavelet fmap + Eq. 7 + fused Adam.
 
     The first step allocates Adam's state. Every later step gets its batch copied to the device
     anew (as from a DataLoader), so it also converts the new operator tensors to CSR; it must
     queue all its work without waiting for the device.
     """
-    shapes, net, fmap, opt = _setup("cuda", mode)
+    net, fmap, opt = _model("cuda", mode)
     _step(_to(shapes, "cuda"), net, fmap, opt)
     losses = []
     for _ in range(2):
@@ -113,10 +113,9 @@ def test_gpu_training_step_has_no_host_syncs(mode):
 
 
 @needs_cuda
-def test_gpu_training_steps_match_cpu():
+def test_gpu_training_steps_match_cpu(shapes):
     """Three steps on CPU and on the GPU from the same weights give the same losses."""
-    (shapes, *cpu), (_, *gpu) = _setup("cpu", "dense"), _setup("cuda", "dense")
-    gpu[0].load_state_dict(cpu[0].state_dict())
+    cpu, gpu = _model("cpu", "dense"), _model("cuda", "dense")
     on_gpu = _to(shapes, "cuda")
     got = [float(_step(on_gpu, *gpu)) for _ in range(3)]
     ref = [float(_step(shapes, *cpu)) for _ in range(3)]
