@@ -8,8 +8,8 @@ import scipy.io
 import trimesh
 
 from rfmnet.errors import ConfigError, ShapeError, ShapeReadError
-from rfmnet.geometry import geodesics
 from rfmnet.geometry.geodesics import GeodesicOracle, geodesic_rows, load_dist_mat
+from rfmnet.geometry.geodesics import oracle as geodesics
 
 # Largest / mean absolute error against the great circle on the unit icosphere with 642 vertices
 # (measured: heat 0.051 / 0.022, fast marching 0.044 / 0.023, point-cloud heat 0.051 / 0.022).
@@ -104,18 +104,29 @@ def test_oracle_rows_and_distances(bumpy):
     v, f = bumpy
     oracle = GeodesicOracle(v, f, method="heat")
     rng = np.random.default_rng(1)
-    i = rng.choice(np.array([5, 9, 11]), 40)  # 3 unique values
-    j = rng.integers(0, len(v), 40)  # ~40 unique values
+    j = rng.choice(np.array([5, 9, 11]), 40)  # the ground-truth side: 3 unique values
+    i = rng.integers(0, len(v), 40)  # the predicted side: ~40 unique values
     d = oracle.distances(i, j)
-    assert oracle.n_computed == 3  # rows of the side with fewer unique values only
+    assert oracle.n_computed == 3  # rows of the j side only
     full = geodesic_rows(v, f, np.array([5, 9, 11]), "heat")
-    np.testing.assert_allclose(d, full[np.searchsorted([5, 9, 11], i), j])
+    # rows are kept as float32 (relative rounding 6e-8)
+    np.testing.assert_allclose(d, full[np.searchsorted([5, 9, 11], j), i], rtol=1e-6)
     # rows are cached: asking again computes nothing, repeats are allowed
-    np.testing.assert_array_equal(oracle.rows(np.array([11, 5, 11])), full[[2, 0, 2]])
+    np.testing.assert_allclose(oracle.rows(np.array([11, 5, 11])), full[[2, 0, 2]], rtol=1e-6)
     assert oracle.n_computed == 3
-    # a fixed j set already cached is preferred over a smaller uncached i set
-    oracle.distances(np.array([1, 1, 1]), np.array([5, 9, 11]))
+    # the same j set with another i (the next pair of this target) computes nothing
+    oracle.distances(rng.integers(0, len(v), 40), j)
     assert oracle.n_computed == 3
+    # an i side whose rows are all cached is read as it is when j's are not
+    np.testing.assert_allclose(
+        oracle.distances(np.array([5, 9, 5]), np.array([1, 2, 3])),
+        full[[0, 1, 0], [1, 2, 3]],
+        rtol=1e-6,
+    )
+    assert oracle.n_computed == 3
+    # otherwise the j side is computed, in one batch, even when it is the larger one
+    oracle.distances(np.array([1, 1, 1]), np.array([20, 21, 22]))
+    assert oracle.n_computed == 6
 
 
 def test_diameter_of_sphere_is_pi(sphere):
@@ -124,7 +135,7 @@ def test_diameter_of_sphere_is_pi(sphere):
     assert abs(diam - np.pi) < 0.05
 
 
-REAL_SOLVER = geodesics.make_row_solver
+REAL_SOLVER = geodesics.make_solver
 
 
 def write_mat(path, dist):
@@ -138,8 +149,8 @@ def test_dist_mat_is_used_and_validated(tmp_path):
     write_mat(tmp_path / "s.mat", dist)
     oracle = GeodesicOracle(v, f, dist_mat_path=tmp_path / "s.mat")
     np.testing.assert_allclose(oracle.rows(np.array([4, 1])), dist[[4, 1]])
-    np.testing.assert_allclose(
-        oracle.distances(np.array([0, 3]), np.array([7, 3])), dist[[0, 3], [7, 3]]
+    np.testing.assert_allclose(  # read as rows of the second (ground-truth) side
+        oracle.distances(np.array([0, 3]), np.array([7, 3])), dist[[7, 3], [0, 3]]
     )
     assert oracle.diameter() == pytest.approx(dist.max())
     assert oracle.n_computed == 0
@@ -173,7 +184,7 @@ def test_cache_round_trip_without_recomputing(tmp_path, bumpy, monkeypatch):
     def no_solver(*args, **kwargs):
         raise AssertionError("the solver must not be built when rows are cached")
 
-    monkeypatch.setattr(geodesics, "make_row_solver", no_solver)
+    monkeypatch.setattr(geodesics, "make_solver", no_solver)
     second = GeodesicOracle(v, f, cache_dir=tmp_path, method="heat")
     np.testing.assert_allclose(second.rows(np.array([40, 0])), expected[[2, 0]], rtol=1e-6)
     assert second.n_computed == 0
@@ -181,14 +192,14 @@ def test_cache_round_trip_without_recomputing(tmp_path, bumpy, monkeypatch):
     calls = []
 
     def counting_solver(verts, faces, method):
-        row = REAL_SOLVER(verts, faces, method)
-        return lambda s: (calls.append(s), row(s))[1]
+        solve = REAL_SOLVER(verts, faces, method)
+        return lambda s: (calls.append(s.tolist()), solve(s))[1]
 
-    monkeypatch.setattr(geodesics, "make_row_solver", counting_solver)
-    second.rows(np.array([0, 7]))
-    assert calls == [7]  # only the missing row is solved
+    monkeypatch.setattr(geodesics, "make_solver", counting_solver)
+    second.rows(np.array([0, 7, 9, 7]))
+    assert calls == [[7, 9]]  # only the missing rows are solved, in one batch
     with np.load(second.cache_path) as z:
-        assert sorted(z["sources"].tolist()) == [0, 5, 7, 40]
+        assert sorted(z["sources"].tolist()) == [0, 5, 7, 9, 40]
 
     # another method or another mesh never reuses these rows
     assert GeodesicOracle(v, f, cache_dir=tmp_path, method="exact").cache_path != first.cache_path

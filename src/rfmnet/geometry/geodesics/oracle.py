@@ -1,21 +1,23 @@
-"""Geodesic distances on meshes and point clouds, computed row by row and cached.
+"""Geodesic distances of one shape for evaluation: computed in batches, cached, or read from
+``dist/*.mat``.
 
 Evaluation needs ``d_N(i, j)`` only for the vertices that a map or a ground truth touches, so
-distances are computed one *row* (all distances from one source vertex) at a time, never as a
-full ``V x V`` matrix unless every row is asked for.
+distances are computed as *rows* (all distances from one source vertex), as many rows at once as
+are missing, never as a full ``V x V`` matrix unless every row is asked for.
 
 Methods (``method=``):
 
-* ``"heat"``: the heat method of Crane et al. (potpourri3d ``MeshHeatMethodDistanceSolver``,
-  robust intrinsic-Delaunay variant) on meshes, ``PointCloudHeatSolver`` on point clouds. The
-  operators are factored once per shape; each row is then two sparse back-substitutions. On a
-  unit-radius icosphere with 642 vertices the largest error against the great-circle distance is
-  about 0.05 (1.6 % of pi).
+* ``"heat"``: the heat method of Crane et al. with geometry-central's constants, many sources
+  per solve (:mod:`rfmnet.geometry.geodesics.heat`): on meshes on their intrinsic Delaunay
+  triangulation (the robust variant of potpourri3d's ``MeshHeatMethodDistanceSolver``, equal to
+  it to 1e-14), on point clouds on the tufted cover of their local triangulations (potpourri3d's
+  ``PointCloudHeatSolver``). On a unit-radius icosphere with 642 vertices the largest error
+  against the great-circle distance is about 0.05 (1.6 % of pi).
 * ``"exact"``: first-order fast marching on the triangle mesh (potpourri3d
-  ``MeshFastMarchingDistanceSolver``). It is not exact -- it overestimates slightly, with
-  errors comparable to the heat method's on fine meshes -- but it is a different, consistent
-  algorithm that needs no diffusion time and never smooths sharp features. It needs faces and a
-  manifold mesh; point clouds must use ``"heat"`` (or a precomputed ``dist/*.mat``).
+  ``MeshFastMarchingDistanceSolver``), one source at a time. It is not exact -- it overestimates
+  slightly, with errors comparable to the heat method's on fine meshes -- but it is a different,
+  consistent algorithm that needs no diffusion time and never smooths sharp features. It needs
+  faces and a manifold mesh; point clouds must use ``"heat"`` (or a precomputed ``dist/*.mat``).
 
 Distances between different connected components of a mesh are ``inf`` with either method (the
 heat method would otherwise return meaningless finite values there); a warning names the fix.
@@ -29,6 +31,7 @@ import hashlib
 import io
 import logging
 import os
+import time
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
@@ -41,7 +44,7 @@ from rfmnet.geometry.io import atomic_write_bytes
 log = logging.getLogger(__name__)
 
 METHODS = ("heat", "exact")
-_CACHE_FORMAT = "rfmnet-geodesic-rows-v1"
+_CACHE_FORMAT = "rfmnet-geodesic-rows-v2"  # v2: batched heat solver
 
 
 def _check_method(method: str, faces: np.ndarray) -> None:
@@ -104,49 +107,66 @@ def mesh_components(n_verts: int, faces: np.ndarray) -> np.ndarray:
     return labels.astype(np.int64)
 
 
-def make_row_solver(
-    verts: np.ndarray, faces: np.ndarray, method: str = "heat"
-) -> Callable[[int], np.ndarray]:
-    """Build the per-shape solver once and return a function ``source -> row [V]``.
+def make_solver(
+    verts: np.ndarray, faces: np.ndarray, method: str = "heat", block: int | None = None
+) -> Callable[[np.ndarray], np.ndarray]:
+    """Build the per-shape solver once and return a function ``sources [S] -> rows [S, V]``.
+
+    ``"heat"`` solves its sources in blocks (:class:`~rfmnet.geometry.geodesics.heat.HeatSolver`:
+    one factorization, ``[V, block]`` right-hand sides); ``"exact"`` (fast marching) solves them
+    one by one.
 
     Args:
         verts: ``[V, 3]`` coordinates.
         faces: ``[F, 3]`` triangles; empty ``[0, 3]`` for a point cloud.
         method: ``"heat"`` or ``"exact"`` (fast marching; meshes only).
+        block: sources per heat solve (default ``heat.DEFAULT_BLOCK``).
 
     Returns:
-        ``row(source: int) -> [V]`` float64 distances from ``source``; ``inf`` across mesh
-        components.
+        ``solve(sources) -> [S, V]`` float64 distances; ``inf`` across mesh components.
 
     Raises:
         ConfigError: unknown method, or ``"exact"`` on a point cloud.
-        ShapeError: the solver cannot be built on this mesh (for example a non-manifold mesh with
-            fast marching).
+        ShapeError: the solver cannot be built on this shape (for example a non-manifold mesh
+            with fast marching).
     """
     import potpourri3d as pp3d
+
+    from rfmnet.geometry.geodesics import heat
+    from rfmnet.geometry.geodesics.intrinsic import has_nonmanifold_edges
 
     verts, faces = _as_inputs(verts, faces)
     _check_method(method, faces)
     n = len(verts)
     hint = " (try method='heat', which tolerates non-manifold meshes)" * (method == "exact")
+    kw = {} if block is None else {"block": block}
     try:
-        if len(faces) == 0:
-            solver = pp3d.PointCloudHeatSolver(verts)
+        if method == "heat" and len(faces) and has_nonmanifold_edges(faces, n):
+            # an edge with 3+ faces: potpourri3d's per-source solver (its tufted cover glues
+            # such edges in another order, and on a fin of obtuse triangles only its result is
+            # right: 2.27 against 2.24 along the fin, ours 0.25; tests/geometry)
+            per_row = pp3d.MeshHeatMethodDistanceSolver(verts, faces)
 
-            def raw(s: int) -> np.ndarray:
-                return solver.compute_distance(s)
+            def raw(sources: np.ndarray) -> np.ndarray:
+                return np.stack([per_row.compute_distance(int(s)) for s in sources])
 
         elif method == "heat":
-            solver = pp3d.MeshHeatMethodDistanceSolver(verts, faces)
+            if len(faces) == 0:
+                solver = heat.cloud_solver(verts, **kw)
+            else:
+                solver = heat.mesh_solver(verts, faces, **kw)
 
-            def raw(s: int) -> np.ndarray:
-                return solver.compute_distance(s)
+            def raw(sources: np.ndarray) -> np.ndarray:
+                return solver.rows(sources)
 
         else:
-            solver = pp3d.MeshFastMarchingDistanceSolver(verts, faces)
+            fmm = pp3d.MeshFastMarchingDistanceSolver(verts, faces)
 
-            def raw(s: int) -> np.ndarray:
-                return solver.compute_distance([[(s, [])]])
+            def raw(sources: np.ndarray) -> np.ndarray:
+                out = np.empty((len(sources), n))
+                for k, s in enumerate(sources):
+                    out[k] = fmm.compute_distance([[(int(s), [])]])
+                return out
 
     except (RuntimeError, ValueError) as exc:
         raise ShapeError(
@@ -166,23 +186,24 @@ def make_row_solver(
         else:
             labels = None
 
-    def row(source: int) -> np.ndarray:
+    def solve(sources: np.ndarray) -> np.ndarray:
+        sources = np.asarray(sources, dtype=np.int64)
         try:
-            d = np.asarray(raw(int(source)), dtype=np.float64).reshape(n)
+            d = np.asarray(raw(sources), dtype=np.float64).reshape(len(sources), n)
         except RuntimeError as exc:  # e.g. fast marching on a non-manifold mesh
-            raise ShapeError(
-                f"the {method!r} geodesic solver failed from vertex {source}: {exc}{hint}"
-            ) from exc
+            raise ShapeError(f"the {method!r} geodesic solver failed: {exc}{hint}") from exc
         if labels is not None:
-            d = np.where(labels == labels[source], d, np.inf)
-        if np.isnan(d).any():
+            d[labels[sources][:, None] != labels[None, :]] = np.inf
+        bad = np.isnan(d).any(axis=1)
+        if bad.any():
             raise ShapeError(
-                f"the {method!r} geodesic solver returned NaN distances from vertex {source}; "
-                "the shape may have degenerate faces or duplicate points -- clean it first"
+                f"the {method!r} geodesic solver returned NaN distances from vertex "
+                f"{int(sources[np.argmax(bad)])}; the shape may have degenerate faces or "
+                "duplicate points -- clean it first"
             )
         return d
 
-    return row
+    return solve
 
 
 def geodesic_rows(
@@ -204,13 +225,9 @@ def geodesic_rows(
     verts, faces = _as_inputs(verts, faces)
     sources = _as_sources(sources, len(verts))
     _check_method(method, faces)
-    out = np.empty((len(sources), len(verts)), dtype=np.float64)
     if len(sources) == 0:
-        return out
-    row = make_row_solver(verts, faces, method)
-    for k, s in enumerate(sources):
-        out[k] = row(int(s))
-    return out
+        return np.empty((0, len(verts)), dtype=np.float64)
+    return make_solver(verts, faces, method)(sources)
 
 
 def shape_cache_key(verts: np.ndarray, faces: np.ndarray, method: str) -> str:
@@ -285,12 +302,13 @@ class GeodesicOracle:
     """Geodesic distances on one shape, computed on demand and cached.
 
     Rows come from a precomputed ``dist/*.mat`` matrix when one is given, otherwise from
-    :func:`make_row_solver`. Computed rows are kept in memory and, with ``cache_dir``, in one
-    ``.npz`` file per shape (named by :func:`shape_cache_key`, so a changed mesh or method never
-    reuses stale rows). Rows are stored on disk as float32 (relative rounding ~6e-8, far below
-    the discretization error). The disk file is rewritten atomically, merged with what another
-    process may have written meanwhile, whenever new rows were computed. A truncated or corrupt
-    cache file is ignored with a warning and overwritten.
+    :func:`make_solver`, all missing rows of a request in one batched solve. Rows are kept as
+    float32 (relative rounding ~6e-8, far below the discretization error) in one table, in
+    memory and, with ``cache_dir``, in one ``.npz`` file per shape (named by
+    :func:`shape_cache_key`, so a changed mesh or method never reuses stale rows). The disk file
+    is rewritten atomically, merged with what another process may have written meanwhile,
+    whenever new rows were computed. A truncated or corrupt cache file is ignored with a warning
+    and overwritten.
 
     Pass the unit-area shape: the ``.mat`` files of the benchmarks hold distances of the
     unit-area shape, and computed rows must agree with them.
@@ -320,12 +338,14 @@ class GeodesicOracle:
         else:
             _check_method(method, self.faces)
         self.cache_dir = None if cache_dir is None else Path(cache_dir)
-        self._rows: dict[int, np.ndarray] = {}
-        self._solver: Callable[[int], np.ndarray] | None = None
+        self._table = np.zeros((0, self.n_verts), dtype=np.float32)  # [rows, V]
+        self._row_of = np.full(self.n_verts, -1, dtype=np.int64)  # [V] row of each source
+        self._solver: Callable[[np.ndarray], np.ndarray] | None = None
         self._disk_loaded = False
         self._diameter: float | None = None
         self._key: str | None = None
         self.n_computed = 0  # rows computed by the solver (not loaded), for diagnostics
+        self.solve_s = 0.0  # seconds spent building the solver and solving, for diagnostics
 
     @property
     def cache_path(self) -> Path | None:
@@ -336,46 +356,61 @@ class GeodesicOracle:
             self._key = shape_cache_key(self.verts, self.faces, self.method)
         return self.cache_dir / f"geodesics_{self.method}_{self._key[:24]}.npz"
 
-    def _read_disk(self) -> dict[int, np.ndarray]:
+    def _read_disk(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(sources [S], rows [S, V] float32)`` of the cache file (empty if none or corrupt)."""
+        empty = (np.zeros(0, np.int64), np.zeros((0, self.n_verts), np.float32))
         path = self.cache_path
         if path is None or not path.is_file():
-            return {}
+            return empty
         try:
             with np.load(path, allow_pickle=False) as z:
                 sources = np.asarray(z["sources"], dtype=np.int64)
-                rows = np.asarray(z["rows"], dtype=np.float64)
+                rows = np.asarray(z["rows"], dtype=np.float32)
                 fmt = str(z["format"])
             ok = (
                 fmt == _CACHE_FORMAT
                 and sources.ndim == 1
                 and rows.shape == (len(sources), self.n_verts)
                 and (len(sources) == 0 or (sources.min() >= 0 and sources.max() < self.n_verts))
+                and len(np.unique(sources)) == len(sources)
                 and not np.isnan(rows).any()
             )
             if not ok:
                 raise ValueError(f"unexpected contents (rows {rows.shape}, V={self.n_verts})")
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
             log.warning("geodesic cache %s is corrupt (%s); recomputing its rows", path, exc)
-            return {}
-        return {int(s): r for s, r in zip(sources, rows, strict=True)}
+            return empty
+        return sources, rows
+
+    def _add(self, sources: np.ndarray, rows: np.ndarray) -> None:
+        """Store rows ``[S, V]`` of sources not stored yet (others are ignored)."""
+        new = self._row_of[sources] < 0
+        if not new.any():
+            return
+        sources, rows = sources[new], rows[new]
+        first = len(self._table)
+        self._table = np.concatenate([self._table, rows.astype(np.float32)])
+        self._row_of[sources] = first + np.arange(len(sources))
 
     def _load_disk_once(self) -> None:
         if self._disk_loaded:
             return
         self._disk_loaded = True
-        for s, r in self._read_disk().items():
-            self._rows.setdefault(s, r)
+        self._add(*self._read_disk())
 
     def _write_disk(self) -> None:
         path = self.cache_path
         if path is None:
             return
-        for s, r in self._read_disk().items():  # keep rows another process added meanwhile
-            self._rows.setdefault(s, r)
-        sources = np.fromiter(sorted(self._rows), dtype=np.int64, count=len(self._rows))
-        rows = np.stack([self._rows[int(s)] for s in sources]).astype(np.float32)
+        self._add(*self._read_disk())  # keep rows another process added meanwhile
+        sources = np.flatnonzero(self._row_of >= 0)
         buf = io.BytesIO()
-        np.savez(buf, sources=sources, rows=rows, format=np.array(_CACHE_FORMAT))
+        np.savez(
+            buf,
+            sources=sources,
+            rows=self._table[self._row_of[sources]],
+            format=np.array(_CACHE_FORMAT),
+        )
         atomic_write_bytes(path, buf.getvalue())
 
     def cached_sources(self) -> set[int]:
@@ -383,7 +418,7 @@ class GeodesicOracle:
         if self._dist is not None:
             return set(range(self.n_verts))
         self._load_disk_once()
-        return set(self._rows)
+        return set(np.flatnonzero(self._row_of >= 0).tolist())
 
     def rows(self, sources: np.ndarray) -> np.ndarray:
         """Distance rows from the given source vertices.
@@ -398,40 +433,47 @@ class GeodesicOracle:
         if self._dist is not None:
             return np.asarray(self._dist[sources], dtype=np.float64)
         self._ensure(sources)
-        out = np.empty((len(sources), self.n_verts), dtype=np.float64)
-        for k, s in enumerate(sources):
-            out[k] = self._rows[int(s)]
-        return out
+        return self._table[self._row_of[sources]].astype(np.float64)
+
+    def all_rows(self) -> np.ndarray:
+        """The full ``[V, V]`` float32 matrix (every missing row computed in one go)."""
+        if self._dist is not None:
+            return np.asarray(self._dist, dtype=np.float32)
+        everything = np.arange(self.n_verts)
+        self._ensure(everything)
+        return self._table[self._row_of[everything]]
 
     def _ensure(self, sources: np.ndarray) -> None:
         """Compute (and cache) the rows of ``sources [S]`` that are not cached yet."""
         self._load_disk_once()
-        missing = [int(s) for s in np.unique(sources) if int(s) not in self._rows]
-        if not missing:
+        missing = np.unique(sources[self._row_of[sources] < 0])
+        if len(missing) == 0:
             return
+        t0 = time.perf_counter()
         if self._solver is None:
-            self._solver = make_row_solver(self.verts, self.faces, self.method)
-        for s in missing:
-            self._rows[s] = self._solver(s)
+            self._solver = make_solver(self.verts, self.faces, self.method)
+        self._add(missing, self._solver(missing))
         self.n_computed += len(missing)
+        self.solve_s += time.perf_counter() - t0
+        log.debug(
+            "%d geodesic rows (%s, V=%d) in %.2f s",
+            len(missing),
+            self.method,
+            self.n_verts,
+            time.perf_counter() - t0,
+        )
         self._write_disk()
-
-    def _gather(self, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-        """``d(src[r], dst[r])`` read from cached rows of ``src`` (all must be cached)."""
-        out = np.empty(len(src), dtype=np.float64)
-        order = np.argsort(src, kind="stable")
-        uniq, starts = np.unique(src[order], return_index=True)
-        for s, idx in zip(uniq, np.split(order, starts[1:]), strict=True):
-            out[idx] = self._rows[int(s)][dst[idx]]
-        return out
 
     def distances(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         """Pairwise distances ``d(i[r], j[r])``.
 
-        Distances are taken as symmetric: rows are computed for the side with fewer rows still
-        missing from the cache (ties: fewer unique values, then ``j``), so repeated queries
-        against a fixed ground-truth set reuse the same rows. Neither method is exactly
-        symmetric: ``|d(a, b) - d(b, a)|`` reaches about 0.7 % of the diameter on a bumpy
+        Distances are read from the rows of ``j`` (``d(j[r], i[r])``), the missing ones computed
+        in one batch, unless only the rows of ``i`` are all available. Evaluation passes the
+        ground-truth vertices as ``j``, a set that repeats across the pairs of a target shape,
+        so every shape's rows are computed once and the cache file written once (choosing the
+        side with fewer missing rows made every pair add a few rows and rewrite the whole
+        file), and a ``.mat`` matrix is read the same way as computed rows. Neither method is
+        exactly symmetric: ``|d(a, b) - d(b, a)|`` reaches about 0.7 % of the diameter on a bumpy
         642-vertex sphere, and shrinks with resolution.
 
         Args:
@@ -448,14 +490,12 @@ class GeodesicOracle:
         if len(i) == 0:
             return np.zeros(0, dtype=np.float64)
         if self._dist is not None:
-            return np.asarray(self._dist[i, j], dtype=np.float64)
-        ui, uj = np.unique(i), np.unique(j)
-        cached = self.cached_sources()
-        miss_i = sum(int(s) not in cached for s in ui)
-        miss_j = sum(int(s) not in cached for s in uj)
-        src, dst = (i, j) if (miss_i, len(ui)) < (miss_j, len(uj)) else (j, i)
+            return np.asarray(self._dist[j, i], dtype=np.float64)
+        self._load_disk_once()
+        only_i = (self._row_of[j] < 0).any() and (self._row_of[i] >= 0).all()
+        src, dst = (i, j) if only_i else (j, i)
         self._ensure(src)
-        return self._gather(src, dst)
+        return self._table[self._row_of[src], dst].astype(np.float64)
 
     def diameter(self, n_sweeps: int = 3) -> float:
         """Approximate geodesic diameter ``max_{a,b} d(a, b)`` (a lower bound, usually tight).

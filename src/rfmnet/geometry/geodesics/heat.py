@@ -1,0 +1,257 @@
+"""The heat method for geodesic distance, many sources per solve.
+
+Crane, Weischedel & Wardetzky, "Geodesics in Heat" (2013): for a source vertex ``s``
+
+1. diffuse heat for a short time ``t``: ``(M + t L) u = delta_s`` (one backward Euler step);
+2. normalize its gradient in every face: ``X = -grad u / |grad u|``;
+3. integrate: ``L phi = div X``, then ``d = phi - phi[s]``.
+
+``L`` is the cotan Laplacian (positive semidefinite), ``M`` the lumped mass matrix,
+``t = t_coef * h^2`` with ``h`` the mean edge length, and the Poisson system is shifted by
+``1e-6 I`` so that a Cholesky-type factorization exists; these are geometry-central's constants,
+so the distances equal potpourri3d's per-source solvers (``MeshHeatMethodDistanceSolver``,
+``PointCloudHeatSolver``) to solver rounding on the same triangulation.
+
+Everything is intrinsic (it needs only edge lengths), which is what lets the robust variant run
+on an intrinsic Delaunay triangulation or on the tufted cover of a point cloud
+(:mod:`rfmnet.geometry.geodesics.intrinsic`).
+
+What makes it fast is that steps 1 and 3 are linear: both matrices are factored once per shape,
+``S`` sources are solved as one ``[V, S]`` right-hand side (supernodal, BLAS-3), and the
+per-face gradient and the divergence are two sparse matrices applied to the whole block. Only
+the normalization in step 2 is nonlinear, and it is elementwise. Sources are processed in blocks
+of ``block`` columns, which bounds memory at about ``(2 V + 3 F) * block * 8`` bytes.
+
+Notation: ``V`` vertices, ``F`` faces of the triangulation, ``S`` sources.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import warnings
+from collections.abc import Iterator
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+import torch
+
+from rfmnet.geometry.geodesics.intrinsic import (
+    Triangulation,
+    _cot_weights,
+    face_areas_from_lengths,
+    from_mesh,
+)
+
+log = logging.getLogger(__name__)
+
+POISSON_SHIFT = 1e-6  # geometry-central: L + 1e-6 I, so the factorization exists
+DEFAULT_BLOCK = 128
+
+
+def _layout(lc: np.ndarray) -> np.ndarray:
+    """``[F, 3, 2]`` planar corner positions of each face from its ``[F, 3]`` edge lengths."""
+    l0, l1, l2 = lc[:, 0], lc[:, 1], lc[:, 2]  # |p0p1|, |p1p2|, |p2p0|
+    safe = np.where(l0 > 0, l0, 1.0)
+    x = (l0**2 + l2**2 - l1**2) / (2.0 * safe)
+    y = np.sqrt(np.maximum(l2**2 - x**2, 0.0))
+    p = np.zeros((len(lc), 3, 2))
+    p[:, 1, 0] = l0
+    p[:, 2, 0] = x
+    p[:, 2, 1] = y
+    return p
+
+
+def merge_duplicate_faces(
+    faces: np.ndarray, lc: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Merge faces that are the same triangle (same three vertices, same three edge lengths).
+
+    The tufted cover of a point cloud holds every triangle of its local triangulations up to six
+    times (three neighbourhoods, two sides); every copy contributes the same gradient and
+    divergence, so one copy with a multiplicity does the work of all of them.
+
+    Args:
+        faces: ``[F, 3]`` corner vertices.
+        lc: ``[F, 3]`` edge lengths (column ``c``: from corner ``c`` to ``c + 1``).
+
+    Returns:
+        ``faces [F', 3]`` with ascending corners, their lengths ``[F', 3]`` and ``count [F']``.
+    """
+    p = np.argsort(faces, axis=1, kind="stable")  # corners by vertex id
+    rows = np.arange(len(faces))[:, None]
+    fs = faces[rows, p]
+    # length of the edge between corners i and j: lc[min] if j == min + 1 else lc[2] (0-2 edge)
+    edge_of = np.array([[-1, 0, 2], [0, -1, 1], [2, 1, -1]])
+    ls = np.stack(
+        [lc[rows[:, 0], edge_of[p[:, a], p[:, b]]] for a, b in ((0, 1), (1, 2), (2, 0))], axis=1
+    )
+    key = np.concatenate([fs.astype(np.float64), ls], axis=1)
+    _, first, count = np.unique(key, axis=0, return_index=True, return_counts=True)
+    return fs[first], ls[first], count.astype(np.float64)
+
+
+def _torch_csr(vals, rows, cols, shape) -> torch.Tensor:
+    """A float64 torch CSR matrix (its products with dense blocks use every core)."""
+    m = sp.csr_matrix((vals, (rows, cols)), shape=shape)
+    m.sum_duplicates()
+    with warnings.catch_warnings():  # "sparse CSR support is in beta": products are tested here
+        warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
+        return torch.sparse_csr_tensor(
+            torch.from_numpy(m.indptr.astype(np.int64)),
+            torch.from_numpy(m.indices.astype(np.int64)),
+            torch.from_numpy(m.data.astype(np.float64)),
+            size=shape,
+            check_invariants=False,
+        )
+
+
+def _locality_rank(faces: np.ndarray, n: int) -> np.ndarray:
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+    i = faces.reshape(-1)
+    j = faces[:, [1, 2, 0]].reshape(-1)
+    adj = sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n)).tocsr()
+    order = np.asarray(reverse_cuthill_mckee(adj + adj.T, symmetric_mode=True), dtype=np.int64)
+    rank = np.empty(n, dtype=np.int64)
+    rank[order] = np.arange(n)
+    return rank
+
+
+class HeatSolver:
+    """Heat-method distances on one triangulation: factor once, solve blocks of sources.
+
+    Args:
+        tri: the triangulation (e.g. :func:`~rfmnet.geometry.geodesics.intrinsic.robust_mesh`).
+        t_coef: diffusion time in units of the squared mean edge length (1 = the paper's).
+        block: sources per solve (memory ``~(2V + 3F) * block * 8`` bytes).
+    """
+
+    def __init__(self, tri: Triangulation, t_coef: float = 1.0, block: int = DEFAULT_BLOCK):
+        t0 = time.perf_counter()
+        self.n_verts = n = tri.n_verts
+        self.block = max(1, int(block))
+        faces, lc, count = merge_duplicate_faces(tri.faces, tri.corner_lengths())
+        # vertices renumbered along a reverse Cuthill-McKee order: neighbouring faces then read
+        # neighbouring rows of the [V, S] blocks (a cloud's points come in random order)
+        self._rank = _locality_rank(faces, n)  # [V] new index of every vertex
+        faces = self._rank[faces]
+        area = face_areas_from_lengths(lc) * count
+        w = _cot_weights(lc) * count[:, None]  # [F, 3] half-cotangent opposite each halfedge
+        tail, tip = faces.reshape(-1), faces[:, [1, 2, 0]].reshape(-1)
+        wv = w.reshape(-1)
+        lap = sp.coo_matrix(
+            (
+                np.concatenate([-wv, -wv, wv, wv]),
+                (np.concatenate([tail, tip, tail, tip]), np.concatenate([tip, tail, tail, tip])),
+            ),
+            shape=(n, n),
+        ).tocsc()
+        mass = np.bincount(faces.reshape(-1), np.repeat(area / 3.0, 3), minlength=n)
+        if (mass <= 0).any():
+            raise ValueError(
+                f"{int((mass <= 0).sum())} vertices have no area (isolated or in degenerate "
+                "faces only); remove them before computing geodesics"
+            )
+        h = tri.mean_edge_length()
+        self.t = float(t_coef) * h * h
+        heat_op = (sp.diags(mass) + self.t * lap).tocsc()
+        poisson = (lap + (POISSON_SHIFT / tri.sheets) * sp.identity(n)).tocsc()
+        opts = {"SymmetricMode": True}
+        self._heat = spla.splu(
+            heat_op, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options=opts
+        )
+        self._poisson = spla.splu(
+            poisson, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options=opts
+        )
+
+        # gradient direction per face (times 2 * area, which normalization removes):
+        # g = sum_c u[c] * rot90(p[c + 2] - p[c + 1]), rot90(x, y) = (-y, x); rows 0..F-1 hold
+        # the x components, rows F..2F-1 the y components (contiguous halves for the norm)
+        p = _layout(lc)
+        opp = np.roll(p, -2, axis=1) - np.roll(p, -1, axis=1)  # [F, 3, 2]: edge opposite c
+        rot = np.stack([-opp[..., 1], opp[..., 0]])  # [2, F, 3]
+        nf = len(faces)
+        rows = np.broadcast_to((np.arange(2)[:, None] * nf + np.arange(nf))[:, :, None], rot.shape)
+        cols = np.broadcast_to(faces[None], rot.shape)
+        self._grad = _torch_csr(rot.reshape(-1), rows.reshape(-1), cols.reshape(-1), (2 * nf, n))
+        # divergence of a per-face field X: for halfedge a->b with planar vector e,
+        # val = w * <e, X> goes to a with +, to b with - (the integral of <grad hat_a, X>)
+        e = np.roll(p, -1, axis=1) - p  # [F, 3, 2] halfedge vectors
+        val = np.moveaxis(w[..., None] * e, -1, 0)  # [2, F, 3]
+        tails = np.broadcast_to(faces[None], val.shape)
+        tips = np.broadcast_to(faces[None][:, :, [1, 2, 0]], val.shape)
+        self._div = _torch_csr(
+            np.concatenate([val, -val]).reshape(-1),
+            np.concatenate([tails, tips]).reshape(-1),
+            np.concatenate([rows, rows]).reshape(-1),
+            (n, 2 * nf),
+        )
+        self._n_faces = nf
+        self._work: tuple[torch.Tensor, torch.Tensor] | None = None
+        self.setup_s = time.perf_counter() - t0
+
+    def _buffers(self, s: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Work arrays ``[2F, s]`` and ``[F, s]``, reused: fresh ones cost a page fault per 4 KB,
+        which took longer than the products themselves."""
+        if self._work is None or self._work[0].shape[1] != s:
+            nf = self._n_faces
+            self._work = (
+                torch.empty(2 * nf, s, dtype=torch.float64),
+                torch.empty(nf, s, dtype=torch.float64),
+            )
+        return self._work
+
+    def _solve_block(self, sources: np.ndarray) -> np.ndarray:
+        n, s = self.n_verts, len(sources)
+        rhs = np.zeros((n, s), order="F")
+        rows = self._rank[sources]
+        rhs[rows, np.arange(s)] = 1.0
+        u = torch.from_numpy(np.ascontiguousarray(self._heat.solve(rhs)))  # [V, S]
+        g, norm = self._buffers(s)  # [2F, S], [F, S]
+        torch.mm(self._grad, u, out=g)
+        gxy = g.view(2, self._n_faces, s)  # x and y components
+        torch.mul(gxy[0], gxy[0], out=norm)
+        norm.addcmul_(gxy[1], gxy[1]).sqrt_().clamp_min_(np.finfo(np.float64).tiny)
+        gxy.div_(norm)  # a zero gradient stays zero
+        b = torch.mm(self._div, g).numpy()  # [V, S]
+        phi = self._poisson.solve(np.asfortranarray(b)).T  # [S, V] (C order: SuperLU's is F)
+        phi -= phi[np.arange(s), rows][:, None]
+        return phi[:, self._rank]  # back to the input's vertex order
+
+    def iter_blocks(self, sources: np.ndarray) -> Iterator[tuple[slice, np.ndarray]]:
+        """Yield ``(slice into sources, [b, V] float64 rows)`` block by block."""
+        sources = np.asarray(sources, dtype=np.int64)
+        for start in range(0, len(sources), self.block):
+            sl = slice(start, min(start + self.block, len(sources)))
+            yield sl, self._solve_block(sources[sl])
+
+    def rows(self, sources: np.ndarray) -> np.ndarray:
+        """``[S, V]`` float64 distances from every source to every vertex."""
+        sources = np.asarray(sources, dtype=np.int64)
+        out = np.empty((len(sources), self.n_verts))
+        for sl, block in self.iter_blocks(sources):
+            out[sl] = block
+        return out
+
+
+def mesh_solver(verts: np.ndarray, faces: np.ndarray, robust: bool = True, **kw) -> HeatSolver:
+    """:class:`HeatSolver` on a mesh: intrinsic Delaunay (``robust``) or its own triangles."""
+    from rfmnet.geometry.geodesics.intrinsic import robust_mesh
+
+    tri = robust_mesh(verts, faces) if robust else from_mesh(verts, faces)
+    return HeatSolver(tri, **kw)
+
+
+def cloud_solver(points: np.ndarray, **kw) -> HeatSolver:
+    """:class:`HeatSolver` on a point cloud: the tufted cover of its local triangulations."""
+    import potpourri3d as pp3d
+
+    from rfmnet.geometry.geodesics.intrinsic import cloud_triangulation
+
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    local = pp3d.PointCloudLocalTriangulation(points, True).get_local_triangulation()
+    tris = local.reshape(-1, 3)
+    tris = tris[(tris >= 0).all(axis=1)]
+    return HeatSolver(cloud_triangulation(points, tris), **kw)
