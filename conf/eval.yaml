@@ -12,6 +12,9 @@ ckpt_path: null
 seed: 0                 # initialization of baseline=untrained (the training seed: its start)
 method: null            # name in summary.json (default: baseline name or "rfmnet")
 norm: sqrt_area         # sqrt_area | diameter
+eval:
+  rows: null            # score a seeded subset of this many ground-truth rows (quick looks); null: all
+  rows_seed: 0          # seed of that subset (the same rows for every pair)
 progress: true
 zoomout:
   k_init: 30

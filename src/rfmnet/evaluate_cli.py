@@ -62,6 +62,8 @@ def _run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
         data_cfg = _data_for_model(cfg.data, model)
     dm = build_datamodule(data_cfg)
     dm.setup("test")
+    ev = cfg.get("eval") or {}
+    rows = {"rows": ev.get("rows"), "rows_seed": int(ev.get("rows_seed", 0))}
     if model is not None:
         return evaluate_model(
             model,
@@ -72,6 +74,7 @@ def _run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
             progress=cfg.progress,
             save_maps=cfg.save_maps,
             n_color_pairs=cfg.n_color_pairs,
+            **rows,
         )
     set_x, set_y, pairs = _test_pairs(dm)
     predict = _baseline_predictor(cfg, set_x, set_y)
@@ -84,6 +87,7 @@ def _run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
         cfg.progress,
         cfg.save_maps,
         n_color_pairs=0,
+        **rows,
     )
 
 
@@ -96,13 +100,17 @@ def evaluate_model(
     progress: bool = True,
     save_maps: bool = False,
     n_color_pairs: int = 3,
+    rows: int | None = None,
+    rows_seed: int = 0,
 ) -> dict:
     """Evaluate a trained ``RFMNetModule`` on ``dm``'s test pairs (see ``run_evaluation``)."""
     from rfmnet.lit.predict import checkpoint_predictor
 
     set_x, set_y, _ = _test_pairs(dm)
     predict = checkpoint_predictor(None, dm, set_x, set_y, model=model)
-    return evaluate_with(predict, dm, out_dir, method, norm, progress, save_maps, n_color_pairs)
+    return evaluate_with(
+        predict, dm, out_dir, method, norm, progress, save_maps, n_color_pairs, rows, rows_seed
+    )
 
 
 def _data_for_model(data_cfg: DictConfig, model) -> DictConfig:
@@ -138,8 +146,14 @@ def evaluate_with(
     progress: bool = True,
     save_maps: bool = False,
     n_color_pairs: int = 0,
+    rows: int | None = None,
+    rows_seed: int = 0,
 ) -> dict:
-    """Run ``predict`` over the test pairs of ``dm`` and write the result files."""
+    """Run ``predict`` over the test pairs of ``dm`` and write the result files.
+
+    ``rows``: score a seeded subset of this many ground-truth rows per pair (``None``: all);
+    ``summary.json`` says which (``eval_rows``, ``eval_rows_seed``).
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
     set_x, set_y, pairs = _test_pairs(dm)
     maps_dir = out_dir / "maps" if save_maps else None
@@ -162,11 +176,23 @@ def evaluate_with(
             )
 
     acc = evaluate_pairs(
-        set_x, set_y, pairs, predict, norm=norm, progress=progress, on_pair=on_pair
+        set_x,
+        set_y,
+        pairs,
+        predict,
+        norm=norm,
+        progress=progress,
+        on_pair=on_pair,
+        rows=rows,
+        rows_seed=rows_seed,
     )
     setting = dm.test_name if dm.test_name == dm.name else f"{dm.name}-on-{dm.test_name}"
     summary = acc.summary(dataset=dm.test_name, method=method)
     summary.update({"train_dataset": dm.name, "setting": setting, "norm": norm})
+    summary.update({"eval_rows": "all" if rows is None else int(rows)})
+    if rows is not None:
+        summary["eval_rows_seed"] = int(rows_seed)
+    summary.update({k: round(v, 3) for k, v in acc.timing.items()})
     write_pair_csv(out_dir / "pairs.csv", acc.pair_rows())
     write_summary(out_dir / "summary.json", summary)
     thresholds, fractions = pck_curve(acc.pooled())

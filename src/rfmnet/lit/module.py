@@ -283,6 +283,22 @@ class RFMNetModule(L.LightningModule):
     def on_validation_start(self) -> None:
         self._step_start = None  # perf/iter_s measures training iterations, not validation
         self.resolve_pending()
+        self._val_start = time.perf_counter()
+        self._val_pairs = 0
+
+    def on_validation_epoch_end(self) -> None:
+        start = getattr(self, "_val_start", None)
+        if start is None or self.trainer.sanity_checking:
+            return
+        seconds = time.perf_counter() - start
+        self.log("perf/val_s", seconds, on_epoch=True, batch_size=1)
+        log.info(
+            "validation at step %d: %d pairs in %.1f s (%.2f s per pair)",
+            self.global_step,
+            self._val_pairs,
+            seconds,
+            seconds / max(self._val_pairs, 1),
+        )
 
     def _all_finite(self, value: torch.Tensor) -> bool:
         """``value`` is finite on every process (DDP ranks must skip a step together, or the
@@ -382,5 +398,6 @@ class RFMNetModule(L.LightningModule):
         oracle = target.oracle(j)
         err = pair_geodesic_errors(p2p, cx, cy, oracle, norm=getattr(oracle, "scale", 1.0))
         value = 100.0 * float(err.mean()) if len(err) else math.nan
+        self._val_pairs = getattr(self, "_val_pairs", 0) + 1
         self.log("val/geo_err", value, on_epoch=True, prog_bar=True, batch_size=1)
         return value

@@ -133,6 +133,7 @@ class GeodesicErrorAccumulator:
 
     names: list[str] = field(default_factory=list)
     errors: list[np.ndarray] = field(default_factory=list)
+    timing: dict[str, float] = field(default_factory=dict)  # seconds, set by evaluate_pairs
 
     def add(self, name: str, errors: np.ndarray) -> float:
         """Record one pair's row errors ``[R']`` (not x 100); returns the pair's mean."""
