@@ -15,7 +15,13 @@ Ops (``m = n = V``, features ``q = 256``, ``k = 128`` eigenpairs, sigma 0.1, 10 
 - ``chain``: Eq. 3 -> 4 -> 6 -> 7 (``WaveletFmap(mode)`` + ``rfm_unsup_loss``) forward + backward
   from fixed features (all modes);
 - ``step``: one training step: DiffusionNet on both shapes (HKS in) + ``chain`` + Adam (all modes);
-- ``preprocess``: ``preprocess_arrays`` throughput on a synthetic ~5K-vertex mesh, ``k = 128``.
+- ``preprocess``: ``preprocess_arrays`` throughput on a synthetic ~5K-vertex mesh, ``k = 128``;
+- ``geo_mesh`` / ``geo_cloud``: the full ``V x V`` geodesic matrix (heat method) of a bumpy torus
+  mesh / of ``V`` points sampled area-uniformly on it: ``naive`` = potpourri3d's solver one source
+  at a time (the evaluation's path before the batched solver), ``batched`` = the batched solver;
+- ``eval``: the geodesic error of one pair on a ``V``-vertex target whose rows are cached
+  (``cached``: what every pair after a target's first costs) and with its rows computed first
+  (``first``: a target's first pair, one batched solve of every ground-truth row).
 
 Usage::
 
@@ -46,11 +52,21 @@ os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
 
 MODES = ("naive", "dense", "lean", "online")
 FLOOR = "floor"  # not an fmap mode: the products every exact Sinkhorn does (module docstring)
-OPS = ("sinkhorn", "chain", "step", "preprocess")
-OP_MODES = {"sinkhorn": ("naive", "dense", FLOOR), "chain": MODES, "step": MODES}
+GEO_OPS = ("geo_mesh", "geo_cloud", "eval")
+OPS = ("sinkhorn", "chain", "step", "preprocess", *GEO_OPS)
+GEO_MODES = ("batched", "cached", "first")  # geodesic ops: naive (one source at a time) + these
+OP_MODES = {
+    "sinkhorn": ("naive", "dense", FLOOR),
+    "chain": MODES,
+    "step": MODES,
+    "geo_mesh": ("naive", "batched"),
+    "geo_cloud": ("naive", "batched"),
+    "eval": ("cached", "first"),
+}
 Q, K = 256, 128
 # Peak extra bytes per entry of P (m * n) assumed before a smaller size has been measured.
 DEFAULT_BYTES_PER_ENTRY = {"naive": 200.0, "dense": 16.0, "lean": 8.0, "online": 1.0, FLOOR: 4.0}
+DEFAULT_BYTES_PER_ENTRY.update({"batched": 12.0, "cached": 8.0, "first": 12.0})
 PAGE = os.sysconf("SC_PAGE_SIZE")
 
 
@@ -179,8 +195,58 @@ def _spectral(n: int, seed: int, torch, device: str = "cpu"):
     return evecs.to(device), mass.to(device), evals.to(device)
 
 
+def torus_cloud(n_points: int, seed: int) -> np.ndarray:
+    """``n_points`` points sampled area-uniformly on the bumpy torus (a 4x finer mesh of it)."""
+    import trimesh
+
+    v, f = torus(4 * n_points, seed)
+    return np.asarray(trimesh.sample.sample_surface(trimesh.Trimesh(v, f), n_points, seed=seed)[0])
+
+
+def make_geo_op(op: str, mode: str, n: int):
+    """Zero-argument function for the geodesic ops (see the module docstring)."""
+    import potpourri3d as pp3d
+
+    from rfmnet.geometry.geodesics import GeodesicOracle, make_solver
+    from rfmnet.metrics.geodesic_error import pair_geodesic_errors
+
+    if op == "eval":
+        v, f = torus(n, 0)
+        rng = np.random.default_rng(0)
+        p2p, gt = rng.integers(0, len(v), len(v)), np.arange(len(v))
+        oracle = GeodesicOracle(v, f)
+        if mode == "cached":
+            oracle.rows(gt)
+
+        def run():
+            pair_geodesic_errors(p2p, gt, gt, oracle)
+
+        return run
+    if op == "geo_mesh":
+        verts, faces = torus(n, 0)
+    else:
+        verts, faces = torus_cloud(n, 0), np.zeros((0, 3), np.int64)
+    sources = np.arange(len(verts))
+    if mode == "batched":
+        return lambda: make_solver(verts, faces)(sources)
+
+    def run():  # potpourri3d, one source at a time: the evaluation's former path
+        solver = (
+            pp3d.PointCloudHeatSolver(verts)
+            if len(faces) == 0
+            else pp3d.MeshHeatMethodDistanceSolver(verts, faces)
+        )
+        out = np.empty((len(verts), len(verts)), dtype=np.float32)
+        for s in sources:
+            out[s] = solver.compute_distance(int(s))
+
+    return run
+
+
 def make_op(op: str, mode: str, n: int, data: str | None, device: str = "cpu"):
     """Return a zero-argument function that runs one forward + backward of ``op``."""
+    if op in GEO_OPS:
+        return make_geo_op(op, mode, n)
     import torch
 
     from rfmnet.fmap.modules import WaveletFmap
@@ -310,8 +376,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--modes",
         nargs="+",
-        choices=(*MODES, FLOOR),
-        default=[*MODES, FLOOR],
+        choices=(*MODES, FLOOR, *GEO_MODES),
+        default=[*MODES, FLOOR, *GEO_MODES],
         help=f"fmap modes, and {FLOOR!r} (sinkhorn: the products every exact method does)",
     )
     ap.add_argument("--rounds", type=int, help="repetitions (default 3 up to 5K, then 1)")
@@ -434,7 +500,7 @@ def main(argv: list[str] | None = None) -> int:
 def print_table(results: list[dict], prep: dict | None) -> None:
     head = ["op", "V", "mode", "time [s]", "x naive", "peak [MB]", "peak/(mn*4)", "mem / naive"]
     head.append("RSS [GB]")
-    widths = [8, 6, 6, 9, 8, 10, 11, 11, 8]
+    widths = [9, 6, 7, 9, 8, 10, 11, 11, 8]
     print()
     print(fmt_row(head, widths))
     print(fmt_row(["-" * w for w in widths], widths))

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The GPU checks of rfmnet in one go (about 8 minutes on one H100-class GPU):
 #   1. the CUDA tests: the Sinkhorn layer and a whole training step, same values as on CPU, no
-#      host syncs (tests/fmap/test_fmap_cuda.py, tests/test_gpu_step.py);
+#      host syncs (tests/fmap/test_fmap_cuda.py, tests/test_gpu_step.py); the batched heat-method
+#      geodesics on the GPU equal the CPU's (tests/geometry/test_heat_geodesics.py -k cuda);
 #   2. the bench on the GPU: Sinkhorn op and training step at 5K and 20K vertices;
 #   3. a short `python train.py trainer=gpu` run on the embedded humans, if data/HUMANS is there.
 #
@@ -20,7 +21,7 @@ PY=${PYTHON:-python3}
 WHEELS=.whl
 # the dependencies that a PyTorch image usually lacks, at the versions tested here (2026-12)
 NEEDED="hydra-core==1.3.8 omegaconf==2.3.1 antlr4-python3-runtime==4.9.3 potpourri3d==1.4.0
-robust_laplacian==1.1.0 trimesh==5.2.4"
+robust_laplacian==1.1.0 trimesh==5.2.4 cholespy==2.2.0"
 
 if [ "${1:-}" = fetch ]; then
   target=${GPU_PYTHON_VERSION:-3.12}
@@ -40,7 +41,8 @@ fi
 out=${1:-${OUT:-gpu_check}}
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1
-if ! "$PY" -c "import hydra, omegaconf, potpourri3d, robust_laplacian, trimesh" 2>/dev/null \
+if ! "$PY" -c "import hydra, omegaconf, potpourri3d, robust_laplacian, trimesh, cholespy" \
+    2>/dev/null \
     && compgen -G "$WHEELS/*.whl" >/dev/null; then
   site=$(mktemp -d)
   "$PY" -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target "$site" \
@@ -58,7 +60,8 @@ cat "$out/env.txt"
 
 echo "== 1. CUDA tests"
 timeout 240 "$PY" -m pytest -q -p no:cacheprovider tests/fmap/test_fmap_cuda.py \
-  tests/test_gpu_step.py 2>&1 | tee "$out/cuda_tests.log"
+  tests/test_gpu_step.py "tests/geometry/test_heat_geodesics.py::test_cuda_rows_equal_cpu" \
+  2>&1 | tee "$out/cuda_tests.log"
 status=${PIPESTATUS[0]}
 
 echo "== 2. bench on the GPU"

@@ -119,3 +119,28 @@ def test_eval_entry_point_subprocess(dataset, tmp_path):
     assert summary["method"] == "gt" and summary["n_pairs"] == N_SHAPES * (N_SHAPES - 1)
     assert summary["geo_err_mean"] < 1e-6
     assert (run_dir / "pairs.csv").is_file() and (run_dir / "pck.png").is_file()
+
+
+def test_eval_rows_scores_a_seeded_subset_and_says_so(dataset, tmp_path):
+    full = run_evaluation(_cfg(["baseline=zoomout", *_data(dataset)]), tmp_path / "all")
+    assert full["eval_rows"] == "all" and full["n_rows"] == N_SHAPES * (N_SHAPES - 1) * 162
+    for key in ("eval_s", "eval_s_per_pair", "predict_s", "geodesics_s"):
+        assert full[key] >= 0, key
+    sub = [
+        run_evaluation(
+            _cfg(["baseline=zoomout", "eval.rows=40", *_data(dataset)]), tmp_path / f"sub{k}"
+        )
+        for k in range(2)
+    ]
+    assert sub[0]["eval_rows"] == 40 and sub[0]["eval_rows_seed"] == 0
+    assert sub[0]["n_rows"] == N_SHAPES * (N_SHAPES - 1) * 40
+    assert sub[0]["geo_err_mean"] == sub[1]["geo_err_mean"]  # the same rows every run
+    assert sub[0]["geo_err_mean"] != full["geo_err_mean"]
+    assert sub[0]["geo_err_mean"] == pytest.approx(full["geo_err_mean"], rel=0.5)
+    other = run_evaluation(
+        _cfg(["baseline=zoomout", "eval.rows=40", "eval.rows_seed=1", *_data(dataset)]),
+        tmp_path / "seed1",
+    )
+    assert other["geo_err_mean"] != sub[0]["geo_err_mean"]
+    with pytest.raises(ValueError, match="eval.rows=0"):
+        run_evaluation(_cfg(["baseline=gt", "eval.rows=0", *_data(dataset)]), tmp_path / "bad")

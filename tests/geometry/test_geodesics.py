@@ -193,7 +193,7 @@ def test_cache_round_trip_without_recomputing(tmp_path, bumpy, monkeypatch):
 
     def counting_solver(verts, faces, method):
         solve = REAL_SOLVER(verts, faces, method)
-        return lambda s: (calls.append(s.tolist()), solve(s))[1]
+        return lambda s, dtype=np.float64: (calls.append(s.tolist()), solve(s, dtype))[1]
 
     monkeypatch.setattr(geodesics, "make_solver", counting_solver)
     second.rows(np.array([0, 7, 9, 7]))

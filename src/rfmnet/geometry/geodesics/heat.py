@@ -17,7 +17,8 @@ on an intrinsic Delaunay triangulation or on the tufted cover of a point cloud
 (:mod:`rfmnet.geometry.geodesics.intrinsic`).
 
 What makes it fast is that steps 1 and 3 are linear: both matrices are factored once per shape,
-``S`` sources are solved as one ``[V, S]`` right-hand side (supernodal, BLAS-3), and the
+``S`` sources are solved as one ``[V, S]`` right-hand side (CHOLMOD's supernodal Cholesky through
+cholespy, on the CPU or a GPU), and the
 per-face gradient and the divergence are two sparse matrices applied to the whole block. Only
 the normalization in step 2 is nonlinear, and it is elementwise. Sources are processed in blocks
 of ``block`` columns, which bounds memory at about ``(2 V + 3 F) * block * 8`` bytes.
@@ -30,11 +31,9 @@ from __future__ import annotations
 import logging
 import time
 import warnings
-from collections.abc import Iterator
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 import torch
 
 from rfmnet.geometry.geodesics.intrinsic import (
@@ -92,7 +91,27 @@ def merge_duplicate_faces(
     return fs[first], ls[first], count.astype(np.float64)
 
 
-def _torch_csr(vals, rows, cols, shape) -> torch.Tensor:
+def _cholesky(matrix: sp.spmatrix, device: torch.device):
+    """Supernodal sparse Cholesky factor of an SPD matrix (CHOLMOD, through cholespy; on a GPU
+    its solves run there). ``solve(b, x)`` takes ``[V, S]`` float64 tensors on ``device``.
+
+    Raises:
+        ValueError: the matrix is not positive definite.
+    """
+    from cholespy import CholeskySolverD, MatrixType
+
+    m = sp.coo_matrix(matrix)
+    m.sum_duplicates()
+    return CholeskySolverD(
+        m.shape[0],
+        torch.from_numpy(m.row.astype(np.int32)).to(device),
+        torch.from_numpy(m.col.astype(np.int32)).to(device),
+        torch.from_numpy(m.data.astype(np.float64)).to(device),
+        MatrixType.COO,
+    )
+
+
+def _torch_csr(vals, rows, cols, shape, device) -> torch.Tensor:
     """A float64 torch CSR matrix (its products with dense blocks use every core)."""
     m = sp.csr_matrix((vals, (rows, cols)), shape=shape)
     m.sum_duplicates()
@@ -104,10 +123,12 @@ def _torch_csr(vals, rows, cols, shape) -> torch.Tensor:
             torch.from_numpy(m.data.astype(np.float64)),
             size=shape,
             check_invariants=False,
-        )
+        ).to(device)
 
 
 def _locality_rank(faces: np.ndarray, n: int) -> np.ndarray:
+    """``[V]`` new index of every vertex along a reverse Cuthill-McKee order: neighbouring faces
+    then read neighbouring rows of the ``[V, S]`` blocks (a cloud's points come in any order)."""
     from scipy.sparse.csgraph import reverse_cuthill_mckee
 
     i = faces.reshape(-1)
@@ -125,17 +146,28 @@ class HeatSolver:
     Args:
         tri: the triangulation (e.g. :func:`~rfmnet.geometry.geodesics.intrinsic.robust_mesh`).
         t_coef: diffusion time in units of the squared mean edge length (1 = the paper's).
-        block: sources per solve (memory ``~(2V + 3F) * block * 8`` bytes).
+        block: sources per solve (memory ``~(3V + 3F) * block * 8`` bytes).
+        device: where the factors live and the blocks are solved (``"cuda"`` for a GPU); the
+            triangulation and the matrices are built on the CPU.
+
+    Raises:
+        ValueError: a vertex has no area, or a matrix is not positive definite (a triangulation
+            with negative cotan weights: use the intrinsic Delaunay one).
     """
 
-    def __init__(self, tri: Triangulation, t_coef: float = 1.0, block: int = DEFAULT_BLOCK):
+    def __init__(
+        self,
+        tri: Triangulation,
+        t_coef: float = 1.0,
+        block: int = DEFAULT_BLOCK,
+        device: str | torch.device = "cpu",
+    ):
         t0 = time.perf_counter()
         self.n_verts = n = tri.n_verts
         self.block = max(1, int(block))
+        self.device = torch.device(device)
         faces, lc, count = merge_duplicate_faces(tri.faces, tri.corner_lengths())
-        # vertices renumbered along a reverse Cuthill-McKee order: neighbouring faces then read
-        # neighbouring rows of the [V, S] blocks (a cloud's points come in random order)
-        self._rank = _locality_rank(faces, n)  # [V] new index of every vertex
+        self._rank = _locality_rank(faces, n)
         faces = self._rank[faces]
         area = face_areas_from_lengths(lc) * count
         w = _cot_weights(lc) * count[:, None]  # [F, 3] half-cotangent opposite each halfedge
@@ -147,7 +179,7 @@ class HeatSolver:
                 (np.concatenate([tail, tip, tail, tip]), np.concatenate([tip, tail, tail, tip])),
             ),
             shape=(n, n),
-        ).tocsc()
+        ).tocsr()
         mass = np.bincount(faces.reshape(-1), np.repeat(area / 3.0, 3), minlength=n)
         if (mass <= 0).any():
             raise ValueError(
@@ -156,15 +188,8 @@ class HeatSolver:
             )
         h = tri.mean_edge_length()
         self.t = float(t_coef) * h * h
-        heat_op = (sp.diags(mass) + self.t * lap).tocsc()
-        poisson = (lap + (POISSON_SHIFT / tri.sheets) * sp.identity(n)).tocsc()
-        opts = {"SymmetricMode": True}
-        self._heat = spla.splu(
-            heat_op, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options=opts
-        )
-        self._poisson = spla.splu(
-            poisson, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options=opts
-        )
+        self._heat = _cholesky(sp.diags(mass) + self.t * lap, self.device)
+        self._poisson = _cholesky(lap + (POISSON_SHIFT / tri.sheets) * sp.identity(n), self.device)
 
         # gradient direction per face (times 2 * area, which normalization removes):
         # g = sum_c u[c] * rot90(p[c + 2] - p[c + 1]), rot90(x, y) = (-y, x); rows 0..F-1 hold
@@ -175,7 +200,9 @@ class HeatSolver:
         nf = len(faces)
         rows = np.broadcast_to((np.arange(2)[:, None] * nf + np.arange(nf))[:, :, None], rot.shape)
         cols = np.broadcast_to(faces[None], rot.shape)
-        self._grad = _torch_csr(rot.reshape(-1), rows.reshape(-1), cols.reshape(-1), (2 * nf, n))
+        self._grad = _torch_csr(
+            rot.reshape(-1), rows.reshape(-1), cols.reshape(-1), (2 * nf, n), self.device
+        )
         # divergence of a per-face field X: for halfedge a->b with planar vector e,
         # val = w * <e, X> goes to a with +, to b with - (the integral of <grad hat_a, X>)
         e = np.roll(p, -1, axis=1) - p  # [F, 3, 2] halfedge vectors
@@ -187,52 +214,59 @@ class HeatSolver:
             np.concatenate([tails, tips]).reshape(-1),
             np.concatenate([rows, rows]).reshape(-1),
             (n, 2 * nf),
+            self.device,
         )
+        self._rank_t = torch.from_numpy(self._rank).to(self.device)
         self._n_faces = nf
-        self._work: tuple[torch.Tensor, torch.Tensor] | None = None
+        self._work: tuple[torch.Tensor, ...] | None = None
         self.setup_s = time.perf_counter() - t0
 
-    def _buffers(self, s: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """Work arrays ``[2F, s]`` and ``[F, s]``, reused: fresh ones cost a page fault per 4 KB,
-        which took longer than the products themselves."""
+    def _buffers(self, s: int) -> tuple[torch.Tensor, ...]:
+        """Work arrays for a block of ``s`` sources, reused from block to block: fresh ones cost
+        a page fault per 4 KB, which took longer than the products themselves."""
         if self._work is None or self._work[0].shape[1] != s:
-            nf = self._n_faces
+            n, nf = self.n_verts, self._n_faces
+            kw = {"dtype": torch.float64, "device": self.device}
             self._work = (
-                torch.empty(2 * nf, s, dtype=torch.float64),
-                torch.empty(nf, s, dtype=torch.float64),
+                torch.zeros(n, s, **kw),  # right-hand side (kept zero between blocks)
+                torch.empty(n, s, **kw),  # heat, then distance
+                torch.empty(2 * nf, s, **kw),  # gradient
+                torch.empty(nf, s, **kw),  # its norm
+                torch.empty(n, s, **kw),  # divergence
             )
         return self._work
 
-    def _solve_block(self, sources: np.ndarray) -> np.ndarray:
-        n, s = self.n_verts, len(sources)
-        rhs = np.zeros((n, s), order="F")
-        rows = self._rank[sources]
-        rhs[rows, np.arange(s)] = 1.0
-        u = torch.from_numpy(np.ascontiguousarray(self._heat.solve(rhs)))  # [V, S]
-        g, norm = self._buffers(s)  # [2F, S], [F, S]
-        torch.mm(self._grad, u, out=g)
+    def _solve_block(self, sources: np.ndarray, out: torch.Tensor) -> None:
+        """Distances from ``sources [s]`` into ``out [s, V]`` (a CPU tensor of any float type)."""
+        s = len(sources)
+        rhs, u, g, norm, b = self._buffers(s)
+        cols = torch.arange(s, device=self.device)
+        rows = self._rank_t[torch.from_numpy(sources).to(self.device)]
+        rhs[rows, cols] = 1.0
+        self._heat.solve(rhs, u)  # [V, S]
+        rhs[rows, cols] = 0.0
+        torch.mm(self._grad, u, out=g)  # [2F, S]
         gxy = g.view(2, self._n_faces, s)  # x and y components
         torch.mul(gxy[0], gxy[0], out=norm)
-        norm.addcmul_(gxy[1], gxy[1]).sqrt_().clamp_min_(np.finfo(np.float64).tiny)
+        norm.addcmul_(gxy[1], gxy[1]).sqrt_().clamp_min_(torch.finfo(torch.float64).tiny)
         gxy.div_(norm)  # a zero gradient stays zero
-        b = torch.mm(self._div, g).numpy()  # [V, S]
-        phi = self._poisson.solve(np.asfortranarray(b)).T  # [S, V] (C order: SuperLU's is F)
-        phi -= phi[np.arange(s), rows][:, None]
-        return phi[:, self._rank]  # back to the input's vertex order
+        torch.mm(self._div, g, out=b)  # [V, S]
+        self._poisson.solve(b, u)  # [V, S]
+        phi = u.T  # [S, V]
+        phi = (phi - phi[cols, rows][:, None]).to(out.dtype)  # 0 at the source
+        if self.device.type == "cpu":
+            torch.index_select(phi, 1, self._rank_t, out=out)  # the input's vertex order
+        else:
+            out.copy_(phi[:, self._rank_t])
 
-    def iter_blocks(self, sources: np.ndarray) -> Iterator[tuple[slice, np.ndarray]]:
-        """Yield ``(slice into sources, [b, V] float64 rows)`` block by block."""
+    def rows(self, sources: np.ndarray, dtype: np.dtype = np.float64) -> np.ndarray:
+        """``[S, V]`` distances from every source to every vertex, in ``dtype``."""
         sources = np.asarray(sources, dtype=np.int64)
+        out = np.empty((len(sources), self.n_verts), dtype=dtype)
+        target = torch.from_numpy(out)
         for start in range(0, len(sources), self.block):
-            sl = slice(start, min(start + self.block, len(sources)))
-            yield sl, self._solve_block(sources[sl])
-
-    def rows(self, sources: np.ndarray) -> np.ndarray:
-        """``[S, V]`` float64 distances from every source to every vertex."""
-        sources = np.asarray(sources, dtype=np.int64)
-        out = np.empty((len(sources), self.n_verts))
-        for sl, block in self.iter_blocks(sources):
-            out[sl] = block
+            stop = min(start + self.block, len(sources))
+            self._solve_block(sources[start:stop], target[start:stop])
         return out
 
 

@@ -123,7 +123,7 @@ def make_solver(
         block: sources per heat solve (default ``heat.DEFAULT_BLOCK``).
 
     Returns:
-        ``solve(sources) -> [S, V]`` float64 distances; ``inf`` across mesh components.
+        ``solve(sources, dtype=float64) -> [S, V]`` distances; ``inf`` across mesh components.
 
     Raises:
         ConfigError: unknown method, or ``"exact"`` on a point cloud.
@@ -147,8 +147,8 @@ def make_solver(
             # right: 2.27 against 2.24 along the fin, ours 0.25; tests/geometry)
             per_row = pp3d.MeshHeatMethodDistanceSolver(verts, faces)
 
-            def raw(sources: np.ndarray) -> np.ndarray:
-                return np.stack([per_row.compute_distance(int(s)) for s in sources])
+            def raw(sources: np.ndarray, dtype) -> np.ndarray:
+                return np.stack([per_row.compute_distance(int(s)) for s in sources]).astype(dtype)
 
         elif method == "heat":
             if len(faces) == 0:
@@ -156,14 +156,14 @@ def make_solver(
             else:
                 solver = heat.mesh_solver(verts, faces, **kw)
 
-            def raw(sources: np.ndarray) -> np.ndarray:
-                return solver.rows(sources)
+            def raw(sources: np.ndarray, dtype) -> np.ndarray:
+                return solver.rows(sources, dtype)
 
         else:
             fmm = pp3d.MeshFastMarchingDistanceSolver(verts, faces)
 
-            def raw(sources: np.ndarray) -> np.ndarray:
-                out = np.empty((len(sources), n))
+            def raw(sources: np.ndarray, dtype) -> np.ndarray:
+                out = np.empty((len(sources), n), dtype=dtype)
                 for k, s in enumerate(sources):
                     out[k] = fmm.compute_distance([[(int(s), [])]])
                 return out
@@ -186,10 +186,10 @@ def make_solver(
         else:
             labels = None
 
-    def solve(sources: np.ndarray) -> np.ndarray:
+    def solve(sources: np.ndarray, dtype: np.dtype = np.float64) -> np.ndarray:
         sources = np.asarray(sources, dtype=np.int64)
         try:
-            d = np.asarray(raw(sources), dtype=np.float64).reshape(len(sources), n)
+            d = np.asarray(raw(sources, dtype), dtype=dtype).reshape(len(sources), n)
         except RuntimeError as exc:  # e.g. fast marching on a non-manifold mesh
             raise ShapeError(f"the {method!r} geodesic solver failed: {exc}{hint}") from exc
         if labels is not None:
@@ -452,7 +452,7 @@ class GeodesicOracle:
         t0 = time.perf_counter()
         if self._solver is None:
             self._solver = make_solver(self.verts, self.faces, self.method)
-        self._add(missing, self._solver(missing))
+        self._add(missing, self._solver(missing, np.float32))
         self.n_computed += len(missing)
         self.solve_s += time.perf_counter() - t0
         log.debug(

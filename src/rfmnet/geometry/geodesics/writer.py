@@ -79,14 +79,7 @@ def unit_area_shape(path: Path, cloud_neighbors: int = 30) -> tuple[np.ndarray, 
 
 def full_matrix(verts: np.ndarray, faces: np.ndarray, method: str = "heat") -> np.ndarray:
     """``[V, V]`` float32 geodesic matrix, row ``i`` = distances from vertex ``i``."""
-    solve = make_solver(verts, faces, method)
-    n = len(verts)
-    out = np.empty((n, n), dtype=np.float32)
-    step = 1024
-    for start in range(0, n, step):
-        src = np.arange(start, min(start + step, n))
-        out[src] = solve(src)
-    return out
+    return make_solver(verts, faces, method)(np.arange(len(verts)), np.float32)
 
 
 def mat_bytes(dist: np.ndarray) -> bytes:
