@@ -25,7 +25,7 @@ from rfmnet.geometry.shape import SpectralShape
 
 log = logging.getLogger(__name__)
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: outward point-cloud normals, reoriented faces (new gradient operators)
 
 
 def default_cache_dir() -> Path:

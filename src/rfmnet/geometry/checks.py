@@ -13,6 +13,9 @@ What is checked, and what happens (the repair is logged as a warning and recorde
   first occurrence; ``vertex_map`` sends every original vertex to its representative.
 - vertices used by no face (meshes): dropped; ``vertex_map`` sends them to ``-1``, so ground-truth
   rows that point at them are skipped by the evaluation.
+- faces wound against their neighbours, or a closed component wound inward: reoriented
+  (consistent, outward; :func:`rfmnet.geometry.orientation.orient_faces`), so that normals and
+  DiffusionNet's gradient features do not mirror the shape.
 - non-manifold edges or vertices: kept; ``nonmanifold=True`` makes the Laplacian use the robust
   (tufted intrinsic Delaunay) Laplacian of Sharp & Crane 2020, which handles them.
 - several connected components: ``components="error"`` (default) raises with the counts;
@@ -127,6 +130,7 @@ def clean_shape(
                 "if this is a point cloud, write it without faces"
             )
         verts, faces, vertex_map = _drop_unreferenced(verts, faces, vertex_map, notes)
+        faces = _orient(verts, faces, notes)
 
     if len(faces) == 0:
         _check_cloud_spans_surface(name, verts)
@@ -165,6 +169,18 @@ def _merge_duplicates(verts, faces, vertex_map, notes):
     verts = verts[np.sort(first)]
     faces = new_index[faces] if len(faces) else faces
     return verts, faces, _compose(vertex_map, new_index)
+
+
+def _orient(verts, faces, notes):
+    from rfmnet.geometry.orientation import orient_faces
+
+    oriented, n_flipped = orient_faces(verts, faces)
+    if n_flipped:
+        notes.append(
+            f"{n_flipped} of {len(faces)} faces were wound against their neighbours or inward; "
+            "reoriented (consistent, outward)"
+        )
+    return oriented
 
 
 def _check_cloud_spans_surface(name, verts):

@@ -165,85 +165,13 @@ def _pca_normals(points: np.ndarray, neigh: np.ndarray) -> np.ndarray:
     return vecs[:, :, 0]
 
 
-def _orient_normals(verts: np.ndarray, normals: np.ndarray, neigh: np.ndarray) -> np.ndarray:
-    """Consistent orientation of unoriented normals (Hoppe et al. 1992), vectorized.
-
-    The kNN graph gets edge weights ``1 - |n_i . n_j|`` (cheap to cross where neighbouring
-    tangent planes agree); its minimum spanning forest is computed, and each normal's sign is
-    propagated from the root of its component along the tree, flipping wherever the dot product
-    with the parent's normal is negative. The root of each connected component is its point
-    farthest from the component's centroid, whose normal is pointed away from that centroid
-    (correct for any closed surface). Signs along the tree are accumulated by pointer jumping,
-    ``O(V log V)`` without a loop over vertices.
-
-    Args:
-        verts: ``[V, 3]``.
-        normals: ``[V, 3]`` unit normals with arbitrary signs.
-        neigh: ``[V, k]`` neighbour indices.
-
-    Returns:
-        ``[V, 3]`` oriented unit normals.
-    """
-    n = len(verts)
-    src = np.repeat(np.arange(n, dtype=np.int64), neigh.shape[1])
-    dst = neigh.ravel()
-    keep = src != dst
-    a, b = np.minimum(src[keep], dst[keep]), np.maximum(src[keep], dst[keep])
-    keys = np.unique(a * n + b)
-    a, b = keys // n, keys % n
-    # +1e-6 keeps every weight strictly positive (csgraph treats zero entries as missing edges)
-    w = 1.0 - np.abs(np.einsum("ij,ij->i", normals[a], normals[b])) + 1e-6
-
-    graph = scipy.sparse.coo_matrix((w, (a, b)), shape=(n, n)).tocsr()
-    n_comp, labels = scipy.sparse.csgraph.connected_components(graph, directed=False)
-    counts = np.bincount(labels, minlength=n_comp).astype(np.float64)
-    centers = (
-        np.stack(
-            [np.bincount(labels, weights=verts[:, c], minlength=n_comp) for c in range(3)], axis=1
-        )
-        / counts[:, None]
-    )  # [n_comp, 3]
-    dist = np.linalg.norm(verts - centers[labels], axis=1)
-    order = np.lexsort((-dist, labels))
-    is_first = np.ones(n, dtype=bool)
-    is_first[1:] = labels[order][1:] != labels[order][:-1]
-    roots = order[is_first]  # [n_comp], farthest point of each component
-
-    # a virtual vertex n joins the component roots, so one traversal covers the whole forest
-    va = np.concatenate([a, roots])
-    vb = np.concatenate([b, np.full(n_comp, n, dtype=np.int64)])
-    vw = np.concatenate([w, np.full(n_comp, 1e-6)])
-    graph = scipy.sparse.coo_matrix((vw, (va, vb)), shape=(n + 1, n + 1)).tocsr()
-    tree = scipy.sparse.csgraph.minimum_spanning_tree(graph)
-    _, pred = scipy.sparse.csgraph.breadth_first_order(
-        tree, n, directed=False, return_predecessors=True
-    )
-    pred = pred.astype(np.int64)
-    pred[n] = n
-
-    rel = np.ones(n + 1)  # sign of each node relative to its parent
-    real = pred[:n] < n
-    child = np.flatnonzero(real)
-    rel[child] = np.sign(np.einsum("ij,ij->i", normals[child], normals[pred[child]]))
-    outward = np.sign(np.einsum("ij,ij->i", normals[roots], verts[roots] - centers[labels[roots]]))
-    rel[roots] = outward
-    rel[rel == 0] = 1.0
-
-    sign, p = rel.copy(), pred.copy()
-    for _ in range(int(np.ceil(np.log2(n + 1))) + 1):  # pointer jumping: O(log depth) rounds
-        sign, p = sign * sign[p], p[p]
-    return normals * sign[:n, None]
-
-
 def point_cloud_normals(verts: np.ndarray, k_neighbors: int = DEFAULT_K_NEIGHBORS) -> np.ndarray:
     """Oriented PCA normals of a point cloud.
 
     Each normal is the least-variance direction of the point's ``k_neighbors`` nearest
-    neighbours; signs are then made consistent by minimum-spanning-tree propagation (see
-    :func:`_orient_normals`), with each connected piece pointing away from its centroid at its
-    extremal point. On a closed surface this gives outward normals, also for non-star-shaped
-    surfaces (a torus) where "away from the centroid" alone would fail; thin parts closer than
-    the neighbourhood size can still be mis-oriented.
+    neighbours; signs are then made consistent and outward by
+    :func:`rfmnet.geometry.orientation.orient_cloud_normals` (spanning-tree propagation that
+    does not cross thin gaps, local votes, and the divergence theorem for each piece's sign).
 
     Args:
         verts: ``[V, 3]``.
@@ -255,8 +183,10 @@ def point_cloud_normals(verts: np.ndarray, k_neighbors: int = DEFAULT_K_NEIGHBOR
     verts, _ = _check_shape(verts, None)
     if len(verts) < 3:
         return np.tile(np.array([0.0, 0.0, 1.0]), (len(verts), 1))
+    from rfmnet.geometry.orientation import orient_cloud_normals
+
     neigh = knn_indices(verts, k_neighbors)
-    return _orient_normals(verts, _pca_normals(verts, neigh), neigh)
+    return orient_cloud_normals(verts, _pca_normals(verts, neigh), neigh)
 
 
 def vertex_normals(
