@@ -7,14 +7,15 @@ consistent and outward here.
 
 Point clouds (:func:`orient_cloud_normals`), given unoriented PCA normals:
 
-1. signs are propagated over a minimum spanning tree of the k-nearest-neighbour graph (Hoppe et
-   al. 1992), each edge with the relation that fits its geometry (:func:`_edge_relations`):
-   inside one sheet of the surface (the edge in both tangent planes) outward normals agree;
-   across a thin gap (the edge along both normals: an arm against the torso, two legs, the two
-   sides of a thin part) they point to opposite sides of the edge. Hoppe's rule, "neighbours
-   agree", applied across a gap flips the other side, and the two sheets' parallel normals make
-   that edge the cheapest of all; with the gap rule it is a sure one. The tree follows the edges
-   whose relation is surest;
+1. every pair of neighbours gets the relation between its two signs that fits its geometry
+   (:func:`_edge_relations`): inside one sheet of the surface (the edge in both tangent planes)
+   outward normals agree; across a thin gap (the edge along both normals: an arm against the
+   torso, two legs, the two sides of a thin part) they point to opposite sides of the edge.
+   Hoppe's rule (1992), "neighbours agree", applied across a gap flips the far side, and the two
+   sheets' parallel normals made that edge the cheapest one of his spanning tree. The signs then
+   satisfy all relations at once as well as possible (:func:`_synchronized_signs`, a relaxed Z2
+   synchronization): a tree takes one relation per branch, and one wrong relation flipped
+   everything beyond it (a whole head or arm on the embedded clouds);
 2. a few rounds of local votes flip a point whose in-plane neighbours mostly disagree with it;
 3. each connected piece gets its global sign from the divergence theorem: for outward normals of
    a closed surface ``sum_i a_i n_i . (p_i - c) = 3 * volume > 0``. When that sum is small against
@@ -86,6 +87,36 @@ def _spanning_signs(n: int, a, b, w, rel, roots) -> np.ndarray:
     for _ in range(int(np.ceil(np.log2(n + 1))) + 1):  # O(log depth) rounds
         sign, p = sign * sign[p], p[p]
     return sign[:n]
+
+
+def _synchronized_signs(n: int, a, b, rel, conf, labels, n_comp) -> np.ndarray:
+    """Signs that satisfy the relations best all together (Z2 synchronization, relaxed).
+
+    Minimizes ``sum_e conf_e (s_a rel_e - s_b)^2`` over real ``s`` of unit norm: the eigenvector
+    of the smallest eigenvalue of the signed Laplacian ``D - W`` (``W_ab = conf rel``), one per
+    connected piece; the signs of its entries are the answer. Every relation votes, so a few wrong
+    ones cannot flip a whole part beyond them the way one wrong tree edge does.
+    """
+    import scipy.sparse.linalg
+
+    sign = np.ones(n)
+    for c in range(n_comp):
+        idx = np.flatnonzero(labels == c)
+        if len(idx) < 3:
+            continue
+        local = np.full(n, -1, dtype=np.int64)
+        local[idx] = np.arange(len(idx))
+        keep = labels[a] == c
+        la, lb = local[a[keep]], local[b[keep]]
+        wk = conf[keep] * rel[keep]
+        m = len(idx)
+        W = scipy.sparse.coo_matrix((np.r_[wk, wk], (np.r_[la, lb], np.r_[lb, la])), shape=(m, m))
+        deg = np.bincount(np.r_[la, lb], weights=np.r_[conf[keep], conf[keep]], minlength=m)
+        L = (scipy.sparse.diags(deg + 1e-9) - W).tocsc()
+        _, vec = scipy.sparse.linalg.eigsh(L, k=1, sigma=-1e-6 * max(deg.max(), 1e-12), which="LM")
+        v = vec[:, 0]
+        sign[idx] = np.where(v >= 0, 1.0, -1.0)
+    return sign
 
 
 def _local_votes(points, normals, neigh) -> np.ndarray:
@@ -166,7 +197,7 @@ def orient_cloud_normals(
     is_first[1:] = labels[order][1:] != labels[order][:-1]
     roots = order[is_first]  # [n_comp]: the point farthest from its piece's centroid
 
-    sign = _spanning_signs(n, a, b, w, rel, roots)
+    sign = _synchronized_signs(n, a, b, rel, conf, labels, n_comp)
     normals = _local_votes(points, normals * sign[:, None], neigh)
 
     # the sign of every piece: the divergence theorem where it encloses a volume
