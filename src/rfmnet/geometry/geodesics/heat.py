@@ -18,10 +18,10 @@ on an intrinsic Delaunay triangulation or on the tufted cover of a point cloud
 
 What makes it fast is that steps 1 and 3 are linear: both matrices are factored once per shape,
 ``S`` sources are solved as one ``[V, S]`` right-hand side (CHOLMOD's supernodal Cholesky through
-cholespy, on the CPU or a GPU), and the
-per-face gradient and the divergence are two sparse matrices applied to the whole block. Only
-the normalization in step 2 is nonlinear, and it is elementwise. Sources are processed in blocks
-of ``block`` columns, which bounds memory at about ``(2 V + 3 F) * block * 8`` bytes.
+cholespy, on the CPU or a GPU), and the per-face gradient and the divergence are two sparse
+matrices applied to the whole block. Only the normalization in step 2 is nonlinear, and it is
+elementwise. Sources are processed in blocks of ``block`` columns, which bounds the work arrays
+at about ``(3 V + 3 F) * block * 8`` bytes.
 
 Notation: ``V`` vertices, ``F`` faces of the triangulation, ``S`` sources.
 """
