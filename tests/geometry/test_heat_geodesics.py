@@ -9,6 +9,7 @@ import trimesh
 
 from rfmnet.geometry.geodesics import geodesic_rows, heat, intrinsic
 from rfmnet.geometry.geodesics.oracle import make_solver
+from rfmnet.geometry.topology import has_nonmanifold_edges
 
 NO_FACES = np.zeros((0, 3), np.int64)
 
@@ -174,7 +175,7 @@ def test_nonmanifold_mesh_uses_the_per_source_solver():
     v, f = bumpy_sphere(2)
     fin = np.vstack([v, [[0, 0, 2.0]]])
     faces = np.vstack([f, [[f[0, 0], f[0, 1], len(v)]]])  # a fin on edge (f00, f01)
-    assert intrinsic.has_nonmanifold_edges(faces, len(fin))
+    assert has_nonmanifold_edges(faces, len(fin))
     d = geodesic_rows(fin, faces, np.array([f[0, 0]]))[0]
     straight = np.linalg.norm(fin[-1] - fin[f[0, 0]])
     assert d[-1] == pytest.approx(straight, rel=0.05)  # along the fin

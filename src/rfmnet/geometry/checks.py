@@ -266,9 +266,9 @@ def _vertex_adjacency(faces: np.ndarray, n: int) -> sp.csr_matrix:
 
 
 def _is_nonmanifold(faces: np.ndarray, n: int) -> bool:
-    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
-    _, counts = np.unique(edges, axis=0, return_counts=True)
-    if (counts > 2).any():
+    from rfmnet.geometry.topology import has_nonmanifold_edges
+
+    if has_nonmanifold_edges(faces, n):
         return True
     # non-manifold vertex: the faces around it form more than one fan. Count, per vertex,
     # the connected components of its link (edges opposite to it).

@@ -38,6 +38,8 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.csgraph
 
+from rfmnet.geometry.topology import undirected_edge_keys
+
 log = logging.getLogger(__name__)
 
 #: a piece's volume test is trusted when |sum a n.(p - c)| >= this * sum a |n.(p - c)|
@@ -180,8 +182,7 @@ def orient_cloud_normals(
     n = len(points)
     a, b = _pairs(neigh)
     rel, conf = _edge_relations(points, normals, a, b)
-    w = 1.0 - conf + 1e-6  # the spanning tree follows the surest relations
-    graph = scipy.sparse.coo_matrix((w, (a, b)), shape=(n, n)).tocsr()
+    graph = scipy.sparse.coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n)).tocsr()
     n_comp, labels = scipy.sparse.csgraph.connected_components(graph, directed=False)
     counts = np.bincount(labels, minlength=n_comp).astype(np.float64)
     centers = (
@@ -242,10 +243,8 @@ def orient_faces(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, int]
     nf = len(faces)
     if nf == 0:
         return faces, 0
-    n = len(verts)
     tail = faces.reshape(-1)
-    tip = faces[:, [1, 2, 0]].reshape(-1)
-    key = np.minimum(tail, tip) * n + np.maximum(tail, tip)
+    key = undirected_edge_keys(faces, len(verts))
     order = np.argsort(key, kind="stable")
     sk = key[order]
     starts = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]])

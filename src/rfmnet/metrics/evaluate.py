@@ -71,6 +71,7 @@ def evaluate_pairs(
 
     acc = GeodesicErrorAccumulator()
     t_predict = t_geo = 0.0
+    subsets: dict[int, np.ndarray | None] = {}
     t0 = time.perf_counter()
     for i, j in tqdm(pairs, desc="evaluating", disable=not progress, leave=False):
         t = time.perf_counter()
@@ -78,7 +79,9 @@ def evaluate_pairs(
         t_predict += time.perf_counter() - t
         t = time.perf_counter()
         cx, cy = set_x.pair_corres(i, set_y, j)
-        sel = row_subset(len(cx), rows, rows_seed)
+        if len(cx) not in subsets:  # the same rows for every pair of a row count
+            subsets[len(cx)] = row_subset(len(cx), rows, rows_seed)
+        sel = subsets[len(cx)]
         if sel is not None:
             cx, cy = cx[sel], cy[sel]
         oracle = set_y.oracle(j)

@@ -29,8 +29,6 @@ Notation: ``V`` vertices, ``F`` faces of the triangulation, ``S`` sources.
 from __future__ import annotations
 
 import logging
-import time
-import warnings
 
 import numpy as np
 import scipy.sparse as sp
@@ -39,8 +37,10 @@ import torch
 from rfmnet.geometry.geodesics.intrinsic import (
     Triangulation,
     _cot_weights,
+    cloud_triangulation,
     face_areas_from_lengths,
     from_mesh,
+    robust_mesh,
 )
 
 log = logging.getLogger(__name__)
@@ -113,17 +113,10 @@ def _cholesky(matrix: sp.spmatrix, device: torch.device):
 
 def _torch_csr(vals, rows, cols, shape, device) -> torch.Tensor:
     """A float64 torch CSR matrix (its products with dense blocks use every core)."""
+    from rfmnet.backbones.diffusionnet import to_torch_sparse
+
     m = sp.csr_matrix((vals, (rows, cols)), shape=shape)
-    m.sum_duplicates()
-    with warnings.catch_warnings():  # "sparse CSR support is in beta": products are tested here
-        warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
-        return torch.sparse_csr_tensor(
-            torch.from_numpy(m.indptr.astype(np.int64)),
-            torch.from_numpy(m.indices.astype(np.int64)),
-            torch.from_numpy(m.data.astype(np.float64)),
-            size=shape,
-            check_invariants=False,
-        ).to(device)
+    return to_torch_sparse(m, dtype=torch.float64, layout="csr").to(device)
 
 
 def _locality_rank(faces: np.ndarray, n: int) -> np.ndarray:
@@ -162,7 +155,6 @@ class HeatSolver:
         block: int = DEFAULT_BLOCK,
         device: str | torch.device = "cpu",
     ):
-        t0 = time.perf_counter()
         self.n_verts = n = tri.n_verts
         self.block = max(1, int(block))
         self.device = torch.device(device)
@@ -219,7 +211,6 @@ class HeatSolver:
         self._rank_t = torch.from_numpy(self._rank).to(self.device)
         self._n_faces = nf
         self._work: tuple[torch.Tensor, ...] | None = None
-        self.setup_s = time.perf_counter() - t0
 
     def _buffers(self, s: int) -> tuple[torch.Tensor, ...]:
         """Work arrays for a block of ``s`` sources, reused from block to block: fresh ones cost
@@ -272,8 +263,6 @@ class HeatSolver:
 
 def mesh_solver(verts: np.ndarray, faces: np.ndarray, robust: bool = True, **kw) -> HeatSolver:
     """:class:`HeatSolver` on a mesh: intrinsic Delaunay (``robust``) or its own triangles."""
-    from rfmnet.geometry.geodesics.intrinsic import robust_mesh
-
     tri = robust_mesh(verts, faces) if robust else from_mesh(verts, faces)
     return HeatSolver(tri, **kw)
 
@@ -281,8 +270,6 @@ def mesh_solver(verts: np.ndarray, faces: np.ndarray, robust: bool = True, **kw)
 def cloud_solver(points: np.ndarray, **kw) -> HeatSolver:
     """:class:`HeatSolver` on a point cloud: the tufted cover of its local triangulations."""
     import potpourri3d as pp3d
-
-    from rfmnet.geometry.geodesics.intrinsic import cloud_triangulation
 
     points = np.ascontiguousarray(points, dtype=np.float64)
     local = pp3d.PointCloudLocalTriangulation(points, True).get_local_triangulation()

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rfmnet.errors import ShapeError
+from rfmnet.geometry.topology import undirected_edge_keys
 
 DELAUNAY_EPS = 1e-6  # an edge flips when its cotan weight is below -DELAUNAY_EPS
 MOLLIFY_FACTOR = 1e-5  # mollification margin, relative to the mean edge length
@@ -72,11 +73,6 @@ class Triangulation:
         """``[F, 3]``: column ``c`` is the length of the edge from corner ``c`` to ``c + 1``."""
         return self.length.reshape(-1, 3)
 
-    def copy(self) -> Triangulation:
-        return Triangulation(
-            self.n_verts, self.faces.copy(), self.twin.copy(), self.length.copy(), self.sheets
-        )
-
 
 def _halfedge_keys(faces: np.ndarray, n_verts: int) -> tuple[np.ndarray, np.ndarray]:
     tail = faces.reshape(-1)
@@ -108,15 +104,6 @@ def manifold_twins(faces: np.ndarray, n_verts: int) -> np.ndarray | None:
     pos = np.minimum(pos, len(sk) - 1)
     found = sk[pos] == rev
     return np.where(found, order[pos], -1).astype(np.int64)
-
-
-def has_nonmanifold_edges(faces: np.ndarray, n_verts: int) -> bool:
-    """Does an edge belong to more than two faces?"""
-    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    tail, tip = faces.reshape(-1), faces[:, [1, 2, 0]].reshape(-1)
-    key = np.minimum(tail, tip) * n_verts + np.maximum(tail, tip)
-    _, counts = np.unique(key, return_counts=True)
-    return bool((counts > 2).any())
 
 
 def from_mesh(verts: np.ndarray, faces: np.ndarray) -> Triangulation:
@@ -176,9 +163,7 @@ def tufted_cover(verts: np.ndarray, faces: np.ndarray, lengths: np.ndarray | Non
     twin = np.full(6 * n_faces, -1, np.int64)
 
     tail = faces.reshape(-1)
-    tip = faces[:, [1, 2, 0]].reshape(-1)
-    lo, hi = np.minimum(tail, tip), np.maximum(tail, tip)
-    key = lo * n_verts + hi
+    key = undirected_edge_keys(faces, n_verts)
     order = np.argsort(key, kind="stable")  # input order within each edge
     sk = key[order]
     starts = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]])
@@ -213,13 +198,16 @@ def mollify(tri: Triangulation, factor: float = MOLLIFY_FACTOR) -> float:
     Returns:
         The ``delta`` added (0 for a mesh without near-degenerate faces).
     """
-    eps = factor * tri.mean_edge_length()
-    lc = tri.corner_lengths()
-    slack = np.max(lc - np.roll(lc, 1, axis=1) - np.roll(lc, 2, axis=1), axis=1)
-    delta = max(0.0, float(np.max(slack + eps, initial=-np.inf)))
+    delta = _mollify_delta(tri.corner_lengths(), factor * tri.mean_edge_length())
     if delta > 0:
         tri.length += delta
     return delta
+
+
+def _mollify_delta(lc: np.ndarray, eps: float) -> float:
+    """Smallest ``delta >= 0`` with ``l_a + l_b - l_c + delta >= eps`` in every face ``[F, 3]``."""
+    slack = np.max(lc - np.roll(lc, 1, axis=1) - np.roll(lc, 2, axis=1), axis=1)
+    return max(0.0, float(np.max(slack + eps, initial=-np.inf)))
 
 
 def _cot_weights(lc: np.ndarray) -> np.ndarray:
@@ -240,6 +228,7 @@ def face_areas_from_lengths(lc: np.ndarray) -> np.ndarray:
     return 0.25 * np.sqrt(np.maximum(prod, 0.0))
 
 
+# scalar twins of the two functions above, for the flip loop (numpy on one face is ~10x slower)
 def _area(la: float, lb: float, lc: float) -> float:
     a, b, c = sorted((la, lb, lc), reverse=True)
     prod = (a + (b + c)) * (c - (a - b)) * (c + (a - b)) * (a + (b - c))
@@ -358,18 +347,10 @@ def cloud_triangulation(points: np.ndarray, local_faces: np.ndarray) -> Triangul
     covered and flipped (the construction of Sharp & Crane 2020, Sec. 5).
     """
     faces = np.ascontiguousarray(local_faces, dtype=np.int64).reshape(-1, 3)
-    soup = Triangulation(
-        len(points), faces, np.full(3 * len(faces), -1, np.int64), _euclidean_lengths(points, faces)
-    )
+    length = _euclidean_lengths(points, faces)
     # mean over the soup's distinct edges, as a mesh built from the soup counts them
-    tail = faces.reshape(-1)
-    tip = faces[:, [1, 2, 0]].reshape(-1)
-    key = np.minimum(tail, tip) * len(points) + np.maximum(tail, tip)
-    _, first = np.unique(key, return_index=True)
-    eps = MOLLIFY_FACTOR * float(soup.length[first].mean())
-    lc = soup.corner_lengths()
-    slack = np.max(lc - np.roll(lc, 1, axis=1) - np.roll(lc, 2, axis=1), axis=1)
-    delta = max(0.0, float(np.max(slack + eps, initial=-np.inf)))
-    tri = tufted_cover(points, faces, soup.length + delta)
+    _, first = np.unique(undirected_edge_keys(faces, len(points)), return_index=True)
+    delta = _mollify_delta(length.reshape(-1, 3), MOLLIFY_FACTOR * float(length[first].mean()))
+    tri = tufted_cover(points, faces, length + delta)
     flip_to_delaunay(tri)
     return tri

@@ -108,7 +108,7 @@ def mesh_components(n_verts: int, faces: np.ndarray) -> np.ndarray:
 
 
 def make_solver(
-    verts: np.ndarray, faces: np.ndarray, method: str = "heat", block: int | None = None
+    verts: np.ndarray, faces: np.ndarray, method: str = "heat"
 ) -> Callable[[np.ndarray], np.ndarray]:
     """Build the per-shape solver once and return a function ``sources [S] -> rows [S, V]``.
 
@@ -120,7 +120,6 @@ def make_solver(
         verts: ``[V, 3]`` coordinates.
         faces: ``[F, 3]`` triangles; empty ``[0, 3]`` for a point cloud.
         method: ``"heat"`` or ``"exact"`` (fast marching; meshes only).
-        block: sources per heat solve (default ``heat.DEFAULT_BLOCK``).
 
     Returns:
         ``solve(sources, dtype=float64) -> [S, V]`` distances; ``inf`` across mesh components.
@@ -133,13 +132,12 @@ def make_solver(
     import potpourri3d as pp3d
 
     from rfmnet.geometry.geodesics import heat
-    from rfmnet.geometry.geodesics.intrinsic import has_nonmanifold_edges
+    from rfmnet.geometry.topology import has_nonmanifold_edges
 
     verts, faces = _as_inputs(verts, faces)
     _check_method(method, faces)
     n = len(verts)
     hint = " (try method='heat', which tolerates non-manifold meshes)" * (method == "exact")
-    kw = {} if block is None else {"block": block}
     try:
         if method == "heat" and len(faces) and has_nonmanifold_edges(faces, n):
             # an edge with 3+ faces: potpourri3d's per-source solver (its tufted cover glues
@@ -151,10 +149,7 @@ def make_solver(
                 return np.stack([per_row.compute_distance(int(s)) for s in sources]).astype(dtype)
 
         elif method == "heat":
-            if len(faces) == 0:
-                solver = heat.cloud_solver(verts, **kw)
-            else:
-                solver = heat.mesh_solver(verts, faces, **kw)
+            solver = heat.mesh_solver(verts, faces) if len(faces) else heat.cloud_solver(verts)
 
             def raw(sources: np.ndarray, dtype) -> np.ndarray:
                 return solver.rows(sources, dtype)
@@ -345,7 +340,6 @@ class GeodesicOracle:
         self._diameter: float | None = None
         self._key: str | None = None
         self.n_computed = 0  # rows computed by the solver (not loaded), for diagnostics
-        self.solve_s = 0.0  # seconds spent building the solver and solving, for diagnostics
 
     @property
     def cache_path(self) -> Path | None:
@@ -413,13 +407,6 @@ class GeodesicOracle:
         )
         atomic_write_bytes(path, buf.getvalue())
 
-    def cached_sources(self) -> set[int]:
-        """Source vertices whose rows are available without solving."""
-        if self._dist is not None:
-            return set(range(self.n_verts))
-        self._load_disk_once()
-        return set(np.flatnonzero(self._row_of >= 0).tolist())
-
     def rows(self, sources: np.ndarray) -> np.ndarray:
         """Distance rows from the given source vertices.
 
@@ -454,7 +441,6 @@ class GeodesicOracle:
             self._solver = make_solver(self.verts, self.faces, self.method)
         self._add(missing, self._solver(missing, np.float32))
         self.n_computed += len(missing)
-        self.solve_s += time.perf_counter() - t0
         log.debug(
             "%d geodesic rows (%s, V=%d) in %.2f s",
             len(missing),
