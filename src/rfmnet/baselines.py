@@ -8,6 +8,7 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
+from rfmnet.errors import CorrespondenceError
 from rfmnet.fmap.functional import fmap_lstsq, zoomout
 from rfmnet.geometry.shape import SpectralShape
 
@@ -28,8 +29,19 @@ def ground_truth_p2p(
 
     Returns:
         ``[m]`` int64.
+
+    Raises:
+        CorrespondenceError: no row is present on both shapes (as the evaluation does for such
+            a pair), e.g. every row fell on a component that ``components=largest`` removed.
     """
     ok = (corres_x >= 0) & (corres_y >= 0)
+    if not ok.any():
+        raise CorrespondenceError(
+            f"pair {x.name}->{y.name}: no ground-truth row is present on both shapes (none of "
+            f"{len(ok)} rows survived preprocessing); data.preprocess.components=largest drops "
+            "the rows on the removed components (data.preprocess.components=keep keeps them), "
+            "else check its .vts files"
+        )
     cx, cy = corres_x[ok], corres_y[ok]
     first_rows = np.unique(cx, return_index=True)[1]
     known_v, known_t = cx[first_rows], cy[first_rows]

@@ -21,5 +21,9 @@ class DatasetNotFoundError(FileNotFoundError):
     """A dataset folder or its files are missing."""
 
 
+class DatasetError(ValueError):
+    """A dataset folder whose files contradict each other (e.g. two files for one shape)."""
+
+
 class ConfigError(ValueError):
     """A configuration that cannot work; raised before any heavy work starts."""

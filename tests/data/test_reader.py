@@ -22,6 +22,7 @@ from rfmnet.data.vts import check_row_counts, read_vts
 from rfmnet.errors import (
     ConfigError,
     CorrespondenceError,
+    DatasetError,
     DatasetNotFoundError,
     ShapeReadError,
 )
@@ -105,6 +106,26 @@ def test_other_suffixes_are_found(make_dataset):
     (folder / "off" / "notes.txt").write_text("not a shape")
     files = locate_dataset(folder.parent, "MIX")
     assert list(files.shapes) == ["extra", "shape_000", "shape_001"]
+
+
+def test_two_files_of_one_shape_name_are_an_error_listing_both(make_dataset):
+    folder = make_dataset("TWICE", n_shapes=2, subdivisions=0)
+    m = trimesh.creation.icosphere(1)  # a different shape under the same name
+    m.export(folder / "off" / "shape_001.ply")
+    with pytest.raises(DatasetError) as err:
+        locate_dataset(folder.parent, "TWICE")  # the .ply used to replace the .off silently
+    msg = str(err.value)
+    assert str(folder / "off" / "shape_001.off") in msg
+    assert str(folder / "off" / "shape_001.ply") in msg
+    assert "remove or rename" in msg and "\n" not in msg
+    with pytest.raises(DatasetError):
+        _shapeset(folder.parent, "TWICE")
+    (folder / "off" / "shape_001.ply").rename(folder / "off" / "shape_002.ply")  # the fix
+    assert list(locate_dataset(folder.parent, "TWICE").shapes) == [
+        "shape_000",
+        "shape_001",
+        "shape_002",
+    ]
 
 
 # ---------------------------------------------------------------- missing data
@@ -371,6 +392,32 @@ def test_missing_vts_through_shapeset(make_dataset):
         _shapeset(folder.parent, "NOVTS", cfg=cfg, require_corres=True)
 
 
+def test_gt_baseline_with_no_surviving_ground_truth_names_the_pair(make_dataset):
+    """``components=largest`` drops shape_000's body (a bigger sphere was added beside it), and
+    with it every ground-truth row: the gt map used to crash with an IndexError."""
+    from rfmnet.geometry.io import read_shape
+
+    folder = make_dataset("LARGEST", n_shapes=3, subdivisions=1)
+    path = folder / "off" / "shape_000.off"
+    v, f = read_shape(path)
+    big = trimesh.creation.icosphere(3)  # 642 vertices, 10x the body's size, far away
+    write_off(path, np.vstack([v, 10 * big.vertices + 50]), np.vstack([f, big.faces + len(v)]))
+    cfg = PreprocessConfig(k=5, gradients=False, components="largest")
+    ss = _shapeset(folder.parent, "LARGEST", cfg=cfg)
+    assert ss[0].n_verts == 642 and (ss[0].corres == -1).all()
+    predict = _gt_predictor(ss, ss)
+    with pytest.raises(CorrespondenceError) as err:
+        predict(0, 1)
+    msg = str(err.value)
+    assert msg.startswith("pair shape_000->shape_001: no ground-truth row is present")
+    assert "data.preprocess.components=keep" in msg and "\n" not in msg
+    with pytest.raises(CorrespondenceError, match="pair shape_002->shape_000"):
+        evaluate_pairs(ss, ss, [(1, 2), (2, 0)], predict, progress=False)
+    # the pairs that keep their ground truth still evaluate exactly
+    acc = evaluate_pairs(ss, ss, [(1, 2), (2, 1)], predict, progress=False)
+    assert acc.summary("LARGEST", "gt")["geo_err_mean"] < 1e-6
+
+
 # ---------------------------------------------------------------- evaluation on larger shapes
 def _torus_template():
     """An asymmetric bumpy torus with 5000 vertices."""
@@ -472,7 +519,8 @@ def test_dist_mat_is_used_by_the_oracle(tmp_path, caplog, scale_to_file):
     for i, j in pairs:
         cx, cy = ss.pair_corres(i, ss, j)
         expected.append(exact[ss.names[j]][maps[(i, j)][cx], cy].mean())
-    rtol = 0.03 if scale_to_file else 1e-9  # file scale: the factor is estimated from one row
+    # file scale: divided by exactly sqrt(area) (a factor matched, never estimated)
+    rtol = 1e-6 if scale_to_file else 1e-9
     np.testing.assert_allclose(acc.pair_means(), expected, rtol=rtol)
     assert all(o.n_computed == 0 for o in oracles)  # no geodesic row was computed
     # and the ground truth is exact on these isometric copies

@@ -298,6 +298,35 @@ def test_fewer_vertices_than_k_names_k():
     assert preprocess_arrays(v, f, PreprocessConfig(k=11, gradients=False)).k == 11
 
 
+def test_too_small_point_cloud_names_the_shape_the_count_the_minimum_and_the_keys(tmp_path):
+    """A 10-point OFF without faces: the error used to be potpourri3d's "k+1 is greater than
+    number of points" (its neighbour count, not the run's k) at the first geodesic."""
+    from rfmnet.geometry.geodesics import geodesic_rows
+    from rfmnet.geometry.io import read_shape, write_off
+
+    pts = np.random.default_rng(0).normal(size=(10, 3))
+    write_off(tmp_path / "tiny.off", pts, None)
+    v, f = read_shape(tmp_path / "tiny.off")
+    assert len(f) == 0
+    for cfg in (PreprocessConfig(k=5), PreprocessConfig(k=5, cloud_neighbors=8)):
+        with pytest.raises(ShapeError) as err:
+            preprocess_arrays(v, f, cfg, name="tiny")
+        msg = str(err.value)
+        assert msg.startswith("tiny: point cloud of 10 vertices") and "at least 31" in msg
+        assert f"data.preprocess.cloud_neighbors={cfg.cloud_neighbors}" in msg
+        assert "k=5" in msg and "data.preprocess.k" in msg and "\n" not in msg
+    m = trimesh.creation.icosphere(0)  # 12 vertices dropped to a cloud: the same rule
+    with pytest.raises(ShapeError, match="point cloud of 12 vertices"):
+        preprocess_arrays(m.vertices, m.faces, PreprocessConfig(k=5, as_cloud=True))
+    # the geodesics alone: the minimum, not potpourri3d's "k"
+    with pytest.raises(ShapeError, match="point cloud of 10 points.*at least 31") as err:
+        geodesic_rows(pts, np.zeros((0, 3), np.int64), np.array([0]))
+    assert "k+1" not in str(err.value)
+    big = np.random.default_rng(0).normal(size=(31, 3))
+    assert geodesic_rows(big, np.zeros((0, 3), np.int64), np.array([0])).shape == (1, 31)
+    assert preprocess_arrays(big, None, PreprocessConfig(k=5, gradients=False)).n_verts == 31
+
+
 # ---------------------------------------------------------------- end to end through ShapeSet
 def _shapeset(root, name, cfg, **kw):
     return ShapeSet(

@@ -168,6 +168,89 @@ def test_dist_mat_is_used_and_validated(tmp_path):
         load_dist_mat(tmp_path / "nope.mat")
 
 
+def _corrupt(dist, how):
+    d = dist.copy()
+    if how == "nan":
+        d[3, 5] = d[5, 3] = np.nan
+    elif how == "negative":
+        d[3, 5] = d[5, 3] = -0.5
+    elif how == "asymmetric":  # rows of another vertex order: D[i, j] = d(perm[i], j)
+        d = d[np.random.default_rng(0).permutation(len(d))]
+    elif how == "one_entry":  # one entry off by half the diameter
+        d[3, 5] += 0.5 * d.max()
+    elif how == "diagonal":
+        d[7, 7] = 0.1
+    elif how == "inf_connected":  # inf on a connected mesh
+        d[3, 5] = d[5, 3] = np.inf
+    return d
+
+
+@pytest.mark.parametrize(
+    "how, match",
+    [
+        ("nan", r"2 NaN distances \(first: D\[3, 5\] = nan\)"),
+        ("negative", r"negative distances \(first: D\[3, 5\] = -0.5\)"),
+        ("asymmetric", r"not symmetric"),
+        ("one_entry", r"not symmetric: \|D\[3, 5\] - D\[5, 3\]\|"),
+        ("diagonal", r"nonzero diagonal: D\[7, 7\] = 0.1"),
+        ("inf_connected", r"infinite distances between vertices of one connected component"),
+    ],
+)
+def test_invalid_dist_mat_is_an_error_naming_the_file_and_the_fix(tmp_path, how, match):
+    small = trimesh.creation.icosphere(subdivisions=1)
+    v, f = np.asarray(small.vertices), np.asarray(small.faces)
+    dist = great_circle(v, np.arange(len(v)))
+    folder = tmp_path / "MINE" / "dist"
+    folder.mkdir(parents=True)
+    path = folder / "s.mat"
+    write_mat(path, _corrupt(dist, how).astype(np.float32))
+    with pytest.raises(ShapeReadError, match=match) as err:
+        GeodesicOracle(v, f, dist_mat_path=path)
+    msg = str(err.value)
+    assert "\n" not in msg and msg.startswith(f"{path}: ")
+    assert f"python -m rfmnet.geometry.geodesics {tmp_path / 'MINE'} --overwrite" in msg
+    assert "--shapes s" in msg and "or delete it" in msg
+    if how != "inf_connected":  # without the faces, inf is judged by symmetry alone
+        with pytest.raises(ShapeReadError, match=match):
+            load_dist_mat(path)
+
+
+def test_valid_dist_mat_variants_are_accepted(tmp_path):
+    small = trimesh.creation.icosphere(subdivisions=1)
+    v, f = np.asarray(small.vertices), np.asarray(small.faces)
+    dist = great_circle(v, np.arange(len(v)))
+    # float32 rounding, the heat method's own asymmetry (a few % of the diameter), and inf
+    # between the two components of a two-sphere mesh: all accepted
+    noisy = dist * (1 + 0.02 * np.random.default_rng(1).uniform(-1, 1, dist.shape))
+    np.fill_diagonal(noisy, 0.0)
+    write_mat(tmp_path / "a.mat", noisy.astype(np.float32))
+    np.testing.assert_allclose(load_dist_mat(tmp_path / "a.mat", len(v), f), noisy, rtol=1e-6)
+    n = len(v)
+    two = np.full((2 * n, 2 * n), np.inf)
+    two[:n, :n] = two[n:, n:] = dist
+    write_mat(tmp_path / "two.mat", two)
+    oracle = GeodesicOracle(np.vstack([v, v + 3.0]), np.vstack([f, f + n]), tmp_path / "two.mat")
+    assert oracle.diameter() == pytest.approx(dist.max())
+    bridged = np.vstack([f, f + n, [[0, n, 1]]])  # one face joins the spheres: one component
+    with pytest.raises(ShapeReadError, match="infinite distances between vertices of one"):
+        GeodesicOracle(np.vstack([v, v + 3.0]), bridged, tmp_path / "two.mat")
+
+
+def test_dist_mat_scale_is_one_or_sqrt_area_never_anything_else():
+    rng = np.random.default_rng(0)
+    ours = rng.uniform(0.1, 1.0, (3, 50))
+    ours[:, 0] = 0.0  # the sources' own entries: ignored
+    area = 9.0
+    assert geodesics.dist_mat_scale(ours * 1.02, ours, area, "f.mat") == 1.0
+    assert geodesics.dist_mat_scale(ours * 3.05, ours, area, "f.mat") == 3.0  # sqrt(area)
+    # an area near 1: both factors are within the tolerance, the nearer one is taken
+    assert geodesics.dist_mat_scale(ours * 1.045, ours, 1.1, "f.mat") == np.sqrt(1.1)
+    assert geodesics.dist_mat_scale(ours * 1.01, ours, 1.1, "f.mat") == 1.0
+    for wrong in (2.0, 0.5, 1.2, 3.5):
+        with pytest.raises(ShapeReadError, match=rf"f.mat: its distances are {wrong:g} times"):
+            geodesics.dist_mat_scale(ours * wrong, ours, area, "f.mat")
+
+
 def test_v73_mat_is_refused_with_advice(tmp_path):
     head = b"MATLAB 7.3 MAT-file, Platform: GLNXA64, Created on: Mon Jan  1 00:00:00 2024 HDF5"
     (tmp_path / "d.mat").write_bytes(head.ljust(512, b" ") + b"\x89HDF\r\n\x1a\n" + bytes(64))

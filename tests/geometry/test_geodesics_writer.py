@@ -12,6 +12,7 @@ import scipy.io
 from synthdata import write_dataset
 
 from rfmnet.data.shapeset import ShapeSet
+from rfmnet.errors import ShapeReadError
 from rfmnet.geometry.geodesics import load_dist_mat
 from rfmnet.geometry.geodesics.__main__ import main
 from rfmnet.geometry.io import write_off
@@ -80,6 +81,45 @@ def test_resume_check_and_user_files_left_alone(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "2 ok" in out and "1 differs" in out
     np.testing.assert_array_equal(load_dist_mat(dist / "shape_001.mat"), 2 * good)  # untouched
+
+
+@pytest.mark.parametrize("factor", [2.0, 0.5, 1.15])
+def test_a_matrix_at_the_wrong_scale_is_an_error_not_rescaled(tmp_path, factor):
+    folder = write_dataset(tmp_path, "D", n_shapes=3, subdivisions=2)
+    before, _ = _errors(tmp_path, "D", None)
+    assert main([str(folder), "--quiet"]) == 0
+    after, ss = _errors(tmp_path, "D", None)  # the written files load and score as before
+    np.testing.assert_allclose(after, before, rtol=1e-5)
+    assert all(getattr(ss.oracle(i), "scale", None) == 1.0 for i in range(3))
+    path = folder / "dist" / "shape_001.mat"
+    good = load_dist_mat(path)
+    scipy.io.savemat(path, {"dist": factor * good})
+    load_dist_mat(path)  # a valid matrix as such: only its scale is wrong
+    with pytest.raises(ShapeReadError, match=rf"{path}: its distances are {factor:g} times"):
+        _errors(tmp_path, "D", None)
+    with pytest.raises(ShapeReadError) as err:
+        _errors(tmp_path, "D", None)
+    assert f"python -m rfmnet.geometry.geodesics {folder} --overwrite --shapes shape_001" in str(
+        err.value
+    )
+    assert main([str(folder), "--quiet", "--overwrite", "--shapes", "shape_001"]) == 0  # the fix
+    np.testing.assert_allclose(_errors(tmp_path, "D", None)[0], before, rtol=1e-5)
+
+
+def test_invalid_files_are_reported_by_check_and_replaced_by_overwrite(tmp_path, capsys):
+    folder = write_dataset(tmp_path, "D", n_shapes=2, subdivisions=2)
+    assert main([str(folder), "--quiet"]) == 0
+    path = folder / "dist" / "shape_000.mat"
+    bad = load_dist_mat(path).copy()
+    bad[4, 9] = np.nan
+    scipy.io.savemat(path, {"dist": bad})
+    capsys.readouterr()
+    assert main([str(folder), "--check", "--quiet"]) == 1
+    assert "1 invalid" in capsys.readouterr().out
+    with pytest.raises(ShapeReadError, match=r"shape_000.mat: 1 NaN distances \(first: D\[4, 9\]"):
+        _errors(tmp_path, "D", None)
+    assert main([str(folder), "--quiet", "--overwrite", "--shapes", "shape_000"]) == 0
+    assert np.isfinite(load_dist_mat(path)).all()
 
 
 def test_files_follow_the_umask(tmp_path):

@@ -2,7 +2,7 @@
 
 Community layout (``shape_data``)::
 
-    <root>/<NAME>/off/*.off            shapes (.ply / .obj also accepted)
+    <root>/<NAME>/off/*.off            shapes (.ply / .obj also accepted; one file per name)
     <root>/<NAME>/corres/*.vts         1-based template correspondences (optional)
     <root>/<NAME>/dist/*.mat           geodesic matrices, key ``dist`` (optional)
     <root>/<NAME>/train.txt, test.txt  split lists, one shape name per line (optional)
@@ -17,7 +17,7 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rfmnet.errors import DatasetNotFoundError
+from rfmnet.errors import DatasetError, DatasetNotFoundError
 from rfmnet.geometry.io import SUPPORTED_SUFFIXES
 
 #: where the benchmark datasets are published, for the missing-dataset message
@@ -89,6 +89,7 @@ def locate_dataset(
     Raises:
         DatasetNotFoundError: with the folder expected, the files looked for and, for known
             datasets, where they are published.
+        DatasetError: two files of one shape name in the shapes folder (``a.off``, ``a.ply``).
     """
     folder = Path(root).expanduser() / name
     candidates = [shapes_subdir] if shapes_subdir else ["off", "shapes"]
@@ -98,9 +99,9 @@ def locate_dataset(
         if shapes:
             layout = "authors" if sub == "shapes" else "community"
             split_names = (
-                {"train": "files_train.txt", "test": "files_test.txt"}
+                {"train": "files_train.txt", "test": "files_test.txt", "val": "files_val.txt"}
                 if layout == "authors"
-                else {"train": "train.txt", "test": "test.txt"}
+                else {"train": "train.txt", "test": "test.txt", "val": "val.txt"}
             )
             splits = {k: folder / v for k, v in split_names.items() if (folder / v).exists()}
             corres = folder / "corres"
@@ -118,10 +119,28 @@ def locate_dataset(
 
 
 def _shape_files(d: Path) -> dict[str, Path]:
+    """Shape name -> file of a shapes folder.
+
+    Raises:
+        DatasetError: two files of one shape name (``a.off`` and ``a.ply``): which one is meant
+            is not guessed.
+    """
     if not d.is_dir():
         return {}
     files = sorted(p for p in d.iterdir() if p.suffix.lower() in SUPPORTED_SUFFIXES)
-    return {p.stem: p for p in files}
+    by_name: dict[str, list[Path]] = {}
+    for p in files:
+        by_name.setdefault(p.stem, []).append(p)
+    clashes = {n: ps for n, ps in by_name.items() if len(ps) > 1}
+    if clashes:
+        listed = "; ".join(" and ".join(str(p) for p in ps) for ps in list(clashes.values())[:3])
+        if len(clashes) > 3:
+            listed += f"; and {len(clashes) - 3} more"
+        raise DatasetError(
+            f"{d}: {len(clashes)} shape name(s) with several files ({listed}); each shape must "
+            "have one file: remove or rename the extra ones"
+        )
+    return {n: ps[0] for n, ps in by_name.items()}
 
 
 def _missing_message(folder: Path, name: str, subdirs: list[str]) -> str:

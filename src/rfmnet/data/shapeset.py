@@ -20,7 +20,7 @@ from rfmnet.data.splits import resolve_split
 from rfmnet.data.vts import check_row_counts, read_vts
 from rfmnet.errors import CorrespondenceError, DatasetNotFoundError
 from rfmnet.geometry.cache import OperatorCache, default_cache_dir
-from rfmnet.geometry.geodesics import GeodesicOracle
+from rfmnet.geometry.geodesics import GeodesicOracle, dist_mat_scale
 from rfmnet.geometry.preprocess import PreprocessConfig, preprocess_files
 from rfmnet.geometry.shape import SpectralShape
 
@@ -198,19 +198,21 @@ def _dist_scale(oracle: GeodesicOracle, shape: SpectralShape, mat: Path | None) 
     """Factor that brings the oracle's distances to the unit-area shape (1 when computed here).
 
     ``dist/*.mat`` files are meant to hold distances on the unit-area shape, but some datasets
-    ship them at the original scale: compare one row with the heat method and rescale by
-    ``sqrt(area)`` when that is what they differ by.
+    ship them at the original scale: a few of its rows are compared with the heat method's, and
+    the factor is 1 or ``sqrt(area)`` (:func:`~rfmnet.geometry.geodesics.dist_mat_scale`); a
+    matrix at any other scale is an error naming the file.
     """
     if mat is None:
         return 1.0
-    src = np.array([0])
-    given = oracle.rows(src)[0]
-    ref = GeodesicOracle(shape.verts.astype(np.float64), shape.faces, method="heat").rows(src)[0]
-    ok = ref > 1e-3 * ref.max()
-    ratio = float(np.median(given[ok] / ref[ok]))
-    if abs(ratio - 1) < 0.15:
-        return 1.0
-    log.warning(
-        "%s: distances are %.3g times those of the unit-area shape; rescaling them", mat, ratio
-    )
-    return ratio
+    src = np.unique(np.linspace(0, shape.n_verts - 1, min(shape.n_verts, 4)).astype(np.int64))
+    given = oracle.rows(src)
+    ref = GeodesicOracle(shape.verts.astype(np.float64), shape.faces, method="heat").rows(src)
+    factor = dist_mat_scale(given, ref, shape.area, mat)
+    if factor != 1.0:
+        log.warning(
+            "%s: distances are those of the shape at its file's scale (%.4g times those of the "
+            "unit-area shape); rescaling them by sqrt(area)",
+            mat,
+            factor,
+        )
+    return factor

@@ -90,7 +90,10 @@ def clean_shape(
             several components under ``components="error"``.
     """
     if components not in COMPONENT_POLICIES:
-        raise ShapeError(f"components={components!r}; use one of {COMPONENT_POLICIES}")
+        raise ShapeError(
+            f"components={components!r} (data.preprocess.components); use one of "
+            f"{COMPONENT_POLICIES}"
+        )
     verts = np.asarray(verts, dtype=np.float64)
     faces = np.zeros((0, 3), np.int64) if faces is None else np.asarray(faces, np.int64)
     faces = faces.reshape(-1, 3)
@@ -234,8 +237,9 @@ def _handle_components(name, verts, faces, vertex_map, labels, n_comp, policy, n
     if policy == "error":
         raise ShapeError(
             f"{name}: mesh has {n_comp} connected components (vertex counts "
-            f"{sorted(sizes.tolist(), reverse=True)[:5]}); pass preprocess.components=largest to "
-            "keep the largest one, or preprocess.components=keep to use them all"
+            f"{sorted(sizes.tolist(), reverse=True)[:5]}); pass "
+            "data.preprocess.components=largest to keep the largest one, or "
+            "data.preprocess.components=keep to use them all"
         )
     if policy == "keep":
         notes.append(f"kept all {n_comp} connected components (vertex counts {sizes.tolist()[:5]})")

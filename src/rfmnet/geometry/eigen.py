@@ -56,7 +56,7 @@ def eigendecomposition(
     if k >= n:
         raise ShapeError(
             f"{name}: has {n} vertices but k={k} eigenpairs were requested; use k <= {n - 1} "
-            "(e.g. model.k=...) or a finer mesh"
+            "(k=N, which sets data.preprocess.k) or a finer mesh"
         )
     mass = np.asarray(mass, dtype=np.float64)
     M = sp.diags(mass).tocsc()

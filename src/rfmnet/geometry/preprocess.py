@@ -17,6 +17,7 @@ from rfmnet.errors import ShapeError
 from rfmnet.geometry.cache import OperatorCache, cache_key
 from rfmnet.geometry.checks import clean_shape
 from rfmnet.geometry.eigen import eigendecomposition
+from rfmnet.geometry.geodesics.oracle import CLOUD_NEIGHBORS, MIN_CLOUD_POINTS
 from rfmnet.geometry.io import read_shape
 from rfmnet.geometry.laplacian import laplacian_and_mass
 from rfmnet.geometry.normalize import normalize, surface_area
@@ -78,16 +79,27 @@ def preprocess_arrays(
     """
     clean = clean_shape(verts, faces, name=name, components=cfg.components)
     v, f = clean.verts, clean.faces
+    if (len(f) == 0 or cfg.as_cloud) and len(v) < MIN_CLOUD_POINTS:
+        need = max(MIN_CLOUD_POINTS, cfg.k + 1)
+        raise ShapeError(
+            f"{name}: point cloud of {len(v)} vertices (points) after validation; at least "
+            f"{need} are needed: geodesic distances on a cloud use potpourri3d's "
+            f"{CLOUD_NEIGHBORS} nearest neighbours per point (a fixed count, which "
+            f"data.preprocess.cloud_neighbors={cfg.cloud_neighbors}, the Laplacian's, does not "
+            f"change) and k={cfg.k} eigenpairs need more points than k (k=N sets "
+            "data.preprocess.k); use a denser cloud or a mesh (a file with faces)"
+        )
     if cfg.k >= len(v):  # before any operator: tiny inputs crash the Laplacian libraries
         raise ShapeError(
             f"{name}: has {len(v)} vertices after validation but k={cfg.k} eigenpairs were "
-            f"requested; use k <= {len(v) - 1} (preprocess.k=...) or a finer mesh"
+            f"requested; use k <= {len(v) - 1} (k=N, which sets data.preprocess.k) or a finer "
+            "mesh"
         )
     area = 1.0
     if cfg.normalize:
         v, area, _ = normalize(v, f, n_neighbors=cfg.cloud_neighbors)
     if cfg.noise < 0:
-        raise ShapeError(f"preprocess.noise={cfg.noise}: must be >= 0")
+        raise ShapeError(f"data.preprocess.noise={cfg.noise}: must be >= 0")
     if cfg.noise > 0:
         rng = np.random.default_rng([zlib.crc32(name.encode()), int(cfg.noise_seed)])
         scale = 1.0 if cfg.normalize else np.sqrt(surface_area(v, f))
@@ -146,6 +158,11 @@ def load_shape(
 
 
 def _worker_init() -> None:
+    # Ctrl-C reaches the whole process group: the parent stops the workers (preprocess_files
+    # terminates its pool), so they ignore it instead of each printing a traceback.
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     # One BLAS / torch thread per worker process: oversubscribed OpenBLAS threads spin and make
     # ARPACK several times slower.
     from threadpoolctl import threadpool_limits
@@ -173,6 +190,9 @@ def preprocess_files(
     desc: str = "preprocessing",
 ) -> list[SpectralShape]:
     """Preprocess many files, in parallel processes (one per core by default), with a progress bar.
+
+    An error in any shape, Ctrl-C, or SIGTERM under :func:`rfmnet.runtime.clean_shutdown`
+    terminates the worker processes at once (no queued job runs on).
 
     Args:
         paths: shape files.
@@ -203,12 +223,21 @@ def preprocess_files(
             return out
         import multiprocessing as mp
 
+        from rfmnet.runtime import terminate_executor
+
         ctx = mp.get_context("spawn")
-        with ProcessPoolExecutor(n_workers, mp_context=ctx, initializer=_worker_init) as pool:
+        pool = ProcessPoolExecutor(n_workers, mp_context=ctx, initializer=_worker_init)
+        try:
             out = []
             for shape in pool.map(_load_one, jobs, chunksize=1):
                 out.append(shape)
                 bar.update()
-            return out
+        except BaseException:
+            # an invalid shape, Ctrl-C or SIGTERM (rfmnet.runtime.clean_shutdown): stop the
+            # workers now (a `with` block would wait for every job already queued)
+            terminate_executor(pool)
+            raise
+        pool.shutdown()
+        return out
     finally:
         bar.close()

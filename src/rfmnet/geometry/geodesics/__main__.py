@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from rfmnet.errors import ConfigError, DatasetNotFoundError
+from rfmnet.errors import ConfigError, DatasetError, DatasetNotFoundError
 from rfmnet.geometry.geodesics.oracle import METHODS
 from rfmnet.geometry.geodesics.writer import write_dataset
 
@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
             cloud_neighbors=args.cloud_neighbors,
             progress=not args.quiet,
         )
-    except (ConfigError, DatasetNotFoundError) as exc:
+    except (ConfigError, DatasetError, DatasetNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     counts = collections.Counter(r.status for r in results)

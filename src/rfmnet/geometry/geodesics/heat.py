@@ -34,6 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 import torch
 
+from rfmnet.errors import ShapeError
 from rfmnet.geometry.geodesics.intrinsic import (
     Triangulation,
     _cot_weights,
@@ -42,6 +43,7 @@ from rfmnet.geometry.geodesics.intrinsic import (
     from_mesh,
     robust_mesh,
 )
+from rfmnet.geometry.geodesics.oracle import CLOUD_NEIGHBORS, MIN_CLOUD_POINTS
 
 log = logging.getLogger(__name__)
 
@@ -268,10 +270,22 @@ def mesh_solver(verts: np.ndarray, faces: np.ndarray, robust: bool = True, **kw)
 
 
 def cloud_solver(points: np.ndarray, **kw) -> HeatSolver:
-    """:class:`HeatSolver` on a point cloud: the tufted cover of its local triangulations."""
+    """:class:`HeatSolver` on a point cloud: the tufted cover of its local triangulations.
+
+    Raises:
+        ShapeError: fewer than ``MIN_CLOUD_POINTS`` points (potpourri3d's own message blames
+            its neighbour count "k").
+    """
     import potpourri3d as pp3d
 
     points = np.ascontiguousarray(points, dtype=np.float64)
+    if len(points) < MIN_CLOUD_POINTS:
+        raise ShapeError(
+            f"point cloud of {len(points)} points: geodesic distances on a point cloud need at "
+            f"least {MIN_CLOUD_POINTS} (potpourri3d triangulates each point with its "
+            f"{CLOUD_NEIGHBORS} nearest neighbours, a fixed count); use a denser cloud, a mesh, "
+            "or a precomputed dist/*.mat"
+        )
     local = pp3d.PointCloudLocalTriangulation(points, True).get_local_triangulation()
     tris = local.reshape(-1, 3)
     tris = tris[(tris >= 0).all(axis=1)]

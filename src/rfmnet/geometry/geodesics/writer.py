@@ -27,14 +27,20 @@ from pathlib import Path
 import numpy as np
 
 from rfmnet.errors import ConfigError, ShapeError, ShapeReadError
-from rfmnet.geometry.geodesics.oracle import load_dist_mat, make_solver
+from rfmnet.geometry.geodesics.oracle import (
+    DIST_SCALE_RTOL,
+    load_dist_mat,
+    make_solver,
+    scale_ratio,
+)
 from rfmnet.geometry.io import atomic_write_bytes, read_shape
 
 log = logging.getLogger(__name__)
 
 #: ``check``: a file agrees when the median relative difference of its off-diagonal entries to
-#: freshly computed heat distances is below this (the heat method's own error is a few percent)
-CHECK_RTOL = 0.05
+#: freshly computed heat distances is below this (the heat method's own error is a few percent;
+#: the loader accepts a file's scale with the same tolerance)
+CHECK_RTOL = DIST_SCALE_RTOL
 
 
 class RepairedShapeError(ShapeError):
@@ -98,7 +104,7 @@ def compare(given: np.ndarray, ours: np.ndarray) -> tuple[bool, str]:
         bad = int((~np.isfinite(given[off])).sum())
         return False, f"{bad} entries are NaN/inf where the shape is connected"
     rel = np.abs(given[off] - ours[off]) / ours[off]
-    ratio = float(np.median(given[off] / ours[off]))
+    ratio = scale_ratio(given, ours)
     med, p99 = float(np.median(rel)), float(np.quantile(rel, 0.99))
     detail = f"median relative difference {med:.2%}, 99th percentile {p99:.2%}, scale {ratio:.4g}"
     return med < CHECK_RTOL, detail
@@ -114,14 +120,7 @@ def _process(
 ) -> ShapeResult:
     name = path.stem
     t0 = time.perf_counter()
-    existing = None
-    if target.exists():
-        try:
-            existing = load_dist_mat(target)
-        except ShapeReadError as exc:
-            if check or not overwrite:
-                return ShapeResult(name, "invalid", detail=f"{exc} (left as it is)")
-    if check and existing is None:
+    if check and not target.exists():
         return ShapeResult(name, "skipped", detail="no file to check")
     try:
         verts, faces = unit_area_shape(path, cloud_neighbors)
@@ -130,16 +129,15 @@ def _process(
     except (ValueError, OSError) as exc:
         return ShapeResult(name, "failed", detail=str(exc))
     n = len(verts)
-    if existing is not None and existing.shape != (n, n):
-        if check or not overwrite:
-            return ShapeResult(
-                name,
-                "invalid",
-                n,
-                detail=f"{target} is {existing.shape[0]}x{existing.shape[1]} but the shape has "
-                f"{n} vertices (left as it is; --overwrite replaces it)",
-            )
-        existing = None
+    existing = None
+    if target.exists():
+        try:  # the loader's own checks: size, NaN, sign, symmetry, diagonal
+            existing = load_dist_mat(target, n, faces)
+        except ShapeReadError as exc:
+            if check or not overwrite:
+                return ShapeResult(
+                    name, "invalid", n, detail=f"{exc} (left as it is; --overwrite replaces it)"
+                )
     if existing is not None and not check and not overwrite:
         return ShapeResult(name, "skipped", n, detail="complete file exists")
     try:
