@@ -29,6 +29,7 @@ from rfmnet.data.humans import (
     read_manifest,
     small_config,
     split_names,
+    val_names,
 )
 from rfmnet.data.humans import poses as P
 from rfmnet.data.humans import remesh as R
@@ -257,10 +258,36 @@ def test_config_validation(overrides, match):
 
 def test_splits_are_disjoint_by_construction():
     train, test = split_names(HumansConfig())
-    assert len(train) == 80 and len(test) == 20
+    val = val_names(HumansConfig())
+    assert len(train) == 80 and len(test) == 20 and len(val) == 9
     subjects = lambda names: {n[:3] for n in names}  # noqa: E731
     poses = lambda names: {n[4:] for n in names}  # noqa: E731
-    assert not subjects(train) & subjects(test) and not poses(train) & poses(test)
+    for a, b in ((train, test), (train, val), (test, val)):
+        assert not subjects(a) & subjects(b) and not poses(a) & poses(b)
+    assert val_names(HumansConfig(n_val_subjects=0, n_val_poses=0)) == []
+    with pytest.raises(ConfigError, match="both"):
+        HumansConfig(n_val_subjects=2, n_val_poses=0).validate()
+
+
+def test_a_users_folder_is_never_written_into(tmp_path):
+    """data=humans with the name of a user's own dataset: an error naming data=generic, before
+    any file changes (the generator deleted the user's split files before)."""
+    cfg = small_config(name="MINE")
+    user = tmp_path / "MINE"
+    (user / "off").mkdir(parents=True)
+    (user / "off" / "a.off").write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
+    (user / "train.txt").write_text("a\n")
+    (user / "test.txt").write_text("a\n")
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    for call in (generate_humans, ensure_humans):
+        with pytest.raises(ConfigError, match="data=generic"):
+            call(tmp_path, cfg, progress=False)
+    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
+    # a variant folder of the user's is protected the same way
+    (user.parent / "MINE").rename(tmp_path / "MINE_cloud")
+    with pytest.raises(ConfigError, match="MINE_cloud exists"):
+        generate_humans(tmp_path, cfg, progress=False)
+    assert not (tmp_path / "MINE").exists()
 
 
 def test_is_complete_is_false_without_a_matching_manifest(tmp_path):
@@ -308,7 +335,8 @@ def test_generated_shapes_are_watertight_single_components(humans_small):
             centroid = (mesh.area_faces[:, None] * mesh.triangles_center).sum(0)
             np.testing.assert_allclose(centroid, 0.0, atol=1e-6)
     train, test = split_names(cfg)
-    assert n_files == len(train) + len(test) + len(cfg.variants) * len(test)
+    val = val_names(cfg)
+    assert val and n_files == len(train) + (len(test) + len(val)) * (1 + len(cfg.variants))
 
 
 def test_vts_rows_are_consistent(humans_small):
@@ -342,19 +370,24 @@ def test_vts_rows_are_consistent(humans_small):
             assert np.median(d) < median and np.quantile(d, 0.99) < q99, vfolder.name
 
 
-def test_train_and_test_subjects_and_poses_are_disjoint(humans_small):
-    _, cfg, folder = humans_small
+def test_train_test_and_val_subjects_and_poses_are_disjoint(humans_small):
+    root, cfg, folder = humans_small
     train = (folder / "train.txt").read_text().split()
     test = (folder / "test.txt").read_text().split()
-    assert (train, test) == split_names(cfg)
-    assert not {n[:3] for n in train} & {n[:3] for n in test}
-    assert not {n[4:] for n in train} & {n[4:] for n in test}
+    val = (folder / "val.txt").read_text().split()
+    assert (train, test) == split_names(cfg) and val == val_names(cfg)
+    for a, b in ((train, test), (train, val), (test, val)):
+        assert not {n[:3] for n in a} & {n[:3] for n in b}
+        assert not {n[4:] for n in a} & {n[4:] for n in b}
     manifest = read_manifest(folder)
     splits = {p["id"]: p for p in manifest["poses"]}
     train_angles = [splits[n[4:]]["angles"] for n in train]
-    for name in test:
-        assert splits[name[4:]]["split"] == "test"
+    for name, split in [(n, "test") for n in test] + [(n, "val") for n in val]:
+        assert splits[name[4:]]["split"] == split
         assert splits[name[4:]]["angles"] not in train_angles
+    assert {s["name"]: s["split"] for s in manifest["shapes"]}[val[0]] == "val"
+    for variant in cfg.variants:  # the variants hold the validation shapes too
+        assert (root / cfg.variant_name(variant) / "val.txt").read_text().split() == val
     genders = [s["phenotype"]["gender"] for s in manifest["subjects"]]
     assert min(genders) < 0.1 and max(genders) > 0.9  # both sexes
 
@@ -464,3 +497,17 @@ def test_data_config_forwards_the_generator_settings(tmp_path, monkeypatch):
     with pytest.raises(RuntimeError):
         build_datamodule(cfg.data)
     assert seen[-1] == default  # the default run asks for exactly the default dataset
+
+
+def test_train_and_test_files_do_not_depend_on_the_validation_split(humans_small, tmp_path):
+    """The validation split (generator version 2) adds shapes; the training and test shapes are
+    those of a config without one (version 1's), byte for byte."""
+    root, cfg, folder = humans_small
+    bare = small_config(n_val_subjects=0, n_val_poses=0)
+    generate_humans(tmp_path, bare, n_workers=2, progress=False)
+    assert not (tmp_path / bare.name / "val.txt").exists()
+    files = read_manifest(tmp_path / bare.name)["files"]
+    val = set(val_names(cfg))
+    kept = {rel: h for rel, h in read_manifest(folder)["files"].items()}
+    kept = {r: h for r, h in kept.items() if Path(r).stem not in val and "val.txt" not in r}
+    assert files == kept

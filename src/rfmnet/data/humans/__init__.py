@@ -7,10 +7,12 @@ community layout so the ordinary reader loads it::
     <root>/HUMANS/off/s03_p07.off      remeshed, normalized (area-weighted centroid, unit area)
     <root>/HUMANS/corres/s03_p07.vts   row r: 1-based index of the vertex nearest to template
                                        vertex r (all 12,272 rows, same rows in every file)
-    <root>/HUMANS/train.txt, test.txt  training subjects x training poses / test x test
+    <root>/HUMANS/train.txt, test.txt, val.txt
+                                       training subjects x training poses / test x test /
+                                       validation x validation: no subject or pose shared
     <root>/HUMANS/manifest.json        config, versions, files and hashes (written last)
     <root>/HUMANS_iso2k/, _iso8k/, _dense/, _qes/, _mc/, _cloud/
-                                       the test split re-discretized (Table 2 of the paper)
+                                       the test and validation splits re-discretized (Table 2)
 
 Needs the ``synth`` extra (anny, pymeshlab). From Python::
 
@@ -36,6 +38,7 @@ from rfmnet.data.humans.generate import (
     read_manifest,
     shape_name,
     split_names,
+    val_names,
 )
 
 __all__ = [
@@ -50,4 +53,5 @@ __all__ = [
     "shape_name",
     "small_config",
     "split_names",
+    "val_names",
 ]

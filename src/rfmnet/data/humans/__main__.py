@@ -10,6 +10,7 @@ from pathlib import Path
 from rfmnet.data.humans.config import HumansConfig, small_config
 from rfmnet.data.humans.generate import ensure_humans
 from rfmnet.data.layout import default_data_root
+from rfmnet.runtime import clean_shutdown
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -35,7 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--small",
         action="store_true",
-        help="tiny test-size dataset (5 shapes of ~1,000 vertices, named HUMANS_small)",
+        help="tiny test-size dataset (6 shapes of ~1,000 vertices, named HUMANS_small)",
     )
     p.add_argument("--workers", type=int, default=None, help="remeshing processes (default 2)")
     p.add_argument("--seed", type=int, default=defaults.seed, help="random seed (default: 0)")
@@ -44,6 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
         ("--test-subjects", "n_test_subjects"),
         ("--train-poses", "n_train_poses"),
         ("--test-poses", "n_test_poses"),
+        ("--val-subjects", "n_val_subjects"),
+        ("--val-poses", "n_val_poses"),
     ):
         p.add_argument(flag, type=int, default=None, help=f"default: {getattr(defaults, key)}")
     p.add_argument("--vertices", type=int, default=None, help="remeshing target (default: 5000)")
@@ -68,6 +71,8 @@ def config_from_args(args: argparse.Namespace) -> HumansConfig:
         "n_test_subjects": args.test_subjects,
         "n_train_poses": args.train_poses,
         "n_test_poses": args.test_poses,
+        "n_val_subjects": args.val_subjects,
+        "n_val_poses": args.val_poses,
         "target_vertices": args.vertices,
         "name": args.name,
     }
@@ -85,13 +90,14 @@ def main(argv: list[str] | None = None) -> int:
         format="%(levelname)s %(name)s: %(message)s",
     )
     config = config_from_args(args)
-    folder = ensure_humans(args.root, config, n_workers=args.workers, progress=not args.quiet)
-    print(folder)
-    if args.preview:
-        from rfmnet.data.humans.preview import preview_dataset
+    with clean_shutdown():  # SIGINT / SIGTERM end the remeshing workers too
+        folder = ensure_humans(args.root, config, n_workers=args.workers, progress=not args.quiet)
+        print(folder)
+        if args.preview:
+            from rfmnet.data.humans.preview import preview_dataset
 
-        out = args.out or args.root / f"{config.name.lower()}_preview.png"
-        print(preview_dataset(folder, out))
+            out = args.out or args.root / f"{config.name.lower()}_preview.png"
+            print(preview_dataset(folder, out))
     return 0
 
 

@@ -14,7 +14,7 @@ from typing import Any
 from rfmnet.errors import ConfigError
 
 #: Bumped whenever a change in the generator changes the files it writes for a given config.
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 
 VARIANT_KINDS = ("iso", "dense", "qes", "mc", "cloud")
 
@@ -89,16 +89,22 @@ DEFAULT_VARIANTS: tuple[VariantConfig, ...] = (
 class HumansConfig:
     """Size, resolution and randomness of a generated human dataset.
 
-    Shapes are ``s{subject:02d}_p{pose:02d}``: training subjects come first, then test subjects;
-    training poses first, then test poses. The training split is every training subject in every
-    training pose, the test split every test subject in every test pose, so test subjects and
-    test poses are both unseen in training.
+    Shapes are ``s{subject:02d}_p{pose:02d}``: training subjects come first, then test subjects,
+    then validation subjects; likewise for poses. The training split is every training subject in
+    every training pose, the test split every test subject in every test pose, the validation
+    split every validation subject in every validation pose: the three share no subject and no
+    pose, so model selection on the validation split learns nothing about the test shapes.
+    (Validation subjects and poses are numbered after the test ones so that the training and
+    test shapes are those of generator version 1, byte for byte.)
 
     Attributes:
         n_train_subjects: number of training bodies.
         n_test_subjects: number of test bodies.
         n_train_poses: number of training poses (each worn by every training subject).
         n_test_poses: number of test poses (each worn by every test subject).
+        n_val_subjects: number of validation bodies (0 with ``n_val_poses=0``: no validation
+            split).
+        n_val_poses: number of validation poses (each worn by every validation subject).
         target_vertices: vertex count aimed at by the isotropic remeshing (within ~10%).
         variants: re-discretizations of the test split (sibling datasets).
         seed: every random choice (bodies, poses, jitter, variants) derives from it.
@@ -117,6 +123,8 @@ class HumansConfig:
     n_test_subjects: int = 4
     n_train_poses: int = 10
     n_test_poses: int = 5
+    n_val_subjects: int = 3
+    n_val_poses: int = 3
     target_vertices: int = 5000
     variants: tuple[VariantConfig, ...] = field(default=DEFAULT_VARIANTS)
     seed: int = 0
@@ -137,19 +145,28 @@ class HumansConfig:
 
     @property
     def n_subjects(self) -> int:
-        """Training plus test subjects."""
-        return self.n_train_subjects + self.n_test_subjects
+        """Training, test and validation subjects."""
+        return self.n_train_subjects + self.n_test_subjects + self.n_val_subjects
 
     @property
     def n_poses(self) -> int:
-        """Training plus test poses."""
-        return self.n_train_poses + self.n_test_poses
+        """Training, test and validation poses."""
+        return self.n_train_poses + self.n_test_poses + self.n_val_poses
 
     def validate(self) -> None:
         """Raise ``ConfigError`` (before any heavy work) when the config cannot work."""
         for key in ("n_train_subjects", "n_test_subjects", "n_train_poses", "n_test_poses"):
             if getattr(self, key) < 1:
                 raise ConfigError(f"HumansConfig.{key}={getattr(self, key)} must be at least 1")
+        if (
+            self.n_val_subjects < 0
+            or self.n_val_poses < 0
+            or ((self.n_val_subjects == 0) != (self.n_val_poses == 0))
+        ):
+            raise ConfigError(
+                f"n_val_subjects={self.n_val_subjects} and n_val_poses={self.n_val_poses}: both "
+                "must be at least 1 (a validation split), or both 0 (none)"
+            )
         if self.n_subjects > 100 or self.n_poses > 100:
             raise ConfigError(
                 "at most 100 subjects and 100 poses (shape names use two digits); got "
@@ -204,8 +221,9 @@ class HumansConfig:
 
 
 def small_config(**overrides: Any) -> HumansConfig:
-    """A tiny, low-resolution config for tests and smoke runs: 2+1 subjects x 2+1 poses, so 4
-    training and 1 test shape of ~1,000 vertices, and three variants of the test shape.
+    """A tiny, low-resolution config for tests and smoke runs: 2+1+1 subjects x 2+1+1 poses, so
+    4 training, 1 test and 1 validation shape of ~1,000 vertices, and three variants of the test
+    and validation shapes.
 
     Args:
         **overrides: fields to change.
@@ -215,6 +233,8 @@ def small_config(**overrides: Any) -> HumansConfig:
         n_test_subjects=1,
         n_train_poses=2,
         n_test_poses=1,
+        n_val_subjects=1,
+        n_val_poses=1,
         target_vertices=1000,
         variants=(
             VariantConfig("_iso2k", "iso", 2000),

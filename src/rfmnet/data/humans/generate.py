@@ -11,9 +11,14 @@ Pipeline (``generate_humans``):
    centroid at the origin, unit area) and write ``off/NAME.off`` and ``corres/NAME.vts``. Test
    shapes also get their re-discretizations (sibling datasets ``<name><suffix>``). A failed
    check sends the shape back to step 2 with the next attempt (bounded by ``max_attempts``).
-4. ``train.txt``, ``test.txt``, one manifest per variant folder, then the main manifest
-   (config, versions, every file with its SHA-256), written last and atomically: a folder
-   counts as complete only when its manifest matches the requested config and its files exist.
+4. ``train.txt``, ``test.txt``, ``val.txt``, one manifest per variant folder, then the main
+   manifest (config, versions, every file with its SHA-256), written last and atomically: a
+   folder counts as complete only when its manifest matches the requested config and its files
+   exist.
+
+The generator writes only into folders it owns: a folder it creates gets a placeholder manifest
+before anything else, and an existing folder without one of its manifests (a user's dataset) is
+an error before any file is touched (``check_owned``).
 
 Every random draw derives from ``(config.seed, what, indices)`` through
 ``numpy.random.SeedSequence``, never from the order in which workers finish, so the same config
@@ -44,6 +49,7 @@ from rfmnet.data.humans.config import GENERATOR_VERSION, HumansConfig, VariantCo
 from rfmnet.errors import ConfigError, ShapeError
 from rfmnet.geometry.io import atomic_write_text, write_off
 from rfmnet.geometry.normalize import normalize
+from rfmnet.runtime import terminate_executor
 
 logger = logging.getLogger(__name__)
 
@@ -57,7 +63,7 @@ _RETRY_SPREAD, _RETRY_RELAX = 5.0, 0.08
 _TRIES = 3
 
 # Seed streams: SeedSequence([seed, STREAM, ...indices]).
-_FAMILIES, _POSE, _RETRY, _VARIANT = 2, 3, 4, 5
+_FAMILIES, _POSE, _RETRY, _VARIANT, _VAL_FAMILIES = 2, 3, 4, 5, 6
 
 #: Rough CPU costs (seconds on one core; measured on 5k-vertex bodies) for the log line only.
 _SECONDS_PER_SHAPE = 0.35  # posing, ground truth, writing
@@ -79,11 +85,28 @@ def split_names(config: HumansConfig) -> tuple[list[str], list[str]]:
     """Names of the training and test shapes (training subjects x training poses, test
     subjects x test poses)."""
     n_s, n_p = config.n_train_subjects, config.n_train_poses
+    test_s = range(n_s, n_s + config.n_test_subjects)
+    test_p = range(n_p, n_p + config.n_test_poses)
     train = [shape_name(s, p) for s in range(n_s) for p in range(n_p)]
-    test = [
-        shape_name(s, p) for s in range(n_s, config.n_subjects) for p in range(n_p, config.n_poses)
-    ]
+    test = [shape_name(s, p) for s in test_s for p in test_p]
     return train, test
+
+
+def val_names(config: HumansConfig) -> list[str]:
+    """Names of the validation shapes (validation subjects x validation poses, numbered after
+    the test ones); empty when the config has no validation split."""
+    s0 = config.n_train_subjects + config.n_test_subjects
+    p0 = config.n_train_poses + config.n_test_poses
+    return [
+        shape_name(s, p) for s in range(s0, config.n_subjects) for p in range(p0, config.n_poses)
+    ]
+
+
+def _split_of(config: HumansConfig, subject: int) -> str:
+    """The split of a subject (and of every shape it wears a pose in)."""
+    if subject < config.n_train_subjects:
+        return "train"
+    return "test" if subject < config.n_train_subjects + config.n_test_subjects else "val"
 
 
 # ------------------------------------------------------------------------------------------
@@ -271,22 +294,65 @@ def is_complete(folder: Path, config: HumansConfig, verify_hashes: bool = False)
     return True
 
 
+def check_owned(root: Path, config: HumansConfig) -> None:
+    """Refuse to write into a folder the generator did not create.
+
+    Every folder of ``config`` (the dataset and its variants under ``root``) must be absent,
+    empty, or carry a manifest written by this generator (complete or a placeholder of an
+    interrupted run). Checked before any file is written.
+
+    Raises:
+        ConfigError: a folder holds other files (e.g. a user's own dataset of that name).
+    """
+    for name in _dataset_names(config):
+        folder = Path(root) / name
+        if not folder.exists() or _owned(folder):
+            continue
+        if folder.is_dir() and not any(folder.iterdir()):
+            continue
+        raise ConfigError(
+            f"{folder} exists and was not written by the humans generator (no {MANIFEST} of "
+            "rfmnet.data.humans in it); nothing was changed. To use your own data there, pass "
+            f"data=generic data.root={Path(root)} data.name={config.name}; to generate the "
+            "embedded bodies, choose another data.name or data.root"
+        )
+
+
+def _owned(folder: Path) -> bool:
+    manifest = read_manifest(folder)
+    return isinstance(manifest, dict) and manifest.get("generator") == "rfmnet.data.humans"
+
+
+def _claim(folder: Path) -> None:
+    """Create ``folder`` and mark it as the generator's (a placeholder manifest, replaced by the
+    real one at the end: an interrupted run is never mistaken for a complete one)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    placeholder = {"generator": "rfmnet.data.humans", "complete": False}
+    atomic_write_text(folder / MANIFEST, json.dumps(placeholder) + "\n")
+
+
 def _clear_generated(folder: Path) -> None:
-    """Remove what an earlier generation wrote in ``folder`` (its manifest first, so an
-    interrupted run is never mistaken for a complete one); other files are left alone."""
-    (folder / MANIFEST).unlink(missing_ok=True)
+    """Remove what an earlier generation wrote in ``folder`` (an owned folder: see
+    ``check_owned``); other files are left alone."""
     for sub in ("off", "corres"):
         if (folder / sub).is_dir():
             for path in (folder / sub).iterdir():
                 if _SHAPE_FILE.match(path.name):
                     path.unlink()
-    for split in ("train.txt", "test.txt"):
+    for split in ("train.txt", "test.txt", "val.txt"):
         (folder / split).unlink(missing_ok=True)
+
+
+def _pose_split(config: HumansConfig, pose: int) -> str:
+    if pose < config.n_train_poses:
+        return "train"
+    return "test" if pose < config.n_train_poses + config.n_test_poses else "val"
 
 
 def estimate_seconds(config: HumansConfig, n_workers: int, model_cached: bool) -> float:
     """Rough wall time of a generation on idle cores (for the log line only)."""
     train, test = split_names(config)
+    test = test + val_names(config)  # validation shapes get the variants too
     per_shape = _SECONDS_PER_SHAPE + _SECONDS_PER_1K_ISO * config.target_vertices / 1000
     per_test = sum(
         _SECONDS_PER_1K_ISO * (v.target_vertices or config.target_vertices) / 1000
@@ -316,6 +382,10 @@ class _Poser:
         families = P.pose_families(
             config.n_train_poses, config.n_test_poses, _rng(config.seed, _FAMILIES)
         )
+        # validation poses: their own stream (so the training and test poses stay those of
+        # generator version 1), families cycled in a shuffled order
+        order = _rng(config.seed, _VAL_FAMILIES).permutation(len(P.FAMILY_NAMES))
+        families += [P.FAMILY_NAMES[order[i % len(order)]] for i in range(config.n_val_poses)]
         self.poses = [
             P.sample_pose(fam, _rng(config.seed, _POSE, j)) for j, fam in enumerate(families)
         ]
@@ -393,10 +463,11 @@ def generate_humans(
     if is_complete(folder, config):
         logger.info("%s is complete for this config; nothing to generate", folder)
         return folder
+    check_owned(root, config)
     if n_workers is None:
         n_workers = min(2, os.cpu_count() or 1)
     if n_workers < 0:
-        raise ConfigError(f"n_workers={n_workers} must be >= 0")
+        raise ConfigError(f"n_workers={n_workers} must be >= 0 (--workers / data.n_workers)")
     start = time.perf_counter()
 
     from rfmnet.data.humans.model import load_body_model
@@ -404,7 +475,7 @@ def generate_humans(
     model = load_body_model(config.topology)
     folders = {name: root / name for name in _dataset_names(config)}
     for f in folders.values():
-        f.mkdir(parents=True, exist_ok=True)
+        _claim(f)
         _clear_generated(f)
         (f / "off").mkdir(exist_ok=True)
         (f / "corres").mkdir(exist_ok=True)
@@ -415,15 +486,16 @@ def generate_humans(
     try:
         poser = _Poser(config, model)
         train, test = split_names(config)
+        val = val_names(config)
         used, results, failures = _run(config, model, poser, folders, n_workers, progress)
     finally:
         model.torch_threads(torch_threads)
-    _write_splits_and_manifests(config, root, folders, poser, used, results, train, test)
+    _write_splits_and_manifests(config, root, folders, poser, used, results, train, test, val)
     logger.info(
         "generated %s: %d shapes (+%d variant datasets) in %.0f s with %d worker(s); "
         "%d self-intersecting poses and %d failed remeshings re-drawn",
         folder,
-        len(train) + len(test),
+        len(train) + len(test) + len(val),
         len(config.variants),
         time.perf_counter() - start,
         n_workers,
@@ -447,7 +519,7 @@ def _run(
         ``(pose used per shape, worker result per shape, number of rejected remeshings)``.
     """
     train, test = split_names(config)
-    order = train + test
+    order = train + test + val_names(config)  # indices (seeds) of train and test as in version 1
     index_of = {n: i for i, n in enumerate(order)}
     used: dict[str, tuple[int, P.Pose]] = {}
     results: dict[str, ShapeResult] = {}
@@ -457,12 +529,12 @@ def _run(
         s, p = int(name[1:3]), int(name[5:7])
         attempt, chosen, verts = poser.posed(s, p, start_attempt)
         used[name] = (attempt, chosen)
-        is_test = index_of[name] >= len(train)
-        variants = config.variants if is_test else ()
+        split = _split_of(config, s)
+        variants = config.variants if split != "train" else ()
         names = [config.name] + [config.variant_name(v) for v in variants]
         return ShapeJob(
             name=name,
-            split="test" if is_test else "train",
+            split=split,
             attempt=attempt,
             verts=verts,
             faces=model.faces,
@@ -503,6 +575,10 @@ def _run(
                     "HumansConfig.max_attempts or change the seed"
                 )
             submit(make_job(name, result.attempt + 1))
+    except BaseException:  # an error, Ctrl-C or SIGTERM: do not wait for running remeshings
+        if executor is not None:
+            terminate_executor(executor)
+        raise
     finally:
         bar.close()
         if executor is not None:
@@ -559,19 +635,24 @@ def _write_splits_and_manifests(
     results: dict[str, ShapeResult],
     train: list[str],
     test: list[str],
+    val: list[str],
 ) -> None:
     base = folders[config.name]
-    atomic_write_text(base / "train.txt", "\n".join(train) + "\n")
-    atomic_write_text(base / "test.txt", "\n".join(test) + "\n")
+    lists = {"train.txt": train, "test.txt": test, "val.txt": val}
+    lists = {k: v for k, v in lists.items() if v}
+    for split_file, names in lists.items():
+        atomic_write_text(base / split_file, "\n".join(names) + "\n")
     files: dict[str, str] = {}
-    for name in train + test:
+    for name in train + test + val:
         files.update(results[name].files)
-    for split_file in ("train.txt", "test.txt"):
+    for split_file in lists:
         files[f"{config.name}/{split_file}"] = _sha256(base / split_file)
     for variant in config.variants:
         vname = config.variant_name(variant)
-        atomic_write_text(folders[vname] / "test.txt", "\n".join(test) + "\n")
-        files[f"{vname}/test.txt"] = _sha256(folders[vname] / "test.txt")
+        for split_file in ("test.txt", "val.txt"):
+            if split_file in lists:
+                atomic_write_text(folders[vname] / split_file, "\n".join(lists[split_file]) + "\n")
+                files[f"{vname}/{split_file}"] = _sha256(folders[vname] / split_file)
         vfiles = {k: v for k, v in files.items() if k.startswith(f"{vname}/")}
         vmanifest = {
             "generator": "rfmnet.data.humans",
@@ -583,13 +664,13 @@ def _write_splits_and_manifests(
         }
         atomic_write_text(folders[vname] / MANIFEST, json.dumps(vmanifest, indent=1) + "\n")
     shapes = []
-    for name in train + test:
+    for name in train + test + val:
         attempt, pose = used[name]
         s, p = int(name[1:3]), int(name[5:7])
         shapes.append(
             {
                 "name": name,
-                "split": "train" if name in set(train) else "test",
+                "split": _split_of(config, s),
                 "subject": f"s{s:02d}",
                 "pose": f"p{p:02d}",
                 "family": pose.family,
@@ -611,14 +692,11 @@ def _write_splits_and_manifests(
         "corres": "row r of every .vts is template vertex r (1-based index of the nearest "
         "vertex / point of the shape to that template vertex's posed position)",
         "datasets": _dataset_names(config),
-        "subjects": [
-            {**s.as_dict(), "split": "train" if s.index < config.n_train_subjects else "test"}
-            for s in poser.subjects
-        ],
+        "subjects": [{**s.as_dict(), "split": _split_of(config, s.index)} for s in poser.subjects],
         "poses": [
             {
                 "id": f"p{j:02d}",
-                "split": "train" if j < config.n_train_poses else "test",
+                "split": _pose_split(config, j),
                 "family": pose.family,
                 "angles": pose.as_dict(),
             }
@@ -655,6 +733,7 @@ def ensure_humans(
     folder = Path(root) / config.name
     if is_complete(folder, config):
         return folder
+    check_owned(Path(root), config)
     from rfmnet.data.humans.model import anny_cache_dir, model_is_cached
 
     workers = min(2, os.cpu_count() or 1) if n_workers is None else n_workers
@@ -665,7 +744,7 @@ def ensure_humans(
         "generating the %s dataset (%d shapes + %d variant datasets) in %s with %d worker(s); "
         "this takes about %.0f min on idle cores%s",
         config.name,
-        len(train) + len(test),
+        len(train) + len(test) + len(val_names(config)),
         len(config.variants),
         folder,
         workers,
