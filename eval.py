@@ -3,6 +3,7 @@ PCK plot.
 
     python eval.py baseline=gt data=faust_r          # ground-truth map (sanity check)
     python eval.py baseline=zoomout data=generic data.root=PATH data.name=NAME
+    python eval.py ckpt_path=outputs/.../last.ckpt            # on the checkpoint's own test split
     python eval.py ckpt_path=outputs/.../last.ckpt data=scape_r
     python eval.py baseline=untrained ckpt_path=outputs/.../last.ckpt   # its random init
 """
@@ -30,8 +31,11 @@ def main(cfg: DictConfig) -> dict:
 
     from rfmnet.evaluate_cli import run_evaluation
 
-    out_dir = Path(HydraConfig.get().runtime.output_dir)
-    return run_evaluation(cfg, out_dir)
+    hc = HydraConfig.get()
+    from rfmnet.runtime import clean_shutdown
+
+    with clean_shutdown():  # SIGTERM / SIGINT end the preprocessing workers too
+        return run_evaluation(cfg, Path(hc.runtime.output_dir), overrides=list(hc.overrides.task))
 
 
 if __name__ == "__main__":

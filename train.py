@@ -24,12 +24,20 @@ from omegaconf import DictConfig
 def main(cfg: DictConfig) -> float | None:
     from hydra.core.hydra_config import HydraConfig
 
+    from rfmnet.runtime import clean_shutdown
     from rfmnet.train_cli import run_training
 
-    result = run_training(cfg, Path(HydraConfig.get().runtime.output_dir))
+    hc = HydraConfig.get()
+    with clean_shutdown():  # SIGTERM / SIGINT end the preprocessing workers too
+        result = run_training(cfg, Path(hc.runtime.output_dir), overrides=list(hc.overrides.task))
     test = result.get("test")
     return None if test is None else float(test["geo_err_mean"])
 
 
 if __name__ == "__main__":
+    import sys
+
+    from rfmnet.train_cli import resume_argv
+
+    sys.argv = resume_argv(sys.argv)  # a resume runs in its run dir, keeps its .hydra files
     main()

@@ -46,9 +46,12 @@ def write_dataset(
     subdivisions: int = 3,
     seed: int = 0,
     cloud: bool = False,
-    split: tuple[int, int] | None = None,
+    split: tuple[int, ...] | None = None,
 ) -> Path:
-    """Write ``root/name`` in the community layout and return it."""
+    """Write ``root/name`` in the community layout and return it.
+
+    ``split``: ``(n_train, n_test)`` writes ``train.txt`` / ``test.txt`` (the first shapes, then
+    the next ones); ``(n_train, n_test, n_val)`` also ``val.txt`` (the shapes after those)."""
     rng = np.random.default_rng(seed)
     v0, f0 = template_mesh(subdivisions)
     folder = root / name
@@ -66,5 +69,7 @@ def write_dataset(
         np.savetxt(folder / "corres" / f"{shape}.vts", inv + 1, fmt="%d")
     if split is not None:
         (folder / "train.txt").write_text("\n".join(names[: split[0]]) + "\n")
-        (folder / "test.txt").write_text("\n".join(names[split[0] :]) + "\n")
+        (folder / "test.txt").write_text("\n".join(names[split[0] : sum(split[:2])]) + "\n")
+        if len(split) > 2:
+            (folder / "val.txt").write_text("\n".join(names[sum(split[:2]) :]) + "\n")
     return folder

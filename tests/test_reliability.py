@@ -40,6 +40,12 @@ def _losses(run: Path) -> list[float]:
         return [float(r["train/loss"]) for r in csv.DictReader(fh) if r.get("train/loss")]
 
 
+def _steps_and_losses(run: Path) -> list[tuple[int, float]]:
+    with open(run / "csv" / "metrics.csv") as fh:
+        rows = [r for r in csv.DictReader(fh) if r.get("train/loss")]
+    return [(int(r["step"]), float(r["train/loss"])) for r in rows]
+
+
 def test_sigkill_mid_training_then_resume_continues_from_last_checkpoint(tmp_path):
     root = tmp_path / "data"
     write_dataset(root, "TINY", n_shapes=4, split=(3, 1))
@@ -81,14 +87,30 @@ def test_sigkill_mid_training_then_resume_continues_from_last_checkpoint(tmp_pat
     assert final["global_step"] == target
     assert final["optimizer_states"][0]["state"], "optimizer state was not restored"
     assert final["hyper_parameters"]["config"]["data"]["name"] == "TINY"
+    # the same run: the loss of the uninterrupted run at every step (RNG states and the
+    # sampler's position restored), and metrics.csv kept the rows logged before the kill
+    straight = tmp_path / "straight"
+    out = subprocess.run(
+        _train_cmd(root, straight, f"trainer.max_steps={target}"),
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    resumed, uninterrupted = _steps_and_losses(run), _steps_and_losses(straight)
+    assert [s for s, _ in resumed] == list(range(target))
+    assert [s for s, _ in resumed] == [s for s, _ in uninterrupted]
+    diff = max(abs(a - b) for (_, a), (_, b) in zip(resumed, uninterrupted, strict=True))
+    assert diff <= 1e-6, f"resumed loss curve differs by {diff:g}"
 
 
 def test_resume_from_missing_last_checkpoint_says_how(tmp_path):
+    from rfmnet.checkpoints import find_checkpoint
     from rfmnet.errors import ConfigError
-    from rfmnet.train_cli import resolve_ckpt_path
 
     with pytest.raises(ConfigError, match="hydra.run.dir"):
-        resolve_ckpt_path("last", tmp_path)
+        find_checkpoint("last", tmp_path)
 
 
 def test_same_seed_gives_the_same_loss_curve(tmp_path):

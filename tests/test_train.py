@@ -43,7 +43,7 @@ def eval_cfg(*overrides: str):
 @pytest.fixture(scope="module")
 def tiny_root(tmp_path_factory):
     root = tmp_path_factory.mktemp("data")
-    write_dataset(root, "TINY", n_shapes=4, split=(2, 2))
+    write_dataset(root, "TINY", n_shapes=6, split=(2, 2, 2))  # train, test, val
     write_dataset(root, "TINY_cloud", n_shapes=3, cloud=True, seed=5)
     return root
 

@@ -17,3 +17,4 @@ periodic:
   every_n_train_steps: 100
   save_top_k: 0
   save_last: true
+  enable_version_counter: false  # always last.ckpt (never last-v1.ckpt beside a stale one)

@@ -5,6 +5,8 @@ name: ???
 root: ${paths.data_dir}
 train_split: auto
 test_split: auto
+val_split: auto            # auto: val.txt, else holdout | holdout | none (paper: keep the last) | a split spec
+val_fraction: 0.1          # holdout: this share of the training shapes (seeded), not trained on
 test_name: null
 test_root: null
 full_name: null
@@ -27,7 +29,7 @@ geodesic_method: heat      # when dist/*.mat is absent
 cache_dir: ${paths.cache_dir}
 n_workers: null            # preprocessing processes (null: all cores)
 num_workers: 0             # DataLoader workers
-max_val_pairs: 20
+max_val_pairs: 20         # validation pairs (seeded sample of the validation split's pairs)
 max_test_pairs: null
 max_train_pairs: null
 seed: 0

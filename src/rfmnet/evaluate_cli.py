@@ -6,7 +6,7 @@ import logging
 from pathlib import Path
 
 import numpy as np
-from omegaconf import DictConfig, open_dict
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from rfmnet.baselines import ground_truth_p2p, zoomout_baseline
 from rfmnet.builders import build_datamodule
@@ -23,11 +23,18 @@ BASELINES = ("gt", "zoomout", "untrained")
 NEEDS_CKPT = ("untrained",)
 
 
-def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
+def run_evaluation(cfg: DictConfig, out_dir: Path, overrides: list[str] | None = None) -> dict:
     """Evaluate the configured baseline or checkpoint and write the result files.
 
     Writes ``out_dir/pairs.csv`` (one row per pair), ``out_dir/summary.json``,
     ``out_dir/pck.png`` and, for a trained model, color-transfer PNGs of a few pairs.
+
+    Args:
+        cfg: the composed ``eval.yaml`` config.
+        out_dir: where the result files go.
+        overrides: the command line's overrides (``eval.py`` passes them). With a checkpoint
+            and no ``data=`` among them, the data is the checkpoint's own (its test split),
+            with the command's ``data.*`` overrides on top; ``None`` (the Python API): ``cfg.data``.
 
     Returns:
         The summary dict.
@@ -35,10 +42,10 @@ def run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
     with torch_settings(
         cfg.get("torch_threads"), cfg.get("flush_denormal", True), cfg.get("matmul_precision")
     ):
-        return _run_evaluation(cfg, out_dir)
+        return _run_evaluation(cfg, out_dir, overrides)
 
 
-def _run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
+def _run_evaluation(cfg: DictConfig, out_dir: Path, overrides: list[str] | None = None) -> dict:
     if cfg.baseline is not None and cfg.baseline not in BASELINES:
         raise ConfigError(f"unknown baseline {cfg.baseline!r}; use one of {BASELINES}")
     if cfg.baseline in NEEDS_CKPT and cfg.ckpt_path is None:
@@ -59,7 +66,7 @@ def _run_evaluation(cfg: DictConfig, out_dir: Path) -> dict:
         model = load_model(cfg.ckpt_path)
         if cfg.baseline == "untrained":
             model = untrained_like(model, seed=int(cfg.get("seed", 0)))
-        data_cfg = _data_for_model(cfg.data, model)
+        data_cfg = _data_for_model(_checkpoint_data(cfg, model, overrides), model)
     dm = build_datamodule(data_cfg)
     dm.setup("test")
     ev = cfg.get("eval") or {}
@@ -111,6 +118,30 @@ def evaluate_model(
     return evaluate_with(
         predict, dm, out_dir, method, norm, progress, save_maps, n_color_pairs, rows, rows_seed
     )
+
+
+def _checkpoint_data(cfg: DictConfig, model, overrides: list[str] | None) -> DictConfig:
+    """``cfg.data``, or the checkpoint's data config when the command did not choose one."""
+    if overrides is None:
+        return cfg.data
+    keys = [o.split("=", 1)[0].lstrip("+~") for o in overrides]
+    if "data" in keys:
+        return cfg.data
+    stored = (model.hparams.get("config") or {}).get("data")
+    if not stored:
+        log.warning("%s stores no data config; evaluating on data=%s", cfg.ckpt_path, cfg.data.name)
+        return cfg.data
+    data = OmegaConf.create(stored)
+    dotlist = [o.lstrip("+") for o in overrides if o.lstrip("+~").startswith("data.")]
+    if dotlist:
+        data = OmegaConf.merge(data, OmegaConf.from_dotlist([d[len("data.") :] for d in dotlist]))
+    log.info(
+        "evaluating on the checkpoint's own data: %s (test split %s)%s",
+        data.get("test_name") or data.name,
+        data.get("test_split"),
+        f", with {dotlist}" if dotlist else "",
+    )
+    return data
 
 
 def _data_for_model(data_cfg: DictConfig, model) -> DictConfig:

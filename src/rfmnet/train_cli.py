@@ -2,20 +2,25 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import time
+from collections.abc import Iterable
 from pathlib import Path
 
 import lightning as L
+import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from rfmnet.builders import build_datamodule
+from rfmnet.checkpoints import find_checkpoint, resumed_config
 from rfmnet.config_checks import check_run_config
-from rfmnet.errors import ConfigError
+from rfmnet.geometry.io import atomic_write_text
 from rfmnet.lit.checkpoint_io import AtomicCheckpointIO
 from rfmnet.lit.module import RFMNetModule
+from rfmnet.lit.resume import ResumeState
 from rfmnet.runtime import torch_settings
 
 log = logging.getLogger(__name__)
@@ -41,56 +46,75 @@ def build_model(cfg: DictConfig) -> RFMNetModule:
     )
 
 
-def resolve_ckpt_path(ckpt_path: str | None, run_dir: Path) -> str | None:
-    """``last`` -> ``run_dir/checkpoints/last.ckpt`` (must exist); a path must exist."""
-    if ckpt_path is None:
-        return None
-    if ckpt_path == "last":
-        path = run_dir / "checkpoints" / "last.ckpt"
-        if not path.exists():
-            raise ConfigError(
-                f"ckpt_path=last but {path} does not exist; resume with the run's folder: "
-                "python train.py hydra.run.dir=<run dir> ckpt_path=last"
-            )
-        return str(path)
-    if not Path(ckpt_path).exists():
-        raise ConfigError(f"ckpt_path={ckpt_path} does not exist")
-    return str(ckpt_path)
-
-
-def run_training(cfg: DictConfig, run_dir: Path) -> dict:
+def run_training(cfg: DictConfig, run_dir: Path, overrides: Iterable[str] | None = None) -> dict:
     """Train, then (``test_after_fit``) evaluate the best checkpoint on the test pairs.
+
+    With ``ckpt_path`` the run resumes that checkpoint with the run's own config (see
+    ``rfmnet.checkpoints.resumed_config``; ``overrides``: the command line's, ``None`` counts
+    every difference to the stored config as intended).
 
     Returns:
         ``{"best_ckpt": path, "test": summary or None, "train_time_s": seconds}``.
     """
+    # before anything touches the run dir or the data: the checkpoint must be readable, and
+    # the run's config is the stored one
+    found = find_checkpoint(cfg.get("ckpt_path"), run_dir)
+    ckpt_path, resume_step = None, None
+    if found is not None:
+        path, ckpt = found
+        ckpt_path, resume_step = str(path), int(ckpt["global_step"])
+        stored = (ckpt.get("hyper_parameters") or {}).get("config")
+        if stored is None:
+            log.warning("%s stores no run config; resuming with this command's config", path)
+        else:
+            composed = OmegaConf.to_container(cfg, resolve=True)
+            cfg = OmegaConf.create(resumed_config(composed, stored, overrides, resume_step))
+        log.info("resuming %s at step %d", path, resume_step)
     with torch_settings(
         cfg.get("torch_threads"), cfg.get("flush_denormal", True), cfg.get("matmul_precision")
     ):
-        return _run_training(cfg, run_dir)
+        return _run_training(cfg, run_dir, ckpt_path, resume_step)
 
 
-def _run_training(cfg: DictConfig, run_dir: Path) -> dict:
-    run_dir.mkdir(parents=True, exist_ok=True)
+def _run_training(
+    cfg: DictConfig, run_dir: Path, ckpt_path: str | None, resume_step: int | None
+) -> dict:
     L.seed_everything(cfg.seed, workers=True)
     model = build_model(cfg)  # config errors surface here, before any preprocessing
-    ckpt_path = resolve_ckpt_path(cfg.get("ckpt_path"), run_dir)
     dm = build_datamodule(cfg.data)
+    dm.shuffle_seed = int(cfg.seed)
+    validate = dm.has_validation
+    run_dir.mkdir(parents=True, exist_ok=True)
     callbacks = [
-        _instantiate_in(c, run_dir, "dirpath", "checkpoints") for c in _group(cfg, "callbacks")
+        _instantiate_in(c, run_dir, "dirpath", "checkpoints")
+        for c in _group(cfg, "callbacks")
+        if validate or not c.get("monitor")
     ]
     callbacks += _progress_bar(cfg.trainer, callbacks)
+    callbacks.append(ResumeState())
     loggers = [_instantiate_in(c, run_dir, "save_dir", "") for c in _group(cfg, "logger")]
+    for lg in loggers:
+        if hasattr(lg, "resume_step"):
+            lg.resume_step = resume_step
+    extra = {} if validate else {"limit_val_batches": 0}
+    if not validate:
+        log.info("no validation split: model selection keeps the last checkpoint")
     trainer = instantiate(
         cfg.trainer,
         callbacks=callbacks,
         logger=loggers or False,
         plugins=[AtomicCheckpointIO()],
+        **extra,
     )
+    dm.setup("fit")
+    if trainer.is_global_zero:
+        record = dm.splits_record()
+        atomic_write_text(run_dir / "splits.json", json.dumps(record, indent=1) + "\n")
     start = time.perf_counter()
     trainer.fit(model, datamodule=dm, ckpt_path=ckpt_path)
     train_time = time.perf_counter() - start
-    best = _best_checkpoint(trainer)
+    _save_newest_last(trainer)
+    best = _best_checkpoint(trainer, validate)
     result = {"best_ckpt": best, "test": None, "train_time_s": train_time}
     log.info("training done in %.0f s; best checkpoint: %s", train_time, best)
     if cfg.get("test_after_fit") and best and trainer.is_global_zero:
@@ -101,6 +125,28 @@ def _run_training(cfg: DictConfig, run_dir: Path) -> dict:
             load_model(best), dm, run_dir / "test", method=_method_name(cfg)
         )
     return result
+
+
+def resume_argv(argv: list[str]) -> list[str]:
+    """``train.py``'s command line for a resume (``ckpt_path=`` given):
+
+    - a checkpoint inside a run dir (``RUN/checkpoints/x.ckpt``, ``RUN/.hydra`` present) and no
+      ``hydra.run.dir``: the run continues in ``RUN``;
+    - Hydra writes this command's config files to ``.hydra/resume-<time>/``, so the run's own
+      ``.hydra/config.yaml`` is never overwritten (also not by a resume that fails).
+    """
+    args = argv[1:]
+    ckpt = next((a.split("=", 1)[1] for a in args if a.startswith("ckpt_path=")), None)
+    if ckpt in (None, "", "null") or "-m" in args or "--multirun" in args:
+        return argv
+    extra = []
+    if ckpt != "last" and not any(a.startswith("hydra.run.dir=") for a in args):
+        path = Path(ckpt).resolve()
+        if path.parent.name == "checkpoints" and (path.parent.parent / ".hydra").is_dir():
+            extra.append(f"hydra.run.dir={path.parent.parent}")
+    if not any(a.startswith("hydra.output_subdir=") for a in args):
+        extra.append(f"hydra.output_subdir=.hydra/resume-{time.strftime('%Y-%m-%d_%H-%M-%S')}")
+    return list(argv) + extra
 
 
 def _progress_bar(trainer_cfg: DictConfig, callbacks: list) -> list:
@@ -127,10 +173,28 @@ def _instantiate_in(node: DictConfig, run_dir: Path, key: str, sub: str):
     return instantiate(node)
 
 
-def _best_checkpoint(trainer) -> str | None:
-    """The best monitored checkpoint, else the newest ``last.ckpt``."""
+def _save_newest_last(trainer) -> None:
+    """``last.ckpt`` holds the final state, also when ``max_steps`` is no multiple of the
+    periodic interval or the run was interrupted (Ctrl-C)."""
+    for cb in trainer.checkpoint_callbacks:
+        if not cb.save_last or not cb.dirpath:
+            continue
+        path = Path(cb.dirpath) / f"{cb.CHECKPOINT_NAME_LAST}{cb.FILE_EXTENSION}"
+        saved = -1
+        if path.exists():
+            saved = int(torch.load(path, map_location="cpu", weights_only=False)["global_step"])
+        if saved != trainer.global_step:
+            trainer.save_checkpoint(path)
+            cb.last_model_path = str(path)
+
+
+def _best_checkpoint(trainer, validate: bool = True) -> str | None:
+    """The best monitored checkpoint (with validation), else the newest ``last.ckpt``."""
     callbacks = list(trainer.checkpoint_callbacks)
-    for path in [cb.best_model_path for cb in callbacks] + [cb.last_model_path for cb in callbacks]:
+    paths = [cb.last_model_path for cb in callbacks]
+    if validate:
+        paths = [cb.best_model_path for cb in callbacks] + paths
+    for path in paths:
         if path and os.path.exists(path):
             return path
     return None

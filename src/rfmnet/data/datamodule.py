@@ -1,5 +1,12 @@
 """``ShapePairDataModule``: train / val / test pair loaders over ``ShapeSet``s.
 
+Three disjoint splits: model selection (the best checkpoint, any ``val/*`` metric) sees only
+validation pairs, drawn from shapes that are neither trained on nor in the test split. The
+validation shapes are the dataset's ``val.txt`` when it has one (the embedded humans: their own
+subjects and poses), else a seeded ``val_fraction`` of the training shapes, held out of training;
+``val_split=none`` is the paper's protocol (train on every training shape, keep the last
+checkpoint).
+
 Configured from ``conf/data/*.yaml`` (every key is a constructor argument) but usable from plain
 Python::
 
@@ -13,14 +20,16 @@ from __future__ import annotations
 import logging
 import random
 from pathlib import Path
+from typing import Any
 
 import lightning as L
-from torch.utils.data import DataLoader
+import torch
+from torch.utils.data import DataLoader, Sampler
 
-from rfmnet.data.layout import default_data_root
+from rfmnet.data.layout import default_data_root, locate_dataset
 from rfmnet.data.pairs import PairDataset
 from rfmnet.data.shapeset import ShapeSet
-from rfmnet.data.splits import make_pairs
+from rfmnet.data.splits import make_pairs, resolve_split
 from rfmnet.errors import ConfigError
 from rfmnet.geometry.preprocess import PreprocessConfig
 
@@ -35,6 +44,12 @@ class ShapePairDataModule(L.LightningDataModule):
         root: data root (default ``$RFMNET_DATA`` or ``./data``).
         train_split: split spec of the training shapes (see ``rfmnet.data.splits``).
         test_split: split spec of the test shapes.
+        val_split: validation shapes: ``auto`` (the dataset's ``val.txt`` when present, else
+            ``holdout``), ``holdout`` (a seeded ``val_fraction`` of the training shapes that are
+            not test shapes, removed from training), ``none`` (no validation: the last
+            checkpoint is kept), or any split spec (its shapes are removed from training; none
+            may be a test shape).
+        val_fraction: share of the training shapes held out by ``holdout``.
         test_name: test on another dataset (cross-dataset generalization, e.g. F on S).
         test_root: its data root (default ``root``).
         full_name: partial datasets: folder of the full shapes each partial shape maps to.
@@ -48,10 +63,13 @@ class ShapePairDataModule(L.LightningDataModule):
         cache_dir: operator cache (``default``: ``$RFMNET_CACHE`` or ``~/.cache/rfmnet``).
         n_workers: preprocessing processes (default all cores).
         num_workers: DataLoader workers.
-        max_val_pairs: validation uses this many test pairs (seeded sample).
+        max_val_pairs: validation uses this many validation pairs (seeded sample).
         max_test_pairs: cap on the test pairs (seeded sample), ``None`` for all.
         max_train_pairs: cap on the training pairs (seeded sample), ``None`` for all.
-        seed: sampling seed.
+        seed: sampling seed (pair subsets, the validation hold-out).
+        shuffle_seed: seed of the training order (default ``seed``; ``train.py`` passes the
+            run's seed). Epoch ``e`` visits the pairs in a permutation drawn from
+            ``(shuffle_seed, e)`` alone, so a resumed run continues the same order.
         progress: progress bars.
     """
 
@@ -61,6 +79,8 @@ class ShapePairDataModule(L.LightningDataModule):
         root: str | None = None,
         train_split: str | list[str] = "auto",
         test_split: str | list[str] = "auto",
+        val_split: str | list[str] = "auto",
+        val_fraction: float = 0.1,
         test_name: str | None = None,
         test_root: str | None = None,
         full_name: str | None = None,
@@ -78,12 +98,16 @@ class ShapePairDataModule(L.LightningDataModule):
         max_test_pairs: int | None = None,
         max_train_pairs: int | None = None,
         seed: int = 0,
+        shuffle_seed: int | None = None,
         progress: bool = True,
     ):
         super().__init__()
         self.name = name
         self.root = Path(root) if root else default_data_root()
         self.train_split, self.test_split = train_split, test_split
+        self.val_split, self.val_fraction = val_split, float(val_fraction)
+        if not 0 < self.val_fraction < 1:
+            raise ConfigError(f"data.val_fraction={val_fraction} must be in (0, 1)")
         self.test_name = test_name or name
         self.test_root = Path(test_root) if test_root else self.root
         self.full_name, self.full_split = full_name, full_split
@@ -105,9 +129,75 @@ class ShapePairDataModule(L.LightningDataModule):
         self.n_workers, self.num_workers = n_workers, num_workers
         self.max_val_pairs, self.max_test_pairs = max_val_pairs, max_test_pairs
         self.max_train_pairs, self.seed, self.progress = max_train_pairs, seed, progress
+        self.shuffle_seed = seed if shuffle_seed is None else int(shuffle_seed)
+        self.train_sampler: EpochSampler | None = None
         self.train_set: ShapeSet | None = None
+        self.val_set: ShapeSet | None = None
         self.test_set: ShapeSet | None = None
         self.full_set: ShapeSet | None = None
+        self._splits: dict[str, list[str]] | None = None
+
+    # ---------------------------------------------------------------- splits
+    def split_names(self) -> dict[str, list[str]]:
+        """Shape names of the ``train``, ``val`` and ``test`` splits (read from the list files,
+        no preprocessing). ``val`` is empty when the run has no validation."""
+        if self._splits is None:
+            self._splits = self._resolve_splits()
+        return self._splits
+
+    def _resolve_splits(self) -> dict[str, list[str]]:
+        files = locate_dataset(self.root, self.name)
+        train = resolve_split(files, self.train_split, "train")
+        test_files = locate_dataset(self.test_root, self.test_name)
+        test = resolve_split(test_files, self.test_split, "test")
+        same = (self.test_root.resolve(), self.test_name) == (self.root.resolve(), self.name)
+        in_test = set(test) if same else set()
+        if same and set(train) == set(test):
+            log.warning(
+                "%s: the training and test splits are the same %d shapes (no train.txt / "
+                "test.txt in %s): test numbers then measure fitting, not generalization; write "
+                "the list files or set data.train_split / data.test_split",
+                self.name,
+                len(train),
+                files.folder,
+            )
+        spec = self.val_split
+        if spec == "auto":
+            spec = "file" if "val" in files.split_files else "holdout"
+        if spec == "none":
+            val = []
+        elif spec == "holdout":
+            val = self._holdout(train, in_test)
+        else:
+            val = resolve_split(files, spec, "val")
+            clash = sorted(set(val) & in_test)
+            if clash:
+                raise ConfigError(
+                    f"{self.name}: {len(clash)} validation shapes are test shapes (e.g. "
+                    f"{clash[:3]}); model selection must not see the test split: fix "
+                    "data.val_split or the val list file"
+                )
+        held = set(val)
+        train = [n for n in train if n not in held]
+        if not train:
+            raise ConfigError(f"{self.name}: no training shape is left after the validation split")
+        return {"train": train, "val": val, "test": test}
+
+    def _holdout(self, train: list[str], in_test: set[str]) -> list[str]:
+        candidates = [n for n in train if n not in in_test]
+        n = max(2, round(self.val_fraction * len(train)))
+        if len(candidates) < n or len(train) - n < 2:
+            log.warning(
+                "%s: no validation split (%d training shapes, %d of them outside the test split: "
+                "too few to hold out %d); the last checkpoint is kept. Write a val.txt or set "
+                "data.val_split",
+                self.name,
+                len(train),
+                len(candidates),
+                n,
+            )
+            return []
+        return sorted(random.Random(self.seed).sample(candidates, n))
 
     # ---------------------------------------------------------------- sets
     def _set(self, root, name, split, which, partial_of=None) -> ShapeSet:
@@ -133,13 +223,23 @@ class ShapePairDataModule(L.LightningDataModule):
 
     def setup(self, stage: str | None = None) -> None:
         if stage in (None, "fit") and self.train_set is None:
-            self.train_set = self._set(
-                self.root, self.name, self.train_split, "train", self._full(self.root)
-            )
+            splits = self.split_names()
+            full = self._full(self.root)
+            self.train_set = self._set(self.root, self.name, splits["train"], "train", full)
+            if self.has_validation and self.val_set is None:
+                self.val_set = self._set(self.root, self.name, splits["val"], "val", full)
         if stage in (None, "fit", "validate", "test", "predict") and self.test_set is None:
             self.test_set = self._set(
                 self.test_root, self.test_name, self.test_split, "test", self._full(self.test_root)
             )
+
+    @property
+    def has_validation(self) -> bool:
+        """Whether the run has validation pairs (else model selection keeps the last step)."""
+        val = self.split_names()["val"]
+        if self.pair_mode == "partial":
+            return bool(val)
+        return bool(make_pairs(val, mode=self.pair_mode))
 
     # ---------------------------------------------------------------- pairs
     def pairs_of(self, shape_set: ShapeSet, train: bool) -> tuple[ShapeSet, list]:
@@ -162,26 +262,116 @@ class ShapePairDataModule(L.LightningDataModule):
         pairs = self._sample(pairs, self.max_train_pairs)
         return PairDataset(self.train_set, target, pairs, self.k, self.feature)
 
+    def val_pairs(self) -> PairDataset | None:
+        """The validation pairs (seeded sample of ``max_val_pairs``), ``None`` without any."""
+        if self.val_set is None:
+            return None
+        target, pairs = self.pairs_of(self.val_set, train=False)
+        pairs = self._sample(pairs, self.max_val_pairs)
+        return PairDataset(self.val_set, target, pairs, self.k, self.feature)
+
     def test_pairs(self, cap: int | None = -1) -> PairDataset:
         target, pairs = self.pairs_of(self.test_set, train=False)
         pairs = self._sample(pairs, self.max_test_pairs if cap == -1 else cap)
         return PairDataset(self.test_set, target, pairs, self.k, self.feature)
 
+    def splits_record(self) -> dict[str, Any]:
+        """What ``splits.json`` of a run holds: the shape names of each split and the pairs the
+        run trained, validated and tested on (as ``[source, target]`` names)."""
+        record: dict[str, Any] = {"dataset": self.name, "test_dataset": self.test_name}
+        record.update(self.split_names())
+
+        def named(ds: PairDataset | None) -> list[list[str]]:
+            if ds is None:
+                return []
+            return [[ds.set_x.names[i], ds.set_y.names[j]] for i, j in ds.pairs]
+
+        record["n_train_pairs"] = len(self.train_pairs()) if self.train_set is not None else 0
+        record["val_pairs"] = named(self.val_pairs())
+        if self.test_set is not None:
+            record["test_pairs"] = named(self.test_pairs())
+        elif self.pair_mode != "partial":  # from the names: the test set is not loaded yet
+            test = record["test"]
+            pairs = self._sample(make_pairs(test, mode=self.pair_mode), self.max_test_pairs)
+            record["test_pairs"] = [[test[i], test[j]] for i, j in pairs]
+        elif self.full_set is not None:  # partial: each shape with its full shape (by name)
+            full = self.full_set.names
+            record["test_pairs"] = [
+                [n, f] for n in record["test"] for f in full if f in n.split("_")
+            ]
+        return record
+
     # ---------------------------------------------------------------- loaders
-    def _loader(self, ds: PairDataset, shuffle: bool) -> DataLoader:
-        return DataLoader(
+    def _loader(self, ds: PairDataset, sampler: Sampler | None = None) -> DataLoader:
+        return (ResumableLoader if sampler is not None else DataLoader)(
             ds,
             batch_size=None,
-            shuffle=shuffle,
+            sampler=sampler,
             num_workers=self.num_workers,
             persistent_workers=self.num_workers > 0,
+            # its own generator: creating an iterator (every epoch, every validation) draws the
+            # workers' base seed from it, never from the global RNG that dropout uses
+            generator=torch.Generator().manual_seed(self.shuffle_seed),
         )
 
     def train_dataloader(self) -> DataLoader:
-        return self._loader(self.train_pairs(), shuffle=True)
+        pairs = self.train_pairs()
+        self.train_sampler = EpochSampler(len(pairs), self.shuffle_seed)
+        return self._loader(pairs, self.train_sampler)
 
-    def val_dataloader(self) -> DataLoader:
-        return self._loader(self.test_pairs(cap=self.max_val_pairs), shuffle=False)
+    def val_dataloader(self) -> DataLoader | list:
+        pairs = self.val_pairs()
+        return [] if pairs is None else self._loader(pairs)
 
     def test_dataloader(self) -> DataLoader:
-        return self._loader(self.test_pairs(), shuffle=False)
+        return self._loader(self.test_pairs())
+
+
+class EpochSampler(Sampler[int]):
+    """Shuffled order of ``n`` items; pass ``e`` (counted by the sampler itself, from 0) is the
+    permutation drawn from ``(seed, e)`` alone.
+
+    Its state (``state_dict``: the pass being iterated and how many of its items training has
+    consumed, counted by ``rfmnet.lit.resume.ResumeState``) travels in checkpoints through the
+    training loader; after a restore the next pass is the saved one without the consumed items,
+    so a resumed run sees exactly the pairs the uninterrupted one would have seen.
+    """
+
+    def __init__(self, n: int, seed: int = 0):
+        self.n, self.seed = int(n), int(seed)
+        self.epoch, self.consumed = 0, 0  # the pass being iterated, items consumed in it
+        self._next: tuple[int, int] = (0, 0)  # (pass, items to skip) of the next iteration
+
+    def order(self, epoch: int) -> list[int]:
+        """The permutation of pass ``epoch``."""
+        g = torch.Generator().manual_seed(self.seed * 1_000_003 + epoch)
+        return torch.randperm(self.n, generator=g).tolist()
+
+    def __iter__(self):
+        (self.epoch, skip), self._next = self._next, (self._next[0] + 1, 0)
+        self.consumed = skip
+        return iter(self.order(self.epoch)[skip:])
+
+    def __len__(self) -> int:
+        return self.n
+
+    def state_dict(self) -> dict[str, int]:
+        return {"epoch": self.epoch, "consumed": self.consumed}
+
+    def load_state_dict(self, state: dict[str, int]) -> None:
+        epoch, consumed = int(state["epoch"]), int(state["consumed"])
+        if consumed >= self.n:  # saved after the last item of a pass
+            epoch, consumed = epoch + 1, 0
+        self._next = (epoch, consumed)
+
+
+class ResumableLoader(DataLoader):
+    """``DataLoader`` whose ``EpochSampler`` state Lightning saves in checkpoints and restores
+    just before it iterates again (Lightning calls these two methods on stateful loaders)."""
+
+    def state_dict(self) -> dict[str, int]:
+        return self.sampler.state_dict() if isinstance(self.sampler, EpochSampler) else {}
+
+    def load_state_dict(self, state: dict[str, int]) -> None:
+        if isinstance(self.sampler, EpochSampler) and state:
+            self.sampler.load_state_dict(state)

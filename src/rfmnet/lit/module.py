@@ -387,11 +387,11 @@ class RFMNetModule(L.LightningModule):
     # ------------------------------------------------------------- validation
     def validation_step(self, batch: dict, batch_idx: int):
         dm = getattr(self.trainer, "datamodule", None)
-        if dm is None or dm.test_set is None:
+        if dm is None or dm.val_set is None:
             return None
         i, j = (int(t) for t in batch["index"])
-        target = dm.full_set if self.partial else dm.test_set
-        cx, cy = dm.test_set.pair_corres(i, target, j)
+        target = dm.full_set if self.partial else dm.val_set
+        cx, cy = dm.val_set.pair_corres(i, target, j)
         p2p = self.predict_p2p(batch, refine=None)
         from rfmnet.metrics import pair_geodesic_errors
 

@@ -1,0 +1,218 @@
+"""Which checkpoint a run resumes, and with which config.
+
+- ``find_checkpoint``: ``ckpt_path=last`` is the run's ``last.ckpt``, or (when that file is
+  unreadable) the newest readable checkpoint of the run, with a warning; an explicit path must
+  be readable. Every candidate is loaded once here, before any data work, so a truncated file
+  is a one-line error naming it instead of a torch traceback after preprocessing.
+- ``resumed_config``: a resume continues the run it resumes. Its config is the one stored in the
+  checkpoint; the freshly composed config only contributes the keys that cannot change the
+  result (``RESUME_SAFE``: a longer schedule, logging, progress bars, workers...). Any other key
+  the command line changes is an error naming the key and both values.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from rfmnet.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+#: Keys (or key prefixes) a resume may change: none of them changes the trained weights.
+RESUME_SAFE = (
+    "ckpt_path",
+    "test_after_fit",
+    "torch_threads",
+    "nonfinite_check",
+    "max_skips_in_a_row",
+    "trainer.max_steps",
+    "trainer.max_epochs",
+    "trainer.max_time",
+    "trainer.enable_progress_bar",
+    "trainer.log_every_n_steps",
+    "trainer.default_root_dir",
+    "trainer.accelerator",
+    "trainer.devices",
+    "trainer.num_nodes",
+    "trainer.strategy",
+    "callbacks.periodic",
+    "logger",
+    "paths.output_dir",
+    "paths.cache_dir",
+    "data.progress",
+    "data.n_workers",
+    "data.num_workers",
+    "data.cache_dir",
+)
+
+#: Keys that interpolate another: overriding the first changes the second too.
+DERIVED = {
+    "paths.cache_dir": ("data.cache_dir",),
+    "paths.data_dir": ("data.root",),
+    "paths.output_dir": ("trainer.default_root_dir",),
+}
+
+#: Config groups whose options set keys all over the config (``# @package _global_``): every
+#: key they change counts as changed on the command line.
+GLOBAL_GROUPS = ("experiment", "debug", "sweep", "launcher")
+
+
+class CheckpointError(ConfigError):
+    """A checkpoint cannot be read."""
+
+
+def read_checkpoint(path: str | Path) -> dict:
+    """Load a checkpoint on the CPU, or raise ``CheckpointError`` naming the file."""
+    path = Path(path)
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # truncated, not a torch file, unreadable
+        raise CheckpointError(
+            f"checkpoint {path} is unreadable ({type(exc).__name__}: {str(exc)[:120]}); it is "
+            "truncated or not a checkpoint: resume from another one (ckpt_path=PATH) or delete it"
+        ) from exc
+    if not isinstance(ckpt, dict) or "state_dict" not in ckpt or "global_step" not in ckpt:
+        raise CheckpointError(f"{path} is not a Lightning checkpoint (no state_dict/global_step)")
+    return ckpt
+
+
+def find_checkpoint(ckpt_path: str | None, run_dir: Path) -> tuple[Path, dict] | None:
+    """The checkpoint to resume and its contents (``None`` without ``ckpt_path``).
+
+    ``last``: ``run_dir/checkpoints/last.ckpt``; when it is unreadable, the readable checkpoint
+    of the run with the highest global step (a warning says which). A path: that file.
+
+    Raises:
+        ConfigError: the file does not exist, or no readable checkpoint is left.
+    """
+    if ckpt_path is None:
+        return None
+    if ckpt_path != "last":
+        path = Path(ckpt_path)
+        if not path.is_file():
+            raise ConfigError(f"ckpt_path={ckpt_path} does not exist")
+        return path, read_checkpoint(path)
+    folder = run_dir / "checkpoints"
+    last = folder / "last.ckpt"
+    if not last.exists():
+        raise ConfigError(
+            f"ckpt_path=last but {last} does not exist; resume with the run's folder: "
+            "python train.py hydra.run.dir=<run dir> ckpt_path=last"
+        )
+    try:
+        return last, read_checkpoint(last)
+    except CheckpointError as exc:
+        first_error = exc
+    best: tuple[int, Path, dict] | None = None
+    for path in sorted(folder.glob("*.ckpt")):
+        if path == last:
+            continue
+        try:
+            ckpt = read_checkpoint(path)
+        except CheckpointError:
+            continue
+        if best is None or ckpt["global_step"] > best[0]:
+            best = (int(ckpt["global_step"]), path, ckpt)
+    if best is None:
+        raise ConfigError(f"{first_error}; no other readable checkpoint in {folder}")
+    log.warning(
+        "%s is unreadable; resuming from %s (step %d), the newest readable checkpoint of the run",
+        last,
+        best[1],
+        best[0],
+    )
+    return best[1], best[2]
+
+
+def resumed_config(
+    composed: Mapping[str, Any],
+    stored: Mapping[str, Any],
+    overrides: Iterable[str] | None,
+    global_step: int,
+) -> dict[str, Any]:
+    """The config a resume runs with (both configs resolved, as nested dicts).
+
+    Args:
+        composed: the config of this command (defaults + its overrides).
+        stored: the config stored in the checkpoint (the run's own).
+        overrides: the command-line overrides (``key=value`` strings); ``None``: every key
+            that differs counts as changed on purpose (the Python API).
+        global_step: the checkpoint's step (a ``trainer.max_steps`` at or below it is an error).
+
+    Raises:
+        ConfigError: a key outside ``RESUME_SAFE`` changed on the command line.
+    """
+    new, old = _flatten(composed), _flatten(stored)
+    explicit = None if overrides is None else _override_keys(overrides)
+    out = dict(old)
+    problems = []
+    for key in sorted(set(new) | set(old)):
+        if key not in old:  # a key newer than the checkpoint: its default
+            out[key] = new[key]
+            continue
+        if key not in new or new[key] == old[key]:
+            continue
+        changed = explicit is None or _matches(key, explicit)
+        if not changed:
+            continue  # a default of this command, not the run's value: keep the run's
+        if _matches(key, RESUME_SAFE):
+            out[key] = new[key]
+        else:
+            problems.append(f"{key}: the run has {old[key]!r}, this command {new[key]!r}")
+    if problems:
+        raise ConfigError(
+            "a resume continues its run with the run's own config, but this command changes "
+            + "; ".join(problems)
+            + ". Start a new run for another config (without ckpt_path), or drop these overrides"
+        )
+    max_steps = out.get("trainer.max_steps")
+    if max_steps is not None and 0 <= int(max_steps) <= global_step:
+        raise ConfigError(
+            f"trainer.max_steps={max_steps} but the checkpoint is at step {global_step}: "
+            "pass a larger trainer.max_steps to train on"
+        )
+    return _unflatten(out)
+
+
+def _override_keys(overrides: Iterable[str]) -> tuple[str, ...] | None:
+    keys = []
+    for item in overrides:
+        key = item.split("=", 1)[0].lstrip("+~")
+        if key.startswith("hydra.") or key == "hydra":
+            continue
+        if key in GLOBAL_GROUPS:
+            return None  # e.g. debug=tiny: it may have changed anything
+        key = key.split("@", 1)[0]
+        keys += [key, *DERIVED.get(key, ())]
+    return tuple(keys)
+
+
+def _matches(key: str, prefixes: Iterable[str]) -> bool:
+    return any(key == p or key.startswith(p + ".") for p in prefixes)
+
+
+def _flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in tree.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, Mapping) and v:
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def _unflatten(flat: Mapping[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in flat.items():
+        node = out
+        *parents, leaf = key.split(".")
+        for p in parents:
+            node = node.setdefault(p, {})
+        node[leaf] = value
+    return out
