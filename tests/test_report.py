@@ -369,7 +369,7 @@ def test_evaluate_run_adds_a_cross_dataset_column_from_a_real_checkpoint(tmp_pat
     from rfmnet.train_cli import run_training
 
     root = tmp_path / "data"
-    write_dataset(root, "TINY", n_shapes=4, split=(2, 2))
+    write_dataset(root, "TINY", n_shapes=6, split=(2, 2, 2))
     write_dataset(root, "OTHER", n_shapes=3, seed=7)
     cfg = train_config(
         "data=generic",
@@ -398,3 +398,15 @@ def test_evaluate_run_adds_a_cross_dataset_column_from_a_real_checkpoint(tmp_pat
     mtime = (out / "summary.json").stat().st_mtime_ns
     evaluate_run(run, ["data.test_name=OTHER"])  # exists: not redone
     assert (out / "summary.json").stat().st_mtime_ns == mtime
+
+
+def test_convergence_step_says_when_a_run_settled_and_when_it_did_not():
+    from rfmnet.report.runs import Curve
+    from rfmnet.report.tables import convergence_step
+
+    steps = np.arange(100, 1100, 100)
+    settled = Curve(steps, np.array([9, 5, 3, 2.08, 2.02, 2.0, 2.01, 1.99, 2.0, 2.0]))
+    assert convergence_step(settled) == (400, 1000)
+    moving = Curve(steps, np.array([30, 28, 26, 24, 22, 20, 18, 16, 14, 12.0]))
+    assert convergence_step(moving) == (None, 1000)
+    assert convergence_step(Curve(steps[:2], np.array([3.0, 2.0]))) == (None, 200)

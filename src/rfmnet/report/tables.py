@@ -320,12 +320,57 @@ def _row_headers(table: ResultTable) -> list[str]:
     return [KEY_LABELS.get(k, k) for k in table.keys]
 
 
+#: A validation error within this fraction of the run's final one counts as "reached".
+CONVERGENCE_TOL = 0.05
+#: Validations a run needs for the convergence column.
+MIN_VALIDATIONS = 3
+
+
+def convergence_step(curve, tol: float = CONVERGENCE_TOL) -> tuple[int | None, int]:
+    """When a run reached its final validation error, and whether it had settled.
+
+    Returns:
+        ``(step, last)``: ``step`` is the first validation step from which every later
+        validation error is within ``tol`` (relative) of the last one, ``None`` when that
+        step lies in the last quarter of the schedule (the error was still moving: not
+        converged); ``last`` is the last validation step.
+    """
+    ok = np.isfinite(curve.values)
+    steps, values = curve.steps[ok], curve.values[ok]
+    if len(steps) < MIN_VALIDATIONS:
+        return None, int(steps[-1]) if len(steps) else 0
+    final, last = float(values[-1]), int(steps[-1])
+    within = np.abs(values - final) <= tol * abs(final)
+    first = len(values) - 1
+    while first > 0 and within[first - 1]:
+        first -= 1
+    step = int(steps[first])
+    return (None if step > 0.75 * last else step), last
+
+
+def convergence_text(row: Row) -> str:
+    """``"600, 700"`` (per seed), ``"not by 1000"`` for a seed still moving, ``""`` without
+    validation curves."""
+    out = []
+    for run in row.runs:
+        if np.isfinite(run.val_error.values).sum() < MIN_VALIDATIONS:
+            continue
+        step, last = convergence_step(run.val_error)
+        out.append(f"not by {last}" if step is None else str(step))
+    return ", ".join(out)
+
+
 def to_markdown(table: ResultTable, digits: int = 2) -> str:
-    """The table as GitHub markdown: row labels, one ``mean ± std`` column per setting, and
-    the number of seeds (``(n=2)`` after a cell with fewer results than the row has seeds)."""
+    """The table as GitHub markdown: row labels, one ``mean ± std`` column per setting, the
+    number of seeds (``(n=2)`` after a cell with fewer results than the row has seeds) and,
+    when the runs logged validation curves, the step at which each seed reached its final
+    validation error (``convergence_step``)."""
+    conv = [convergence_text(row) for row in table.rows]
     headers = _row_headers(table) + [setting_label(s) for s in table.settings] + ["seeds"]
+    if any(conv):
+        headers.append(f"steps to final val. error (±{100 * CONVERGENCE_TOL:.0f} %)")
     lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
-    for row in table.rows:
+    for row, steps in zip(table.rows, conv, strict=True):
         cells = _row_cells(table, row)
         for setting in table.settings:
             st = row.stats(setting)
@@ -334,6 +379,8 @@ def to_markdown(table: ResultTable, digits: int = 2) -> str:
                 text += f" (n={st.n})"
             cells.append(text)
         cells.append(str(len(row.seeds)))
+        if any(conv):
+            cells.append(steps or "—")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
