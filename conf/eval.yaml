@@ -29,6 +29,9 @@ flush_denormal: true    # flush float32 denormals to zero (x86: much faster on t
 matmul_precision: highest # highest | high (TF32 on GPU) | medium (bf16); Sinkhorn stays exact
 
 hydra:
+  callbacks:
+    cli_logging:                # every Lightning log line once, no litlogger tip
+      _target_: rfmnet.cli_logging.CliLogging
   run:
     dir: ${paths.output_dir}/eval/${data.name}/${now:%Y-%m-%d_%H-%M-%S}
   job:

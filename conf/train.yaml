@@ -5,8 +5,8 @@ defaults:
   - paths: default
   - data: humans
   - backbone: diffusionnet
+  - loss: unsup                 # before fmap: fmap=lstsq picks its loss (fmap_sup) unless loss= is given
   - fmap: wavelet
-  - loss: unsup
   - optim: adam
   - trainer: default
   - callbacks: default
@@ -32,6 +32,9 @@ flush_denormal: true            # flush float32 denormals to zero (x86: up to 3x
 matmul_precision: highest       # highest | high (TF32 on GPU) | medium (bf16); Sinkhorn stays exact
 
 hydra:
+  callbacks:
+    cli_logging:                # every Lightning log line once, no litlogger tip
+      _target_: rfmnet.cli_logging.CliLogging
   run:
     dir: ${paths.output_dir}/train/${data.name}/${backbone.name}-${fmap.name}-${loss.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
