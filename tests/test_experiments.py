@@ -121,10 +121,10 @@ def _partial_datasets(root: Path) -> None:
 
 @pytest.fixture(scope="module")
 def tiny_root(tmp_path_factory) -> Path:
-    """Tiny stand-ins (4 shapes, 2 train / 2 test) of every dataset the files name."""
+    """Tiny stand-ins (6 shapes, 2 train / 2 test / 2 val) of every dataset the files name."""
     root = tmp_path_factory.mktemp("data")
     for seed, name in enumerate(["FAUST_r", "SCAPE_r", "SMAL_r", "TOSCA_r", "HUMANS"]):
-        write_dataset(root, name, n_shapes=4, split=(2, 2), seed=seed)
+        write_dataset(root, name, n_shapes=6, split=(2, 2, 2), seed=seed)
     for seed, v in enumerate(HUMAN_VARIANTS, start=10):
         write_dataset(root, f"HUMANS_{v}", n_shapes=4, split=(2, 2), seed=seed, cloud=v == "cloud")
     _partial_datasets(root)
