@@ -14,7 +14,7 @@ import torch
 from hostreads import host_read_guard
 from synthdata import deform, template_mesh
 
-import rfmnet.fmap.lean as lean
+import rfmnet.fmap.sinkhorn.kernel as kernel
 from rfmnet.backbones.diffusionnet import DiffusionNet, to_torch_sparse
 from rfmnet.fmap.modules import WaveletFmap
 from rfmnet.geometry.preprocess import PreprocessConfig, preprocess_arrays
@@ -75,7 +75,7 @@ def _step(shapes, net, fmap, opt) -> torch.Tensor:
 def test_training_step_reads_nothing_on_the_host_on_the_gpu_path(shapes, monkeypatch, mode):
     """On CPU: the Sinkhorn kernels as on a GPU (log domain, no range checks), fused Adam,
     dropout on, a fresh copy of the batch every step; no tensor value is read on the host."""
-    monkeypatch.setattr(lean, "_sync_free", lambda device: True)
+    monkeypatch.setattr(kernel, "_sync_free", lambda device: True)
     guard = host_read_guard(monkeypatch)
     net, fmap, opt = _model("cpu", mode, dropout=0.5)
     _step(_to(shapes, "cpu"), net, fmap, opt)  # Adam's state is created here

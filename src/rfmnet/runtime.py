@@ -14,10 +14,10 @@ the speed-up to reach every thread.
 
 ``matmul_precision`` (``torch.set_float32_matmul_precision``) lets float32 matrix products use
 TF32 on recent NVIDIA GPUs (``high``) or bfloat16 (``medium``, also on CPUs with AVX-512 BF16).
-The Sinkhorn kernels of :mod:`rfmnet.fmap.lean` always compute at full precision whatever the
-setting (:func:`exact_matmul`): TF32 keeps 10 mantissa bits (relative error ~5e-4), and the
-terms of the log kernel ``-scale * d`` are ~50 and larger, so ``log P`` would be off by 0.03 or
-more.
+The Sinkhorn kernels of :mod:`rfmnet.fmap.sinkhorn.kernel` always compute at full precision
+whatever the setting (:func:`exact_matmul`): TF32 keeps 10 mantissa bits (relative error ~5e-4),
+and the terms of the log kernel ``-scale * d`` are ~50 and larger, so ``log P`` would be off by
+0.03 or more.
 
 :func:`clean_shutdown` makes SIGTERM (and SIGINT) of an entry point end its worker processes:
 inside the block SIGTERM raises :class:`Terminated` in the main thread (so that ``finally``

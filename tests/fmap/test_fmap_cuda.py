@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import pytest
 import torch
+from fused_chain import soft_fmap_chain
 
-from rfmnet.fmap.lean import sinkhorn_lean, soft_fmap_chain, soft_map
-from rfmnet.fmap.sinkhorn import sinkhorn_naive
+from rfmnet.fmap.sinkhorn import sinkhorn_lean, sinkhorn_naive, soft_map
 from rfmnet.runtime import matmul_precision
 
 pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA GPU")

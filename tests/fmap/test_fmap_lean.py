@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import pytest
 import torch
+from fused_chain import soft_fmap_chain
 from hostreads import HostReadError, host_read_guard
 
-import rfmnet.fmap.lean as lean
+import rfmnet.fmap.sinkhorn.kernel as kernel
+import rfmnet.fmap.sinkhorn.numerics as numerics
 from rfmnet.errors import ConfigError, ShapeError
-from rfmnet.fmap.lean import SoftMap, build_soft_map, sinkhorn_lean, soft_fmap_chain, soft_map
 from rfmnet.fmap.modules import WaveletFmap
-from rfmnet.fmap.sinkhorn import sinkhorn, sinkhorn_naive
+from rfmnet.fmap.sinkhorn import SoftMap, sinkhorn, sinkhorn_lean, sinkhorn_naive, soft_map
 from rfmnet.losses.unsupervised import rfm_unsup_loss
 from rfmnet.runtime import denormals_flushed, matmul_precision, torch_settings
 
@@ -82,11 +83,9 @@ def test_float64_exact_with_small_blocks(mode, n_iter):
     W = torch.randn(23, 17, generator=_gen(3), dtype=F64)
     ref = _value_and_grads(lambda a, b: sinkhorn_naive(a, b, 0.2, n_iter), x, y, Z, W)
     fn = MODES[mode]
-    got = _value_and_grads(lambda a, b: fn(a, b, sigma=0.2, n_iter=n_iter), x, y, Z, W)
-    if mode != "dense":  # sinkhorn() has no block argument; the others get tiny blocks
-        got = _value_and_grads(
-            lambda a, b: fn(a, b, sigma=0.2, n_iter=n_iter, block_elems=40), x, y, Z, W
-        )
+    got = _value_and_grads(
+        lambda a, b: fn(a, b, sigma=0.2, n_iter=n_iter, block_elems=40), x, y, Z, W
+    )
     for a, b in zip(got, ref, strict=True):
         assert _rel(a, b) < 1e-11
 
@@ -106,13 +105,13 @@ def test_gradcheck_float64(storage):
 
 @pytest.mark.parametrize(
     ("outliers", "limit", "path"),
-    [(0.0, lean.RANGE_LIMIT, "rowmax"), (20.0, lean.RANGE_LIMIT, "B1"), (0.0, -1.0, "log")],
+    [(0.0, kernel.RANGE_LIMIT, "rowmax"), (20.0, kernel.RANGE_LIMIT, "B1"), (0.0, -1.0, "log")],
 )
 def test_every_internal_path_is_exact(monkeypatch, outliers, limit, path):
     # Remote rows/columns make exp(L0 - rowmax) underflow a whole column: the kernel must
     # fall back to the column-normalized B_1 (built in the log domain); a negative range limit
     # forces the pure log-domain fallback.
-    monkeypatch.setattr(lean, "RANGE_LIMIT", limit)
+    monkeypatch.setattr(kernel, "RANGE_LIMIT", limit)
     x, y = _pair(40, 30, 16, 7, outliers=outliers)
     Z = torch.randn(30, 4, generator=_gen(8), dtype=F64)
     W = torch.randn(40, 30, generator=_gen(9), dtype=F64)
@@ -275,16 +274,35 @@ def test_batched_buffers_backward_and_edit_check():
         (sm @ Z).sum().backward()
 
 
+@pytest.mark.parametrize("mode", ["naive", "dense", "lean", "online"])
+def test_one_entry_point_for_every_mode(mode):
+    # sinkhorn(mode=...) is what the fmap modules call: a tensor for naive / dense, an operator
+    # for lean / online, the same P in every mode; the default is the dense mode.
+    x, y = _pair(13, 8, 3, 45)
+    P = sinkhorn(x, y, mode=mode, block_elems=30)
+    assert isinstance(P, SoftMap) == (mode in ("lean", "online"))
+    dense = P if isinstance(P, torch.Tensor) else P.dense()
+    torch.testing.assert_close(dense, sinkhorn_naive(x, y))
+    assert torch.equal(sinkhorn(x, y), sinkhorn(x, y, mode="dense"))
+
+
 def test_errors():
     x, y = _pair(6, 5, 2, 50)
     with pytest.raises(ConfigError, match="storage"):
         soft_map(x, y, storage="gpu")
     with pytest.raises(ConfigError, match="mode"):
-        build_soft_map(x, y, mode="fast")
+        sinkhorn(x, y, mode="fast")
     with pytest.raises(ConfigError, match="mode"):
         WaveletFmap(mode="fast")
+    for mode in ("naive", "dense", "lean", "online"):  # one check for every entry point
+        with pytest.raises(ConfigError, match="sigma"):
+            sinkhorn(x, y, sigma=0.0, mode=mode)
     with pytest.raises(ConfigError, match="sigma"):
         soft_map(x, y, sigma=0.0)
+    with pytest.raises(ConfigError, match="sigma"):
+        WaveletFmap(sigma=-1.0)
+    with pytest.raises(ConfigError, match="n_iter"):
+        WaveletFmap(n_iter=-1)
     with pytest.raises(ConfigError, match="n_iter"):
         soft_map(x, y, n_iter=-1)
     with pytest.raises(ShapeError, match="channels"):
@@ -303,18 +321,18 @@ def test_lean_ops_flush_denormals_only_while_they_run():
     x = torch.randn(40, 8, requires_grad=True)
     y = torch.randn(50, 8, requires_grad=True)
     seen = []
-    original = lean._Kernel.forward
+    original = kernel.StabilizedKernel.forward
 
     def spy(self, n_iter):
         seen.append(denormals_flushed())
         return original(self, n_iter)
 
-    lean._Kernel.forward = spy
+    kernel.StabilizedKernel.forward = spy
     try:
-        P = lean.sinkhorn_lean(x, y)
+        P = sinkhorn_lean(x, y)
         (P * torch.randn(40, 50)).sum().backward()
     finally:
-        lean._Kernel.forward = original
+        kernel.StabilizedKernel.forward = original
     assert seen == [True]  # flushed inside the op ...
     assert not denormals_flushed()  # ... and restored afterwards
     assert torch.isfinite(x.grad).all() and torch.isfinite(y.grad).all()
@@ -326,7 +344,7 @@ def test_floored_exp_is_normal_and_keeps_a_sharp_kernel_exact():
     the naive autograd."""
     tiny = torch.finfo(torch.float32).tiny
     v = torch.tensor([-1000.0, -87.4, -50.0, 0.0])
-    out = lean._exp_(v.clone())
+    out = numerics.exp_(v.clone())
     assert out[0] == out[1] and tiny <= float(out[0]) < 1.02 * tiny  # normal, not 0 or denormal
     assert torch.equal(out[2:], v[2:].exp())
     # points spread along a line: far pairs cost many times the mean, so many entries underflow
@@ -357,7 +375,7 @@ def test_floored_exp_is_normal_and_keeps_a_sharp_kernel_exact():
 def no_host_reads(monkeypatch):
     """Run the kernels as on a GPU (sync-free) and fail on any read of a tensor's value on the
     host (``float(t)``, ``bool(t)``, ``t.item()``, ...): each would stall a CUDA stream."""
-    monkeypatch.setattr(lean, "_sync_free", lambda device: True)
+    monkeypatch.setattr(kernel, "_sync_free", lambda device: True)
     return host_read_guard(monkeypatch)
 
 

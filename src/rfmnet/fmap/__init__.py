@@ -4,7 +4,6 @@ Pure functions live in :mod:`rfmnet.fmap.functional`; :mod:`rfmnet.fmap.modules`
 ``nn.Module`` per ``fmap=`` config choice (:func:`build_fmap`).
 """
 
-from rfmnet.fmap.lean import SoftMap
 from rfmnet.fmap.modules import (
     FMAP_REGISTRY,
     FmapModule,
@@ -14,6 +13,7 @@ from rfmnet.fmap.modules import (
     WaveletFmap,
     build_fmap,
 )
+from rfmnet.fmap.sinkhorn import SoftMap
 
 __all__ = [
     "FMAP_REGISTRY",

@@ -5,18 +5,20 @@ Notation: source M (``*_x``, ``m`` vertices), target N (``*_y``, ``n`` vertices)
 maps spectral coefficients on N to coefficients on M, ``C ~ Phi_M^T A_M Pi Phi_N``.
 """
 
-from rfmnet.fmap.lean import SoftMap, sinkhorn_lean, soft_fmap_chain, soft_map
 from rfmnet.fmap.lstsq import fmap_lstsq
 from rfmnet.fmap.meyer import meyer_filters, meyer_g, meyer_h, meyer_scales, meyer_v
 from rfmnet.fmap.mwp import mwp_refine
 from rfmnet.fmap.p2p import fmap_from_p2p, nearest_neighbors, p2p_from_fmap
 from rfmnet.fmap.partial import partial_k
 from rfmnet.fmap.sinkhorn import (
+    SoftMap,
     log_sinkhorn,
     normalized_cost,
     pairwise_sq_dist,
     sinkhorn,
+    sinkhorn_lean,
     sinkhorn_naive,
+    soft_map,
 )
 from rfmnet.fmap.spectral import fmap_from_soft_map, spectral_project
 from rfmnet.fmap.wavelet import wavelet_filter, wavelet_weights
@@ -42,7 +44,6 @@ __all__ = [
     "sinkhorn",
     "sinkhorn_lean",
     "sinkhorn_naive",
-    "soft_fmap_chain",
     "soft_map",
     "spectral_project",
     "wavelet_filter",

@@ -10,9 +10,9 @@ All modules share one call signature and return a :class:`FmapOutput`:
 - ``ot``: Sinkhorn soft map (Eq. 3) and its functional map (Eq. 4).
 - ``wavelet``: the ``ot`` map filtered by the Meyer wavelet weights (Eq. 6), RFMNet's default.
 
-``ot`` and ``wavelet`` take ``mode`` (see :mod:`rfmnet.fmap.lean`): ``dense`` (default, ``P`` a
-tensor with the memory-lean backward), ``lean`` / ``online`` (``P`` a :class:`SoftMap` operator,
-one ``[m, n]`` buffer / none), ``naive`` (plain autograd reference).
+``ot`` and ``wavelet`` take ``mode``, the mode of :func:`rfmnet.fmap.sinkhorn.sinkhorn`: ``dense``
+(default, ``P`` a tensor with the memory-lean backward), ``lean`` / ``online`` (``P`` a
+:class:`SoftMap` operator, one ``[m, n]`` buffer / none), ``naive`` (plain autograd reference).
 """
 
 from __future__ import annotations
@@ -24,10 +24,9 @@ import torch
 from torch import nn
 
 from rfmnet.errors import ConfigError
-from rfmnet.fmap.lean import FMAP_MODES, SoftMap, build_soft_map
 from rfmnet.fmap.lstsq import fmap_lstsq
 from rfmnet.fmap.meyer import DEFAULT_N_SCALES
-from rfmnet.fmap.sinkhorn import DEFAULT_N_ITER, DEFAULT_SIGMA
+from rfmnet.fmap.sinkhorn import DEFAULT_N_ITER, DEFAULT_SIGMA, SoftMap, check_args, sinkhorn
 from rfmnet.fmap.spectral import pull_back, spectral_project
 from rfmnet.fmap.wavelet import wavelet_filter
 
@@ -150,16 +149,13 @@ class OTFmap(FmapModule):
         mode: str = "dense",
     ) -> None:
         super().__init__(k)
-        if sigma <= 0 or n_iter < 0:
-            raise ConfigError(f"ot needs sigma > 0 and n_iter >= 0, got {sigma}, {n_iter}")
-        if mode not in FMAP_MODES:
-            raise ConfigError(f"unknown fmap mode {mode!r}; valid choices: {', '.join(FMAP_MODES)}")
+        check_args(sigma, n_iter, mode=mode)
         self.sigma = float(sigma)
         self.n_iter = int(n_iter)
         self.mode = mode
 
     def _soft(self, feat_x, feat_y, evecs_x, evecs_y, mass_x):
-        P = build_soft_map(feat_x, feat_y, sigma=self.sigma, n_iter=self.n_iter, mode=self.mode)
+        P = sinkhorn(feat_x, feat_y, sigma=self.sigma, n_iter=self.n_iter, mode=self.mode)
         pulled = pull_back(P, evecs_y)  # [B, m, ky]: P Phi_N
         return P, pulled, spectral_project(pulled, evecs_x, mass_x)
 

@@ -1,4 +1,4 @@
-"""Entropic optimal transport between learned features: the soft pointwise map of Eq. (3).
+"""The reference Sinkhorn: the soft pointwise map of Eq. (3) with plain autograd.
 
 Follows the authors' code (SPEC "Sinkhorn as in the authors' code"):
 
@@ -18,8 +18,9 @@ rounding noise into an arbitrary map, or give NaN); the raw costs, all ~0, are u
 ``P`` is close to uniform (``1/n`` per entry) and gradients stay finite.
 
 ``sinkhorn_naive`` keeps every iterate for autograd (memory ``O(n_iter * m * n)``); it is the
-reference. ``sinkhorn``, the entry point the rest of the code calls, gives the same values and
-gradients with the memory-lean implementation of :mod:`rfmnet.fmap.lean`.
+reference (fmap mode ``naive``). :func:`rfmnet.fmap.sinkhorn.sinkhorn`, the entry point the rest of
+the code calls, gives the same values and gradients with the memory-lean stabilized kernel of
+:mod:`rfmnet.fmap.sinkhorn.kernel`.
 """
 
 from __future__ import annotations
@@ -27,11 +28,7 @@ from __future__ import annotations
 import torch
 
 from rfmnet.batching import add_batch, drop_batch
-from rfmnet.errors import ConfigError
-
-DEFAULT_SIGMA = 0.1
-DEFAULT_N_ITER = 10
-DEFAULT_COLLAPSE_EPS = 1e-12
+from rfmnet.fmap.sinkhorn.defaults import DEFAULT_COLLAPSE_EPS, DEFAULT_N_ITER, DEFAULT_SIGMA
 
 
 def pairwise_sq_dist(feat_x: torch.Tensor, feat_y: torch.Tensor) -> torch.Tensor:
@@ -116,34 +113,3 @@ def sinkhorn_naive(
     """
     cost = normalized_cost(feat_x, feat_y, eps=eps)
     return torch.exp(log_sinkhorn(-cost / (2.0 * sigma**2), n_iter=n_iter))
-
-
-def sinkhorn(
-    feat_x: torch.Tensor,
-    feat_y: torch.Tensor,
-    sigma: float = DEFAULT_SIGMA,
-    n_iter: int = DEFAULT_N_ITER,
-    eps: float = DEFAULT_COLLAPSE_EPS,
-) -> torch.Tensor:
-    """Soft pointwise map ``P`` from M to N (Eq. 3), as in the authors' code.
-
-    Args:
-        feat_x: ``[B, m, q]`` or ``[m, q]`` features of the source shape M.
-        feat_y: ``[B, n, q]`` or ``[n, q]`` features of the target shape N.
-        sigma: entropic temperature (0.1 in the authors' code).
-        n_iter: Sinkhorn rounds (10 in the authors' code).
-        eps: collapse guard (see the module docstring).
-
-    Returns:
-        ``P`` ``[B, m, n]`` (or ``[m, n]``), every row sums to 1.
-
-    Same values and gradients as :func:`sinkhorn_naive`, computed by the memory-lean custom
-    autograd nodes of :mod:`rfmnet.fmap.lean` (only the dual potentials of each iteration are
-    kept; peak extra memory about ``P`` plus its gradient on CPU). On a GPU the kernels run in the
-    log domain without host reads (see :mod:`rfmnet.fmap.lean`).
-    """
-    if sigma <= 0:
-        raise ConfigError(f"sinkhorn sigma must be > 0, got {sigma}; the default is 0.1")
-    from rfmnet.fmap.lean import sinkhorn_lean  # lean.py imports this module's constants
-
-    return sinkhorn_lean(feat_x, feat_y, sigma=sigma, n_iter=n_iter, eps=eps)

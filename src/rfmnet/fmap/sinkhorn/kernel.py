@@ -1,4 +1,4 @@
-"""Memory-lean Sinkhorn soft maps: exact unrolled gradients without storing the iterates.
+"""The stabilized Sinkhorn kernel: exact unrolled gradients without storing the iterates.
 
 Same algorithm as :func:`rfmnet.fmap.sinkhorn.sinkhorn_naive` (SPEC "Sinkhorn as in the authors'
 code"), same values and gradients, but autograd never sees an ``[m, n]`` matrix.
@@ -32,13 +32,14 @@ no column is lost), and if that fails too it works in the log domain (one expone
 and entry; still lean, only slower). When ``P`` itself is requested the buffer is rescaled in
 place to the final stage, so the dense path returns the buffer without a copy.
 
-Storage (``storage=``) and the fmap modes built on it (:func:`build_soft_map`):
+Storage (``storage=``) and the fmap modes built on it (``mode=`` of
+:func:`rfmnet.fmap.sinkhorn.sinkhorn`):
 
 - ``"lean"``: one ``[m, n]`` buffer per pair. Forward: one GEMM for the cost and one exponential
   pass, then ``2T`` matrix-vector products; backward: ``2T`` matrix-vector products and one
   blocked contraction pass (two GEMMs against the features). fmap mode ``dense`` (the default:
-  :func:`sinkhorn_lean`, ``P`` returned as the buffer itself) and mode ``lean`` (``P`` only as a
-  :class:`SoftMap`).
+  :func:`~rfmnet.fmap.sinkhorn.sinkhorn_lean`, ``P`` returned as the buffer itself) and mode
+  ``lean`` (``P`` only as a :class:`~rfmnet.fmap.sinkhorn.SoftMap`).
 - ``"online"``: nothing ``[m, n]`` is ever allocated (two reusable blocks of ``block_elems``
   entries); the cost is recomputed from the features in row blocks for every pass (one GEMM per
   pass, about ``4T + 4`` passes plus two per product with ``P``), so it is several times slower.
@@ -51,12 +52,6 @@ run in the log domain from the start (buffer ``L0 - alpha``, one exponential per
 which a GPU does at memory speed), with no host read anywhere in forward or backward. Values and
 gradients are the same; the ``dense`` mode then returns ``P`` in a new tensor beside the buffer.
 
-Lazy soft map. :class:`SoftMap` is ``P`` as an operator: ``P @ Z`` and ``P.dense()`` are autograd
-nodes on top of the potentials. Every product folds its contribution to the feature gradient into
-the potentials' backward pass, so any number of products costs one backward sweep and one
-contraction pass. The downstream functional-map chain only needs ``P @ Phi_N``
-(Eq. 7: ``P Phi_N C_w^T = (P Phi_N) C_w^T``), see :func:`soft_fmap_chain`.
-
 Cost normalization. ``mean(d)`` has a closed form from the features
 (``mean|x - xbar|^2 + mean|y - ybar|^2 + |xbar - ybar|^2``), differentiated by plain autograd; so
 ``log K = -scale * d`` with ``scale = 1 / (2 sigma^2 mean(d))`` and the custom nodes only see
@@ -68,29 +63,13 @@ changes the gradient by rounding-level amounts only.
 from __future__ import annotations
 
 import functools
-import math
 from collections.abc import Iterator
-from contextlib import contextmanager
-from dataclasses import dataclass
 
 import torch
-from torch.autograd.function import once_differentiable
 
-from rfmnet.batching import add_batch, drop_batch
-from rfmnet.errors import ConfigError, ShapeError
-from rfmnet.fmap.meyer import DEFAULT_N_SCALES
-from rfmnet.fmap.sinkhorn import DEFAULT_COLLAPSE_EPS, DEFAULT_N_ITER, DEFAULT_SIGMA
-from rfmnet.fmap.spectral import spectral_project
-from rfmnet.fmap.wavelet import wavelet_filter
+from rfmnet.fmap.sinkhorn.defaults import RANGE_LIMIT, TILE_ELEMS
+from rfmnet.fmap.sinkhorn.numerics import exp_, lse_rows_, spans, vexp, vlog
 from rfmnet.runtime import denormals_flushed_to_zero, exact_matmul
-
-STORAGES = ("lean", "online")
-FMAP_MODES = ("naive", "dense", "lean", "online")
-DEFAULT_BLOCK_ELEMS = 1 << 22  # entries per temporary block (16 MiB in float32)
-#: entries per tile of a chain of elementwise passes (1 MiB in float32: stays in a core's L2), so
-#: the chain reads and writes memory once instead of once per pass
-TILE_ELEMS = 1 << 18
-RANGE_LIMIT = 55.0  # float32; float64 gets 12x (see _limit)
 
 
 def _sync_free(device: torch.device) -> bool:
@@ -119,54 +98,7 @@ def _fits(f: torch.Tensor, g: torch.Tensor, ref: tuple[torch.Tensor, torch.Tenso
     return da <= lim and db <= lim and da + db <= lim  # False for NaN
 
 
-def _spans(size: int, step: int, start: int = 0) -> Iterator[tuple[int, int]]:
-    for i0 in range(start, size, step):
-        yield i0, min(size, i0 + step)
-
-
-#: just above ``log`` of the smallest normal float: ``exp`` is 20-40x slower on x86 where its result
-#: underflows (a scalar slow path, even with denormals flushed), and a sharp kernel is mostly that
-_EXP_FLOOR = {
-    dtype: math.log(torch.finfo(dtype).tiny) + 0.01 for dtype in (torch.float32, torch.float64)
-}
-
-
-def _exp_(blk: torch.Tensor) -> torch.Tensor:
-    """``blk.exp_()`` with the arguments floored at :data:`_EXP_FLOOR`: an entry that would
-    underflow becomes the smallest normal float instead of 0: an absolute change below ``1.2e-38``
-    (float32) in entries that are at most 1 (every block here is shifted by its maximum or is a
-    normalized stage)."""
-    floor = _EXP_FLOOR.get(blk.dtype) if blk.device.type == "cpu" else None
-    if floor is not None:
-        blk.clamp_min_(floor)
-    return blk.exp_()
-
-
-def _lse_rows_(blk: torch.Tensor) -> torch.Tensor:
-    """``logsumexp`` over rows of ``blk`` ``[r, n]``, overwriting ``blk`` (no temporary)."""
-    rmax = blk.amax(dim=1)
-    return _vlog(_exp_(blk.sub_(rmax[:, None])).sum(dim=1)).add_(rmax)
-
-
-@contextmanager
-def _single_thread() -> Iterator[None]:
-    """Run vector-sized work on one thread.
-
-    torch parallelizes ``exp``/``log`` from 2048 entries on; on a busy machine waking the second
-    thread for a 5K-entry potential costs milliseconds, far more than the work itself.
-    """
-    n = torch.get_num_threads()
-    if n == 1:
-        yield
-        return
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(n)
-
-
-def _kernel_mode(fn):
+def kernel_mode(fn):
     """Run ``fn`` with full-precision float32 matrix products (no TF32 / bf16: see
     :mod:`rfmnet.runtime`) and, on CPU, denormal floats flushed to zero (x86 FTZ/DAZ); restore
     both after.
@@ -188,23 +120,7 @@ def _kernel_mode(fn):
     return wrapped
 
 
-def _vexp(t: torch.Tensor) -> torch.Tensor:
-    """``exp`` of a vector (a new tensor), single-threaded on CPU."""
-    if t.device.type != "cpu":
-        return t.exp()
-    with _single_thread():
-        return t.exp()
-
-
-def _vlog(t: torch.Tensor) -> torch.Tensor:
-    """``log`` of a vector (a new tensor), single-threaded on CPU."""
-    if t.device.type != "cpu":
-        return t.log()
-    with _single_thread():
-        return t.log()
-
-
-class _Kernel:
+class StabilizedKernel:
     """The log kernel ``L0 = -scale * clamp(|x_i - y_j|^2, 0)`` of one pair and its stages.
 
     Internally ``L0`` is shifted by its row maxima ``alpha`` (and the row potentials by
@@ -260,11 +176,11 @@ class _Kernel:
 
     # ------------------------------------------------------------------------------ blocks
     def _row_spans(self) -> Iterator[tuple[int, int]]:
-        return _spans(self.m, self.rows)
+        return spans(self.m, self.rows)
 
     def _tiles(self, i0: int, i1: int) -> Iterator[tuple[int, int]]:
         """Cache-sized sub-spans of the row span ``i0:i1`` (absolute row indices)."""
-        return _spans(i1, self.tile, start=i0)
+        return spans(i1, self.tile, start=i0)
 
     def block(self, name: str, i0: int, i1: int) -> torch.Tensor:
         """Reusable ``[i1 - i0, n]`` work block ``name`` (``"work"``, ``"acc"`` or ``"tile"``, the
@@ -298,7 +214,7 @@ class _Kernel:
     def _scaling(self, v: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
         key = id(v)
         if key not in self._scal:
-            self._scal[key] = _vexp(v - r)
+            self._scal[key] = vexp(v - r)
         return self._scal[key]
 
     def scalings(self, f: torch.Tensor, g: torch.Tensor):
@@ -316,7 +232,7 @@ class _Kernel:
             out = torch.mul(self.buf[i0:i1], a[i0:i1, None], out=self.block("work", i0, i1))
             return out.mul_(b[None, :])
         blk = self.log_block(i0, i1).add_(f[i0:i1, None])
-        return _exp_(blk.add_(g[None, :]))
+        return exp_(blk.add_(g[None, :]))
 
     # --------------------------------------------------------------------- filling the buffer
     def build(self, shift: bool) -> torch.Tensor:
@@ -351,7 +267,7 @@ class _Kernel:
                         blk.clamp_max_(0.0)
                     blk.sub_(amax[:, None])
                 lse_in = blk if self.buf is None else self.block("work", i0, i1).copy_(blk)
-                f1[i0:i1] = -_lse_rows_(lse_in)
+                f1[i0:i1] = -lse_rows_(lse_in)
                 continue
             for t0, t1 in self._tiles(i0, i1):  # the elementwise chain, one tile in cache
                 tile = blk[t0 - i0 : t1 - i0]
@@ -360,9 +276,9 @@ class _Kernel:
                         tile.clamp_max_(0.0)
                     tile.sub_(self.alpha[t0:t1, None])
                 if shift:
-                    torch.sum(_exp_(tile), dim=1, out=rowsum[t0:t1])
+                    torch.sum(exp_(tile), dim=1, out=rowsum[t0:t1])
         if shift and self.buf is not None and not self.sync_free:
-            f1 = -_vlog(rowsum)
+            f1 = -vlog(rowsum)
             zeros = (
                 torch.zeros(self.m, dtype=dt, device=dev),
                 torch.zeros(self.n, dtype=dt, device=dev),
@@ -378,11 +294,11 @@ class _Kernel:
         Works in column blocks in the log domain, so no column is lost to underflow.
         """
         g1 = torch.empty(self.n, dtype=self.xc.dtype, device=self.device)
-        for j0, j1 in _spans(self.n, self.cols):
+        for j0, j1 in spans(self.n, self.cols):
             blk = self.buf[:, j0:j1] + f1[:, None]  # [m, c]
             cmax = blk.amax(dim=0)
-            csum = _exp_(blk.sub_(cmax)).sum(dim=0)
-            g1[j0:j1] = -(cmax + _vlog(csum))
+            csum = exp_(blk.sub_(cmax)).sum(dim=0)
+            g1[j0:j1] = -(cmax + vlog(csum))
             self.buf[:, j0:j1] = blk.div_(csum)
         self._set_ref("exp", (f1, g1))
         return g1
@@ -396,7 +312,7 @@ class _Kernel:
             if self.mode == "exp":
                 blk.mul_(b[None, :]).mul_(a[i0:i1, None])
             else:
-                _exp_(blk.add_(f[i0:i1, None]).add_(g[None, :]))
+                exp_(blk.add_(f[i0:i1, None]).add_(g[None, :]))
         self._set_ref("exp", (f, g))
         self.contract_ref = (f, g)
 
@@ -412,10 +328,10 @@ class _Kernel:
             db = g - self.ref[1]
             if not float(db.max()) <= _limit(db.dtype):
                 raise _OutOfRange
-            return _vlog(torch.mv(self.buf, _vexp(db))).sub_(self.ref[0])
+            return vlog(torch.mv(self.buf, vexp(db))).sub_(self.ref[0])
         out = torch.empty(self.m, dtype=self.xc.dtype, device=self.device)
         for i0, i1 in self._row_spans():
-            out[i0:i1] = _lse_rows_(self.log_block(i0, i1).add_(g[None, :]))
+            out[i0:i1] = lse_rows_(self.log_block(i0, i1).add_(g[None, :]))
         return out
 
     def col_lse(self, f: torch.Tensor) -> torch.Tensor:
@@ -424,15 +340,15 @@ class _Kernel:
             da = f - self.ref[0]
             if not float(da.max()) <= _limit(da.dtype):
                 raise _OutOfRange
-            return _vlog(torch.mv(self.buf.T, _vexp(da))).sub_(self.ref[1])
+            return vlog(torch.mv(self.buf.T, vexp(da))).sub_(self.ref[1])
         cmax = torch.full((self.n,), -torch.inf, dtype=self.xc.dtype, device=self.device)
         csum = torch.zeros(self.n, dtype=self.xc.dtype, device=self.device)
         for i0, i1 in self._row_spans():
             blk = self.log_block(i0, i1).add_(f[i0:i1, None])
             new = torch.maximum(cmax, blk.amax(dim=0))
-            csum = csum * _vexp(cmax - new) + _exp_(blk.sub_(new)).sum(dim=0)
+            csum = csum * vexp(cmax - new) + exp_(blk.sub_(new)).sum(dim=0)
             cmax = new
-        return cmax + _vlog(csum)
+        return cmax + vlog(csum)
 
     def mv(self, f: torch.Tensor, g: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
         """``exp(L0 + f + g) @ v`` for ``v`` ``[n]`` or ``[n, k]``."""
@@ -570,8 +486,8 @@ class _Kernel:
         if ref is not None:
             lows, dense = [], []
             for f, g, rr, ss, gg in terms:
-                a = torch.ones_like(f) if f is ref[0] else _vexp(f - ref[0])
-                b = torch.ones_like(g) if g is ref[1] else _vexp(g - ref[1])
+                a = torch.ones_like(f) if f is ref[0] else vexp(f - ref[0])
+                b = torch.ones_like(g) if g is ref[1] else vexp(g - ref[1])
                 if gg is None:
                     lows.append((a[:, None] * rr, b[:, None] * ss))
                 else:
@@ -601,7 +517,7 @@ class _Kernel:
                 log_blk = self.log_block(i0, i1)
                 for group in groups.values():
                     f, g = group[0][0], group[0][1]
-                    e = _exp_((log_blk + f[i0:i1, None]).add_(g[None, :]))
+                    e = exp_((log_blk + f[i0:i1, None]).add_(g[None, :]))
                     inner = torch.zeros_like(w)
                     for _, _, rr, ss, gg in group:
                         inner += rr[i0:i1] @ ss.T if gg is None else gg[i0:i1]
@@ -615,397 +531,3 @@ class _Kernel:
         grad_y = (-2.0 * s) * (self.yc * c[:, None] - ltx)
         lbar_d = (r * self.xsq).sum() + (c * self.ysq).sum() - 2.0 * (self.xc * ly).sum()
         return grad_x, grad_y, -lbar_d
-
-
-# --------------------------------------------------------------------- autograd functions
-def _stamp(kernels: list[_Kernel]) -> None:
-    """Record the buffers' version after the last write of the forward pass.
-
-    The buffers of a batch are views of one tensor and share its version counter, so each
-    kernel's own record is stale once the next pair's kernel has written its buffer.
-    """
-    for k in kernels:
-        if k.buf is not None:
-            k.version = k.buf._version
-
-
-class _PotentialsFn(torch.autograd.Function):
-    """``(xc, yc, scale) -> (f_*, g_T)``; the kernels are handed out through ``sink``."""
-
-    @staticmethod
-    @_kernel_mode
-    def forward(ctx, xc, yc, scale, n_iter, storage, block_elems, sink):
-        bsz, m, n = xc.shape[0], xc.shape[1], yc.shape[1]
-        lean = storage == "lean"
-        bufs = torch.empty(bsz, m, n, dtype=xc.dtype, device=xc.device) if lean else None
-        kernels = []
-        for b in range(bsz):
-            kern = _Kernel(xc[b], yc[b], scale[b], None if bufs is None else bufs[b], block_elems)
-            kern.forward(n_iter)
-            kernels.append(kern)
-        _stamp(kernels)
-        ctx.kernels = kernels
-        sink.append((kernels, bufs))
-        f = torch.stack([k.f_star for k in kernels])
-        g = torch.stack([k.g_last for k in kernels])
-        return f, g
-
-    @staticmethod
-    @once_differentiable
-    @_kernel_mode
-    def backward(ctx, fbar, gbar):
-        grads = [k.backward(fbar[b], gbar[b]) for b, k in enumerate(ctx.kernels)]
-        gx = torch.stack([gr[0] for gr in grads])
-        gy = torch.stack([gr[1] for gr in grads])
-        gs = torch.stack([gr[2] for gr in grads])
-        return gx, gy, gs, None, None, None, None
-
-
-class _ApplyFn(torch.autograd.Function):
-    """``(f_*, g_T, Z) -> P @ Z``; the feature part of its gradient goes to the potentials."""
-
-    @staticmethod
-    @_kernel_mode
-    def forward(ctx, f, g, z, kernels):
-        q = torch.stack([k.mv(k.f_star, k.g_last, z[b]) for b, k in enumerate(kernels)])
-        ctx.kernels = kernels
-        ctx.save_for_backward(z, q)
-        return q
-
-    @staticmethod
-    @once_differentiable
-    @_kernel_mode
-    def backward(ctx, u):
-        z, q = ctx.saved_tensors
-        gf, gg, gz = [], [], []
-        for b, k in enumerate(ctx.kernels):
-            ptu = k.rmv(k.f_star, k.g_last, u[b])  # [n, k]: P^T U
-            gf.append((u[b] * q[b]).sum(-1))
-            gg.append((z[b] * ptu).sum(-1))
-            gz.append(ptu)
-            if ctx.needs_input_grad[0] or ctx.needs_input_grad[1]:
-                k.pending.append((k.f_star, k.g_last, u[b], z[b], None))
-        return torch.stack(gf), torch.stack(gg), torch.stack(gz), None
-
-
-class _DenseFn(torch.autograd.Function):
-    """``(f_*, g_T) -> P [B, m, n]`` (the lean buffer itself when it holds ``P``)."""
-
-    @staticmethod
-    @_kernel_mode
-    def forward(ctx, f, g, kernels, bufs):
-        ctx.kernels = kernels
-        if bufs is not None:
-            final = all([k.make_final() for k in kernels])
-            _stamp(kernels)
-            if final:
-                return bufs.view_as(bufs)
-        out = f.new_empty(len(kernels), kernels[0].m, kernels[0].n)
-        for b, k in enumerate(kernels):
-            for i0, i1 in k._row_spans():
-                out[b, i0:i1] = k.stage_block(k.f_star, k.g_last, i0, i1)
-        return out
-
-    @staticmethod
-    @once_differentiable
-    @_kernel_mode
-    def backward(ctx, grad_p):
-        gf, gg = [], []
-        for b, k in enumerate(ctx.kernels):
-            rows, cols = grad_p.new_empty(k.m), grad_p.new_zeros(k.n)
-            for i0, i1 in k._row_spans():
-                p_blk = k.stage_block(k.f_star, k.g_last, i0, i1)
-                for t0, t1 in k._tiles(i0, i1):  # P * grad in a cache-sized scratch tile
-                    pg = torch.mul(p_blk[t0 - i0 : t1 - i0], grad_p[b, t0:t1],
-                                   out=k.block("tile", t0, t1))  # fmt: skip
-                    torch.sum(pg, dim=1, out=rows[t0:t1])
-                    cols += pg.sum(dim=0)
-            gf.append(rows)
-            gg.append(cols)
-            k.pending.append((k.f_star, k.g_last, None, None, grad_p[b]))
-        return torch.stack(gf), torch.stack(gg), None, None
-
-
-# ------------------------------------------------------------------------------ public API
-class SoftMap:
-    """The Sinkhorn soft map ``P`` from M to N as an operator, never stored as a tensor.
-
-    Supports what the functional-map chain needs: ``P @ Z`` (``Z`` ``[n, k]`` or ``[B, n, k]``),
-    :meth:`dense` (materialize ``[m, n]``), ``shape``, ``ndim`` and ``unsqueeze(0)`` /
-    ``squeeze(0)`` for batching helpers. All of them are differentiable w.r.t. the features.
-    Other tensor operations are deliberately missing: use ``fmap`` mode ``"dense"`` for losses
-    that read entries of ``P``.
-
-    The feature gradient of every product is handed to the potentials' backward node (which runs
-    after all of them), so that all products share one backward sweep. A backward pass that
-    stops at ``Z`` (``torch.autograd.grad(out, [Z])`` with ``retain_graph=True``) leaves its
-    share behind for the next backward pass through the same graph; do not mix the two.
-    """
-
-    def __init__(self, f, g, kernels, bufs, batched: bool) -> None:
-        self._f, self._g, self._kernels, self._bufs = f, g, kernels, bufs
-        self._batched = batched
-
-    @property
-    def shape(self) -> torch.Size:
-        full = torch.Size([len(self._kernels), self._kernels[0].m, self._kernels[0].n])
-        return full if self._batched else full[1:]
-
-    @property
-    def ndim(self) -> int:
-        return 3 if self._batched else 2
-
-    def dim(self) -> int:
-        return self.ndim
-
-    @property
-    def dtype(self) -> torch.dtype:
-        return self._f.dtype
-
-    @property
-    def device(self) -> torch.device:
-        return self._f.device
-
-    def unsqueeze(self, dim: int) -> SoftMap:
-        if dim != 0 or self._batched:
-            raise ShapeError("a SoftMap can only gain a leading batch axis (unsqueeze(0))")
-        return SoftMap(self._f, self._g, self._kernels, self._bufs, batched=True)
-
-    def squeeze(self, dim: int) -> SoftMap:
-        if dim != 0 or not self._batched or len(self._kernels) != 1:
-            raise ShapeError("only a batch of one SoftMap can be squeezed (squeeze(0))")
-        return SoftMap(self._f, self._g, self._kernels, self._bufs, batched=False)
-
-    def __matmul__(self, z: torch.Tensor) -> torch.Tensor:
-        """``P @ z`` for ``z`` ``[n]``, ``[n, k]`` or (batched) ``[B, n, k]``."""
-        vec = z.ndim == 1
-        zz = z[:, None] if vec else z
-        zz = zz if self._batched else zz.unsqueeze(0)
-        if zz.ndim != 3 or zz.shape[0] != len(self._kernels) or zz.shape[1] != self.shape[-1]:
-            raise ShapeError(
-                f"cannot multiply the soft map {tuple(self.shape)} with {tuple(z.shape)}; the "
-                f"right operand must have {self.shape[-1]} rows (vertices of N)"
-            )
-        out = _ApplyFn.apply(self._f, self._g, zz, self._kernels)
-        out = out if self._batched else out.squeeze(0)
-        return out.squeeze(-1) if vec else out
-
-    def dense(self) -> torch.Tensor:
-        """``P`` as a tensor ``[B, m, n]`` (or ``[m, n]``); rows sum to 1."""
-        p = _DenseFn.apply(self._f, self._g, self._kernels, self._bufs)
-        return p if self._batched else p.squeeze(0)
-
-    def __getattr__(self, name: str):
-        raise AttributeError(
-            f"SoftMap has no attribute {name!r}: in fmap modes 'lean' and 'online' P is never "
-            "materialized and supports only P @ Z, .dense(), .shape; use mode='dense' for a "
-            "loss that reads entries of P"
-        )
-
-    def __repr__(self) -> str:
-        return f"SoftMap(shape={tuple(self.shape)}, dtype={self.dtype})"
-
-
-def _check_args(feat_x, feat_y, sigma, n_iter, storage):
-    if sigma <= 0:
-        raise ConfigError(f"sinkhorn sigma must be > 0, got {sigma}; the default is 0.1")
-    if int(n_iter) != n_iter or n_iter < 0:
-        raise ConfigError(f"sinkhorn n_iter must be an integer >= 0, got {n_iter}")
-    if storage not in STORAGES:
-        raise ConfigError(f"unknown soft-map storage {storage!r}; choose one of {STORAGES}")
-    if feat_x.ndim < 2 or feat_y.ndim < 2 or feat_x.shape[-2] < 1 or feat_y.shape[-2] < 1:
-        raise ShapeError(
-            f"feat_x {tuple(feat_x.shape)} and feat_y {tuple(feat_y.shape)} must be [m, q] / "
-            "[n, q] (or batched) with at least one vertex each"
-        )
-    if feat_x.shape[-1] != feat_y.shape[-1]:
-        raise ShapeError(
-            f"feat_x {tuple(feat_x.shape)} and feat_y {tuple(feat_y.shape)} must have the same "
-            "number of channels"
-        )
-
-
-def soft_map(
-    feat_x: torch.Tensor,
-    feat_y: torch.Tensor,
-    sigma: float = DEFAULT_SIGMA,
-    n_iter: int = DEFAULT_N_ITER,
-    eps: float = DEFAULT_COLLAPSE_EPS,
-    storage: str = "lean",
-    block_elems: int = DEFAULT_BLOCK_ELEMS,
-) -> SoftMap:
-    """Sinkhorn soft map (Eq. 3) as a lazy :class:`SoftMap`, with exact unrolled gradients.
-
-    Args:
-        feat_x: ``[B, m, q]`` or ``[m, q]`` features of the source shape M.
-        feat_y: ``[B, n, q]`` or ``[n, q]`` features of the target shape N.
-        sigma: entropic temperature (0.1 in the authors' code).
-        n_iter: Sinkhorn rounds (10 in the authors' code).
-        eps: collapse guard (see :mod:`rfmnet.fmap.sinkhorn`).
-        storage: ``"lean"`` (one ``[m, n]`` buffer per pair) or ``"online"`` (none).
-        block_elems: entries of each temporary block (memory/speed trade-off).
-
-    Returns:
-        ``P`` as an operator of shape ``[B, m, n]`` (or ``[m, n]``).
-    """
-    _check_args(feat_x, feat_y, sigma, n_iter, storage)
-    (fx, fy), batched = add_batch([feat_x, feat_y], [2, 2], ["feat_x", "feat_y"])
-    if fx.shape[0] != fy.shape[0]:
-        raise ShapeError(f"batch sizes differ: feat_x {tuple(fx.shape)}, feat_y {tuple(fy.shape)}")
-    mu = torch.cat([fx, fy], dim=1).mean(dim=1, keepdim=True).detach()  # [B, 1, q]
-    xc, yc = fx - mu, fy - mu
-    xm, ym = xc.mean(dim=1), yc.mean(dim=1)  # [B, q]
-    mean_d = (  # mean over all m * n pairs of |x_i - y_j|^2, without the matrix
-        (xc - xm[:, None]).square().sum(-1).mean(-1)
-        + (yc - ym[:, None]).square().sum(-1).mean(-1)
-        + (xm - ym).square().sum(-1)
-    )  # [B]
-    safe = torch.where(mean_d > eps, mean_d, torch.ones_like(mean_d))
-    scale = 1.0 / (2.0 * sigma**2 * safe)  # [B]
-    sink: list = []
-    f, g = _PotentialsFn.apply(
-        xc.contiguous(), yc.contiguous(), scale, int(n_iter), storage, int(block_elems), sink
-    )
-    kernels, bufs = sink[0]
-    return SoftMap(f, g, kernels, bufs, batched)
-
-
-def sinkhorn_lean(
-    feat_x: torch.Tensor,
-    feat_y: torch.Tensor,
-    sigma: float = DEFAULT_SIGMA,
-    n_iter: int = DEFAULT_N_ITER,
-    eps: float = DEFAULT_COLLAPSE_EPS,
-    block_elems: int = DEFAULT_BLOCK_ELEMS,
-) -> torch.Tensor:
-    """Dense ``P`` with the memory-lean forward/backward (the engine of ``sinkhorn``).
-
-    Peak extra memory for forward + backward is ``P`` plus its incoming gradient plus blocks.
-
-    Args:
-        feat_x: ``[B, m, q]`` or ``[m, q]``.
-        feat_y: ``[B, n, q]`` or ``[n, q]``.
-        sigma: entropic temperature.
-        n_iter: Sinkhorn rounds.
-        eps: collapse guard.
-        block_elems: entries of each temporary block.
-
-    Returns:
-        ``P`` ``[B, m, n]`` (or ``[m, n]``), every row sums to 1.
-    """
-    return soft_map(feat_x, feat_y, sigma, n_iter, eps, "lean", block_elems).dense()
-
-
-def build_soft_map(
-    feat_x: torch.Tensor,
-    feat_y: torch.Tensor,
-    sigma: float = DEFAULT_SIGMA,
-    n_iter: int = DEFAULT_N_ITER,
-    mode: str = "dense",
-    block_elems: int = DEFAULT_BLOCK_ELEMS,
-) -> torch.Tensor | SoftMap:
-    """The soft map of an fmap ``mode``: a tensor (``naive``, ``dense``) or a :class:`SoftMap`.
-
-    Args:
-        feat_x: ``[B, m, q]`` or ``[m, q]``.
-        feat_y: ``[B, n, q]`` or ``[n, q]``.
-        sigma: entropic temperature.
-        n_iter: Sinkhorn rounds.
-        mode: ``naive`` (plain autograd, every iterate stored: the reference), ``dense`` (lean
-            backward, ``P`` returned as a tensor), ``lean`` (one ``[m, n]`` buffer, ``P`` only as
-            an operator), ``online`` (nothing ``[m, n]``).
-        block_elems: entries of each temporary block.
-    """
-    if mode == "naive":
-        from rfmnet.fmap.sinkhorn import sinkhorn_naive
-
-        if sigma <= 0:
-            raise ConfigError(f"sinkhorn sigma must be > 0, got {sigma}; the default is 0.1")
-        return sinkhorn_naive(feat_x, feat_y, sigma=sigma, n_iter=n_iter)
-    if mode == "dense":
-        return sinkhorn_lean(feat_x, feat_y, sigma, n_iter, block_elems=block_elems)
-    if mode in STORAGES:
-        return soft_map(feat_x, feat_y, sigma, n_iter, storage=mode, block_elems=block_elems)
-    raise ConfigError(f"unknown fmap mode {mode!r}; valid choices: {', '.join(FMAP_MODES)}")
-
-
-@dataclass
-class ChainOutput:
-    """Result of :func:`soft_fmap_chain`.
-
-    Attributes:
-        C: ``[B, kx, ky]`` (or ``[kx, ky]``) filtered map (Eq. 6), or ``C_raw`` without wavelets.
-        C_raw: Eq. (4) map ``Phi_M^T A_M P Phi_N``.
-        loss: scalar Eq. (7) loss ``||Phi_M - P Phi_N C^T||^2`` (mean or sum, averaged over pairs).
-        P: the soft map (a :class:`SoftMap`, or a tensor for ``mode="naive"``/``"dense"``).
-    """
-
-    C: torch.Tensor
-    C_raw: torch.Tensor
-    loss: torch.Tensor
-    P: torch.Tensor | SoftMap
-
-
-def soft_fmap_chain(
-    feat_x: torch.Tensor,
-    feat_y: torch.Tensor,
-    evecs_x: torch.Tensor,
-    evecs_y: torch.Tensor,
-    mass_x: torch.Tensor,
-    evals_x: torch.Tensor | None = None,
-    evals_y: torch.Tensor | None = None,
-    sigma: float = DEFAULT_SIGMA,
-    n_iter: int = DEFAULT_N_ITER,
-    n_scales: int | None = DEFAULT_N_SCALES,
-    include_scaling: bool = True,
-    mode: str = "lean",
-    reduction: str = "mean",
-    block_elems: int = DEFAULT_BLOCK_ELEMS,
-) -> ChainOutput:
-    """Fused Eq. 3 -> 4 -> 6 -> 7 that touches ``P`` once, through ``Q = P Phi_N``.
-
-    ``C_raw = Phi_M^T A_M Q``, ``C = W * C_raw``, and Eq. (7) uses ``P Phi_N C^T = Q C^T``, so one
-    product with ``P`` serves the whole chain (the module + loss route needs two).
-
-    Args:
-        feat_x: ``[B, m, q]`` or ``[m, q]`` features of M.
-        feat_y: ``[B, n, q]`` or ``[n, q]`` features of N.
-        evecs_x: ``[B, m, kx]`` or ``[m, kx]`` eigenvectors of M (all are used).
-        evecs_y: ``[B, n, ky]`` or ``[n, ky]`` eigenvectors of N.
-        mass_x: ``[B, m]`` or ``[m]`` vertex areas of M.
-        evals_x: ``[B, kx]`` or ``[kx]`` eigenvalues of M (needed for the wavelet filter).
-        evals_y: ``[B, ky]`` or ``[ky]`` eigenvalues of N.
-        sigma: entropic temperature.
-        n_iter: Sinkhorn rounds.
-        n_scales: Meyer wavelets ``L``; ``None`` skips Eq. (6) (``fmap=ot``).
-        include_scaling: include the scaling function in the filter bank.
-        mode: an fmap mode (see :func:`build_soft_map`).
-        reduction: ``"mean"`` (authors' code) or ``"sum"`` of the squared residual per pair.
-        block_elems: entries of each temporary block.
-
-    Returns:
-        :class:`ChainOutput`.
-    """
-    if reduction not in ("mean", "sum"):
-        raise ConfigError(f"unknown loss reduction {reduction!r}; valid choices: mean, sum")
-    P = build_soft_map(feat_x, feat_y, sigma, n_iter, mode, block_elems)
-    (ex, ey), batched = add_batch([evecs_x, evecs_y], [2, 2], ["evecs_x", "evecs_y"])
-    p = P if batched else P.unsqueeze(0)
-    q = p @ ey  # [B, m, ky]
-    C_raw = drop_batch(spectral_project(q, ex, mass_x if batched else mass_x.unsqueeze(0)), True)
-    if n_scales is None:
-        C = C_raw
-    else:
-        if evals_x is None or evals_y is None:
-            raise ConfigError("the wavelet filter needs evals_x and evals_y; or pass n_scales=None")
-        lx = evals_x if batched else evals_x.unsqueeze(0)
-        ly = evals_y if batched else evals_y.unsqueeze(0)
-        C = wavelet_filter(C_raw, lx, ly, n_scales, include_scaling)
-    residual = (ex - q @ C.transpose(-1, -2)).square().flatten(1)  # [B, m * kx]
-    per_pair = residual.mean(1) if reduction == "mean" else residual.sum(1)
-    return ChainOutput(
-        C=drop_batch(C, batched),
-        C_raw=drop_batch(C_raw, batched),
-        loss=per_pair.mean(),
-        P=P,
-    )
