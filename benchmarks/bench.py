@@ -284,7 +284,8 @@ def make_op(op: str, mode: str, n: int, data: str | None, device: str = "cpu"):
             x.grad = y.grad = None
 
         return run
-    from rfmnet.backbones.diffusionnet import DiffusionNet, to_torch_sparse
+    from rfmnet.backbones.diffusionnet import DiffusionNet
+    from rfmnet.geometry.sparse import to_torch_sparse
 
     sx, sy = torch.load(data, weights_only=False)
     for s in (sx, sy):

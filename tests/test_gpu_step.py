@@ -15,9 +15,10 @@ from hostreads import host_read_guard
 from synthdata import deform, template_mesh
 
 import rfmnet.fmap.lean as lean
-from rfmnet.backbones.diffusionnet import DiffusionNet, to_torch_sparse
+from rfmnet.backbones.diffusionnet import DiffusionNet
 from rfmnet.fmap.modules import WaveletFmap
 from rfmnet.geometry.preprocess import PreprocessConfig, preprocess_arrays
+from rfmnet.geometry.sparse import to_torch_sparse
 from rfmnet.losses.unsupervised import rfm_unsup_loss
 
 needs_cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA GPU")

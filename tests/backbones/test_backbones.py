@@ -12,7 +12,7 @@ import torch
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from rfmnet.backbones import BACKBONES, DiffusionNet, ResMLP, build_backbone, to_torch_sparse
+from rfmnet.backbones import BACKBONES, DiffusionNet, ResMLP, build_backbone
 from rfmnet.backbones.diffusionnet import (
     LearnedTimeDiffusion,
     SpatialGradientFeatures,
@@ -24,6 +24,7 @@ from rfmnet.backbones.dropout import FastDropout
 from rfmnet.errors import ConfigError, ShapeError
 from rfmnet.geometry.gradients import frames_and_gradients
 from rfmnet.geometry.normalize import normalize
+from rfmnet.geometry.sparse import to_torch_sparse
 
 K = 24
 
@@ -156,18 +157,14 @@ def test_gradient_features_invariant_to_frame_rotation(rotations: bool) -> None:
         assert (feat(flipped) - feat(g)).abs().max() > 1e-3
 
 
-def test_to_torch_sparse_and_apply_operator() -> None:
+def test_apply_operator() -> None:
     rng = np.random.default_rng(0)
     mat = scipy.sparse.random(6, 6, density=0.4, random_state=rng, format="csr")
     dense = torch.from_numpy(mat.toarray())
     x = torch.randn(6, 3, dtype=torch.float64)
     for layout in ("coo", "csr"):
         t = to_torch_sparse(mat, dtype=torch.float64, layout=layout)
-        torch.testing.assert_close(t.to_dense(), dense)
         torch.testing.assert_close(apply_operator(t, x), dense @ x)
-    assert to_torch_sparse(mat).dtype == torch.float32
-    with pytest.raises(ConfigError, match="layout"):
-        to_torch_sparse(mat, layout="bsr")
     t = to_torch_sparse(mat, dtype=torch.float64)
     xb = torch.randn(2, 6, 3, dtype=torch.float64)
     expected = dense @ xb

@@ -16,11 +16,11 @@ import inspect
 
 from torch import nn
 
-from rfmnet.backbones.diffusionnet import DiffusionNet, to_torch_sparse
+from rfmnet.backbones.diffusionnet import DiffusionNet
 from rfmnet.backbones.resmlp import ResMLP
 from rfmnet.errors import ConfigError
 
-__all__ = ["BACKBONES", "DiffusionNet", "ResMLP", "build_backbone", "to_torch_sparse"]
+__all__ = ["BACKBONES", "DiffusionNet", "ResMLP", "build_backbone"]
 
 BACKBONES: dict[str, type[nn.Module]] = {
     "diffusionnet": DiffusionNet,

@@ -18,8 +18,8 @@ whole batch, or a sparse COO ``[B, V, V]``). Unbatched and batched calls give th
 Padding a batch to a common ``V`` is safe when padded vertices have zero mass, zero
 eigenvector rows and zero operator rows/columns.
 
-:func:`to_torch_sparse` (here, not in the numpy-only geometry package) converts the scipy CSR
-operators to torch sparse tensors.
+:func:`rfmnet.geometry.sparse.to_torch_sparse` converts the scipy CSR operators to torch sparse
+tensors.
 """
 
 from __future__ import annotations
@@ -27,8 +27,6 @@ from __future__ import annotations
 import warnings
 from collections.abc import Callable, Sequence
 
-import numpy as np
-import scipy.sparse
 import torch
 from torch import nn
 from torch.autograd.function import once_differentiable
@@ -44,61 +42,12 @@ __all__ = [
     "SpatialGradientFeatures",
     "apply_operator",
     "spectral_diffusion",
-    "to_torch_sparse",
 ]
 
 MIN_DIFFUSION_TIME = 1e-8
 """Diffusion times are projected to ``>= 1e-8`` before every forward pass (DiffusionNet)."""
 
 SparseOps = torch.Tensor | Sequence[torch.Tensor]
-
-
-def to_torch_sparse(
-    mat: scipy.sparse.spmatrix | scipy.sparse.sparray,
-    dtype: torch.dtype = torch.float32,
-    device: torch.device | str | None = None,
-    layout: str = "coo",
-) -> torch.Tensor:
-    """Convert a scipy sparse matrix to a torch sparse tensor.
-
-    COO (the default) is the stable layout: it works with autograd on CPU and CUDA, can be
-    stacked into ``[B, V, V]`` and moved with ``.to(device)``. CSR is offered for speed on CUDA
-    (torch marks its CSR support as beta).
-
-    Args:
-        mat: any scipy sparse matrix ``[R, C]``.
-        dtype: torch dtype of the values.
-        device: target device.
-        layout: ``"coo"`` (coalesced) or ``"csr"``.
-
-    Returns:
-        torch sparse ``[R, C]`` tensor.
-    """
-    csr = scipy.sparse.csr_matrix(mat)
-    csr.sum_duplicates()
-    csr.sort_indices()
-    shape = tuple(int(s) for s in csr.shape)
-    if layout == "coo":
-        coo = csr.tocoo()
-        idx = torch.from_numpy(np.stack([coo.row, coo.col]).astype(np.int64))
-        vals = torch.from_numpy(np.asarray(coo.data)).to(dtype)
-        out = torch.sparse_coo_tensor(
-            idx, vals, shape, is_coalesced=True, check_invariants=False, dtype=dtype
-        )
-    elif layout == "csr":
-        with warnings.catch_warnings():  # asked for explicitly: torch's "beta" notice is noise
-            warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
-            out = torch.sparse_csr_tensor(
-                torch.from_numpy(csr.indptr.astype(np.int64)),
-                torch.from_numpy(csr.indices.astype(np.int64)),
-                torch.from_numpy(np.asarray(csr.data)).to(dtype),
-                shape,
-                dtype=dtype,
-                check_invariants=False,
-            )
-    else:
-        raise ConfigError(f"unknown sparse layout {layout!r}; use 'coo' or 'csr'")
-    return out if device is None else out.to(device)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -159,7 +108,8 @@ def _csr_pair(op: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     device), so the conversion runs inside the step there and must not wait for the device: the
     transpose is ordered by a sort of known size instead of ``coalesce()``, whose output size
     (the number of distinct entries) would be read on the host. The operators of
-    :func:`to_torch_sparse` are flagged coalesced, and the flag survives ``.to(device)``.
+    :func:`rfmnet.geometry.sparse.to_torch_sparse` are flagged coalesced, and the flag survives
+    ``.to(device)``.
     """
     cached = getattr(op, "_rfmnet_csr", None)
     if cached is not None and cached[0] == op._version:
@@ -533,8 +483,9 @@ class DiffusionNet(nn.Module):
         if self.with_gradient_features and (gradX is None or gradY is None):
             raise ShapeError(
                 "DiffusionNet with gradient features needs gradX and gradY; compute them with "
-                "rfmnet.geometry.gradients.gradient_operators (converted by to_torch_sparse) or "
-                "build it with with_gradient_features=False"
+                "rfmnet.geometry.gradients.gradient_operators (converted by "
+                "rfmnet.geometry.sparse.to_torch_sparse) or build it with "
+                "with_gradient_features=False"
             )
         h = self.first_linear(x)
         for block in self.blocks:

@@ -6,9 +6,9 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from rfmnet.backbones.diffusionnet import to_torch_sparse
 from rfmnet.data.shapeset import ShapeSet
 from rfmnet.geometry.shape import SpectralShape
+from rfmnet.geometry.sparse import to_torch_sparse
 
 
 def shape_tensors(shape: SpectralShape, k: int, feature: str = "hks") -> dict:

@@ -18,7 +18,7 @@ the operators in a Python loop over vertices).
 
 Notation: ``V`` vertices, ``F`` faces (``F = 0`` for a point cloud), ``E`` directed edges,
 ``k`` neighbours per point of a cloud. Arrays are numpy, operators are ``scipy.sparse`` CSR in
-float64. The torch conversion lives in :func:`rfmnet.backbones.diffusionnet.to_torch_sparse`.
+float64. The torch conversion lives in :func:`rfmnet.geometry.sparse.to_torch_sparse`.
 """
 
 from __future__ import annotations

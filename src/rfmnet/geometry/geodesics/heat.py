@@ -44,6 +44,7 @@ from rfmnet.geometry.geodesics.intrinsic import (
     robust_mesh,
 )
 from rfmnet.geometry.geodesics.oracle import CLOUD_NEIGHBORS, MIN_CLOUD_POINTS
+from rfmnet.geometry.sparse import to_torch_sparse
 
 log = logging.getLogger(__name__)
 
@@ -115,8 +116,6 @@ def _cholesky(matrix: sp.spmatrix, device: torch.device):
 
 def _torch_csr(vals, rows, cols, shape, device) -> torch.Tensor:
     """A float64 torch CSR matrix (its products with dense blocks use every core)."""
-    from rfmnet.backbones.diffusionnet import to_torch_sparse
-
     m = sp.csr_matrix((vals, (rows, cols)), shape=shape)
     return to_torch_sparse(m, dtype=torch.float64, layout="csr").to(device)
 
