@@ -118,7 +118,7 @@ def _run_training(
     result = {"best_ckpt": best, "test": None, "train_time_s": train_time}
     log.info("training done in %.0f s; best checkpoint: %s", train_time, best)
     if cfg.get("test_after_fit") and best and trainer.is_global_zero:
-        from rfmnet.evaluate_cli import evaluate_model
+        from rfmnet.evaluation import evaluate_model
         from rfmnet.lit.predict import load_model
 
         result["test"] = evaluate_model(

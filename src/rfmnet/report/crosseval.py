@@ -18,6 +18,7 @@ from omegaconf import OmegaConf
 
 from rfmnet.errors import ConfigError
 from rfmnet.report.runs import CONFIG_FILE, Run
+from rfmnet.runtime import torch_settings
 
 log = logging.getLogger(__name__)
 
@@ -80,7 +81,8 @@ def evaluate_run(
     Returns:
         The folder written (``<run>/test_<test dataset>``).
     """
-    from rfmnet.evaluate_cli import run_evaluation
+    from rfmnet.evaluation import evaluate_model_on_data
+    from rfmnet.lit.predict import load_model
 
     data = eval_data_config(run.path, overrides)
     test_name = data.get("test_name") or data["name"]
@@ -89,19 +91,18 @@ def evaluate_run(
         log.info("%s exists; skipping (force=True re-evaluates)", out / "summary.json")
         return out
     data["progress"] = progress
-    cfg = OmegaConf.create(
-        {
-            "baseline": None,
-            "ckpt_path": str(best_checkpoint(run.path)),
-            "method": run.method,
-            "norm": "sqrt_area",
-            "progress": progress,
-            "save_maps": False,
-            "n_color_pairs": n_color_pairs,
-            "data": data,
-        }
-    )
-    run_evaluation(cfg, out)
+    ckpt = best_checkpoint(run.path)
+    with torch_settings():  # eval.py's defaults
+        evaluate_model_on_data(
+            load_model(str(ckpt)),
+            OmegaConf.create(data),
+            out,
+            method=run.method or "rfmnet",
+            norm="sqrt_area",
+            progress=progress,
+            save_maps=False,
+            n_color_pairs=n_color_pairs,
+        )
     return out
 
 
