@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import os
 import signal
+import stat
 import subprocess
 import sys
 import time
@@ -145,3 +146,16 @@ def test_atomic_checkpoint_io_never_leaves_a_partial_file(tmp_path, monkeypatch)
     monkeypatch.undo()
     assert torch.load(path, weights_only=False)["global_step"] == 1
     assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_atomic_checkpoint_io_follows_the_umask(tmp_path):
+    from rfmnet.lit.checkpoint_io import AtomicCheckpointIO
+
+    path = tmp_path / "last.ckpt"
+    old = os.umask(0o022)
+    try:
+        AtomicCheckpointIO().save_checkpoint({"global_step": 1}, path)
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~0o022  # 0o644, not mkstemp's 0o600
+    assert torch.load(path, weights_only=False)["global_step"] == 1

@@ -14,10 +14,10 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from rfmnet.atomic import atomic_write_text
 from rfmnet.builders import build_datamodule
 from rfmnet.checkpoints import find_checkpoint, resumed_config
 from rfmnet.config_checks import check_run_config
-from rfmnet.geometry.io import atomic_write_text
 from rfmnet.lit.checkpoint_io import AtomicCheckpointIO
 from rfmnet.lit.module import RFMNetModule
 from rfmnet.lit.resume import ResumeState

@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 import trimesh
 
+from rfmnet.atomic import atomic_write_bytes
 from rfmnet.geometry import preprocess as preprocess_mod
 from rfmnet.geometry.cache import OperatorCache, cache_key, default_cache_dir
-from rfmnet.geometry.io import atomic_write_bytes, read_shape, write_off
+from rfmnet.geometry.io import read_shape, write_off
 from rfmnet.geometry.preprocess import (
     PreprocessConfig,
     load_shape,

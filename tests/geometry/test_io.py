@@ -10,8 +10,7 @@ import pytest
 import trimesh
 
 from rfmnet.errors import ShapeReadError
-from rfmnet.geometry import io as shape_io
-from rfmnet.geometry.io import atomic_write_bytes, read_shape, write_off
+from rfmnet.geometry.io import read_shape, write_off
 
 # A unit square (two triangles) plus an apex: 5 vertices, written as one quad and four triangles.
 PYRAMID_V = np.array(
@@ -99,21 +98,6 @@ def test_write_off_round_trip_and_no_temp_files(tmp_path):
     verts, faces = read_shape(out)
     assert verts.shape == (5, 3) and faces.shape == (0, 3)
     assert sorted(p.name for p in out.parent.iterdir()) == ["sphere.off"]
-
-
-def test_atomic_write_failure_keeps_the_old_file_and_leaves_no_temp(tmp_path, monkeypatch):
-    target = tmp_path / "x.off"
-    target.write_bytes(b"old")
-
-    def broken_replace(src, dst):
-        raise OSError("disk full")
-
-    monkeypatch.setattr(shape_io.os, "replace", broken_replace)
-    with pytest.raises(OSError, match="disk full"):
-        atomic_write_bytes(target, b"new content")
-    monkeypatch.undo()
-    assert target.read_bytes() == b"old"
-    assert [p.name for p in tmp_path.iterdir()] == ["x.off"]
 
 
 @pytest.mark.parametrize("encoding", ["binary", "ascii"])

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from rfmnet.geometry.io import atomic_write_bytes
+from rfmnet.atomic import atomic_write_bytes
 from rfmnet.geometry.shape import SpectralShape
 
 log = logging.getLogger(__name__)

@@ -17,7 +17,7 @@ from lightning.fabric.utilities.cloud_io import get_filesystem
 from lightning.pytorch.loggers import CSVLogger
 from lightning.pytorch.loggers.csv_logs import ExperimentWriter
 
-from rfmnet.geometry.io import atomic_write_text
+from rfmnet.atomic import atomic_write_text
 
 
 class ResumableCSVLogger(CSVLogger):

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rfmnet.geometry.io import atomic_write_text
+from rfmnet.atomic import atomic_write_text
 
 SUMMARY_KEYS = ("geo_err_mean", "geo_err_median", "n_pairs", "dataset", "method", "pck_auc")
 

@@ -7,7 +7,7 @@ import os
 import re
 from pathlib import Path
 
-from rfmnet.geometry.io import atomic_write_text
+from rfmnet.atomic import atomic_write_text
 from rfmnet.report.plots import (
     plot_error_against,
     plot_pck_curves,

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rfmnet.geometry.io import atomic_write_bytes
+from rfmnet.atomic import atomic_write_bytes
 from rfmnet.report.runs import Curve
 from rfmnet.report.tables import KEY_LABELS, ResultTable, setting_label, value_text
 

@@ -6,11 +6,11 @@ pattern on both shapes; flips and patches stand out at a glance.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from rfmnet.atomic import atomic_open
 from rfmnet.geometry.shape import SpectralShape
 
 
@@ -91,11 +91,6 @@ def plot_color_transfer(
     if title:
         fig.suptitle(title, fontsize=11)
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=path.parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=dpi)
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+    with atomic_open(path) as fh:
+        fig.savefig(fh, format="png", dpi=dpi)
     return path

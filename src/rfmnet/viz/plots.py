@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rfmnet.geometry.io import atomic_write_bytes
+from rfmnet.atomic import atomic_write_bytes
 
 
 def plot_pck(

@@ -43,11 +43,12 @@ from pathlib import Path
 
 import numpy as np
 
+from rfmnet.atomic import atomic_write_text
 from rfmnet.data.humans import poses as P
 from rfmnet.data.humans import remesh as R
 from rfmnet.data.humans.config import GENERATOR_VERSION, HumansConfig, VariantConfig
 from rfmnet.errors import ConfigError, ShapeError
-from rfmnet.geometry.io import atomic_write_text, write_off
+from rfmnet.geometry.io import write_off
 from rfmnet.geometry.normalize import normalize
 from rfmnet.runtime import terminate_executor
 

@@ -38,8 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rfmnet.atomic import atomic_write_bytes
 from rfmnet.errors import ConfigError, ShapeError, ShapeReadError
-from rfmnet.geometry.io import atomic_write_bytes
 
 log = logging.getLogger(__name__)
 

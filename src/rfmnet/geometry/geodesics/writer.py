@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rfmnet.atomic import atomic_write_bytes
 from rfmnet.errors import ConfigError, ShapeError, ShapeReadError
 from rfmnet.geometry.geodesics.oracle import (
     DIST_SCALE_RTOL,
@@ -33,7 +34,7 @@ from rfmnet.geometry.geodesics.oracle import (
     make_solver,
     scale_ratio,
 )
-from rfmnet.geometry.io import atomic_write_bytes, read_shape
+from rfmnet.geometry.io import read_shape
 
 log = logging.getLogger(__name__)
 
