@@ -26,12 +26,7 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 ROOT = "rfmnet"
 
 #: cycles known to exist, each as the sorted list of its modules; remove an entry when it is fixed
-KNOWN_CYCLES: list[list[str]] = [
-    # heat.py imports CLOUD_NEIGHBORS and MIN_CLOUD_POINTS from oracle.py at module level, and
-    # oracle.make_solver imports heat inside the function (issue 16: the constants belong in
-    # heat.py or a module both import)
-    ["rfmnet.geometry.geodesics.heat", "rfmnet.geometry.geodesics.oracle"],
-]
+KNOWN_CYCLES: list[list[str]] = []  # none: add one only with a comment saying why
 
 
 def _module_name(path: Path) -> str:

@@ -17,7 +17,7 @@ from rfmnet.errors import ShapeError
 from rfmnet.geometry.cache import OperatorCache, cache_key
 from rfmnet.geometry.checks import clean_shape
 from rfmnet.geometry.eigen import eigendecomposition
-from rfmnet.geometry.geodesics.oracle import CLOUD_NEIGHBORS, MIN_CLOUD_POINTS
+from rfmnet.geometry.geodesics.heat import CLOUD_NEIGHBORS, MIN_CLOUD_POINTS
 from rfmnet.geometry.io import read_shape
 from rfmnet.geometry.laplacian import laplacian_and_mass
 from rfmnet.geometry.normalize import normalize, surface_area

@@ -43,8 +43,12 @@ from rfmnet.geometry.geodesics.intrinsic import (
     from_mesh,
     robust_mesh,
 )
-from rfmnet.geometry.geodesics.oracle import CLOUD_NEIGHBORS, MIN_CLOUD_POINTS
 from rfmnet.geometry.sparse import to_torch_sparse
+
+#: potpourri3d (geometry-central) triangulates each point of a cloud with its 30 nearest
+#: neighbours, a fixed count: geodesics on a point cloud need more points than that
+CLOUD_NEIGHBORS = 30
+MIN_CLOUD_POINTS = CLOUD_NEIGHBORS + 1
 
 log = logging.getLogger(__name__)
 

@@ -46,11 +46,6 @@ log = logging.getLogger(__name__)
 METHODS = ("heat", "exact")
 _CACHE_FORMAT = "rfmnet-geodesic-rows-v2"  # v2: batched heat solver
 
-#: potpourri3d (geometry-central) triangulates each point of a cloud with its 30 nearest
-#: neighbours, a fixed count: geodesics on a point cloud need more points than that
-CLOUD_NEIGHBORS = 30
-MIN_CLOUD_POINTS = CLOUD_NEIGHBORS + 1
-
 #: A ``dist/*.mat`` matrix ``D`` is accepted as symmetric when ``max |D - D^T| <= DIST_SYM_RTOL
 #: * max D + DIST_ATOL`` and ``mean |D - D^T| <= DIST_SYM_MEAN_RTOL * max D + DIST_ATOL``: the
 #: heat method is itself asymmetric, shrinking with resolution (measured on the test blobs, max
