@@ -15,7 +15,7 @@ import trimesh
 
 from rfmnet.errors import ShapeError
 from rfmnet.geometry import eigen as eigen_mod
-from rfmnet.geometry.descriptors import hks, hks_times, wks
+from rfmnet.geometry.descriptors import DESCRIPTOR_DIMS, hks, hks_times, wks
 from rfmnet.geometry.eigen import eigendecomposition
 from rfmnet.geometry.laplacian import MASS_EPS, laplacian_and_mass
 from rfmnet.geometry.normalize import normalize
@@ -232,7 +232,7 @@ def test_hks_exact_values_and_batching(blob_and_permuted):
     evals = torch.from_numpy(a.evals.astype(np.float64))
     evecs = torch.from_numpy(a.evecs.astype(np.float64))
     t = hks_times()
-    assert t.shape == (16,)
+    assert t.shape == (16,) == (DESCRIPTOR_DIMS["hks"],)
     np.testing.assert_allclose(t.numpy(), np.logspace(-2, 0, 16))
     # only the constant eigenvector on a unit-area shape: HKS = phi_0^2 = 1 at every time
     np.testing.assert_allclose(hks(evals[:1], evecs[:, :1]).numpy(), 1.0, rtol=1e-5)
@@ -244,3 +244,4 @@ def test_hks_exact_values_and_batching(blob_and_permuted):
     np.testing.assert_allclose(batched[1].numpy(), by_hand, rtol=1e-10)
     wb = wks(torch.stack([evals, evals]), torch.stack([evecs, evecs]))
     np.testing.assert_allclose(wb[0].numpy(), wks(evals, evecs).numpy(), rtol=1e-10)
+    assert wb.shape[-1] == DESCRIPTOR_DIMS["wks"]

@@ -11,6 +11,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from rfmnet.errors import ShapeError
+from rfmnet.geometry.descriptors import DESCRIPTOR_DIMS
 from rfmnet.geometry.normalize import normalize
 from rfmnet.geometry.shot import shot_descriptors
 
@@ -56,7 +57,7 @@ def coarse_desc(coarse):
 
 def test_shape_dtype_and_unit_norm(coarse, coarse_desc):
     verts, _ = coarse
-    assert coarse_desc.shape == (len(verts), 352)
+    assert coarse_desc.shape == (len(verts), 352) == (len(verts), DESCRIPTOR_DIMS["shot"])
     assert coarse_desc.dtype == np.float32
     assert np.all(np.isfinite(coarse_desc))
     assert np.all(coarse_desc >= 0)

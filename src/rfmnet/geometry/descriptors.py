@@ -1,7 +1,8 @@
 """Spectral point descriptors from a truncated eigenbasis: HKS and WKS (torch in, torch out).
 
 Both accept unbatched ``evals [K]``, ``evecs [V, K]`` or batched ``[B, K]``, ``[B, V, K]`` tensors,
-and are differentiable.
+and are differentiable. :data:`DESCRIPTOR_DIMS` is the one table of the input descriptors' sizes
+(the ``input_features`` a backbone can take).
 """
 
 from __future__ import annotations
@@ -10,10 +11,23 @@ import math
 
 import torch
 
-HKS_TIMES = (1e-2, 1.0, 16)  # logspace(-2, 0, 16), SPEC
+from rfmnet.geometry.shot import SHOT_DIM
+
+HKS_TIMES = (1e-2, 1.0, 16)  # (t_min, t_max, n): logspace(-2, 0, 16), SPEC
+WKS_ENERGIES = 100  # energies of the default WKS
+
+#: channels of each input descriptor with its default settings (``SpectralShape.descriptor``)
+DESCRIPTOR_DIMS: dict[str, int] = {
+    "hks": HKS_TIMES[2],
+    "wks": WKS_ENERGIES,
+    "xyz": 3,
+    "shot": SHOT_DIM,
+}
 
 
-def hks_times(n: int = 16, t_min: float = 1e-2, t_max: float = 1.0) -> torch.Tensor:
+def hks_times(
+    n: int = HKS_TIMES[2], t_min: float = HKS_TIMES[0], t_max: float = HKS_TIMES[1]
+) -> torch.Tensor:
     """Logarithmically spaced diffusion times ``[n]`` (SPEC: ``logspace(-2, 0, 16)``)."""
     return torch.logspace(math.log10(t_min), math.log10(t_max), n, dtype=torch.float64)
 
@@ -41,7 +55,7 @@ def hks(
 def wks(
     evals: torch.Tensor,
     evecs: torch.Tensor,
-    n_energies: int = 100,
+    n_energies: int = WKS_ENERGIES,
     sigma_factor: float = 7.0,
 ) -> torch.Tensor:
     """Wave kernel signature (Aubry et al. 2011), the standard log-energy variant.

@@ -57,6 +57,8 @@ N_AZIMUTH = 8
 N_ELEVATION = 2
 N_RADIAL = 2
 N_SECTORS = N_AZIMUTH * N_ELEVATION * N_RADIAL  # 32
+N_COS_BINS = 11  # cosine bins per sector (the SHOT default)
+SHOT_DIM = N_SECTORS * N_COS_BINS  # 352: the size of the default descriptor
 
 
 def shot_descriptors(
@@ -64,7 +66,7 @@ def shot_descriptors(
     faces: np.ndarray | None = None,
     radius: float = 0.06,
     normals: np.ndarray | None = None,
-    n_cos_bins: int = 11,
+    n_cos_bins: int = N_COS_BINS,
     chunk_size: int = 1024,
     min_neighbors: int = 5,
 ) -> np.ndarray:
