@@ -10,6 +10,7 @@ from rfmnet.fmap.meyer import meyer_filters, meyer_g, meyer_h, meyer_scales, mey
 from rfmnet.fmap.mwp import mwp_refine
 from rfmnet.fmap.p2p import fmap_from_p2p, nearest_neighbors, p2p_from_fmap
 from rfmnet.fmap.partial import partial_k
+from rfmnet.fmap.refine import refine_map
 from rfmnet.fmap.sinkhorn import (
     SoftMap,
     log_sinkhorn,
@@ -41,6 +42,7 @@ __all__ = [
     "p2p_from_fmap",
     "pairwise_sq_dist",
     "partial_k",
+    "refine_map",
     "sinkhorn",
     "sinkhorn_lean",
     "sinkhorn_naive",
