@@ -9,7 +9,9 @@ from rfmnet.errors import ConfigError, CorrespondenceError, ShapeError
 from rfmnet.fmap.functional import fmap_from_p2p, fmap_from_soft_map, spectral_project
 from rfmnet.fmap.modules import FmapOutput
 from rfmnet.losses import (
+    GEO_ROWS,
     LOSS_NAMES,
+    REVERSE_MAP,
     FmapLoss,
     bijectivity_penalty,
     build_loss,
@@ -515,3 +517,13 @@ def test_check_setup_fails_early():
         build_loss("fmap_sup").check_setup(has_corres=False)
     with pytest.raises(ConfigError, match="geodesic distance rows"):
         build_loss("fmnet_sup").check_setup(has_corres=True, has_geo_rows=False)
+
+
+def test_losses_declare_the_inputs_they_need():
+    """``needs``: what the training step must add beyond the map and the shapes' tensors."""
+    assert build_loss("unsup").needs == frozenset()
+    assert build_loss("fmap_sup", w_orth=1.0, w_desc=1.0).needs == frozenset()
+    assert build_loss("unsup", w_bij=0.5).needs == {REVERSE_MAP}
+    assert build_loss("fmnet_sup").needs == {GEO_ROWS}
+    assert build_loss("fmnet_sup", w_bij=1.0).needs == {GEO_ROWS, REVERSE_MAP}
+    assert build_loss("fmnet_sup", w_main=0.0, w_orth=1.0).needs == frozenset()  # no main term

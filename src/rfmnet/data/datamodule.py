@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 import random
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +28,7 @@ import torch
 from torch.utils.data import DataLoader, Sampler
 
 from rfmnet.data.layout import default_data_root, locate_dataset
-from rfmnet.data.pairs import PairDataset
+from rfmnet.data.pairs import PairDataset, add_geo_rows
 from rfmnet.data.shapeset import ShapeSet
 from rfmnet.data.splits import make_pairs, resolve_split
 from rfmnet.errors import ConfigError
@@ -242,15 +243,19 @@ class ShapePairDataModule(L.LightningDataModule):
         return bool(make_pairs(val, mode=self.pair_mode))
 
     # ---------------------------------------------------------------- pairs
+    def target_of(self, shape_set: ShapeSet) -> ShapeSet:
+        """The set the pairs of ``shape_set`` map to: the full shapes for partial pairs."""
+        return self.full_set if self.pair_mode == "partial" else shape_set
+
     def pairs_of(self, shape_set: ShapeSet, train: bool) -> tuple[ShapeSet, list]:
         """Target set and ``(i, j)`` pairs of a set under this module's pair mode."""
         if self.pair_mode == "partial":
-            full = self.full_set
-            return full, [(i, shape_set.full_index(i)) for i in range(len(shape_set))]
+            pairs = [(i, shape_set.full_index(i)) for i in range(len(shape_set))]
+            return self.target_of(shape_set), pairs
         pairs = make_pairs(
             shape_set.names, mode=self.pair_mode, include_self=train and self.include_self
         )
-        return shape_set, pairs
+        return self.target_of(shape_set), pairs
 
     def _sample(self, pairs: list, cap: int | None) -> list:
         if cap is None or len(pairs) <= cap:
@@ -274,6 +279,26 @@ class ShapePairDataModule(L.LightningDataModule):
         target, pairs = self.pairs_of(self.test_set, train=False)
         pairs = self._sample(pairs, self.max_test_pairs if cap == -1 else cap)
         return PairDataset(self.test_set, target, pairs, self.k, self.feature)
+
+    def add_loss_inputs(self, batch: dict, needs: Collection[str], seed: int = 0) -> dict:
+        """Put into a training pair (in place) what a loss needs beyond the shapes' tensors.
+
+        Args:
+            batch: a training ``PairDataset`` item, on the model's device.
+            needs: the data inputs of the loss (``FmapLoss.needs``): ``"geo_rows"`` puts FMNet's
+                geodesic rows ``batch["y"]["geo_rows"]`` there (see
+                :func:`~rfmnet.data.pairs.add_geo_rows`).
+            seed: seed of the geodesic rows' subset (the training step).
+
+        Returns:
+            ``batch``.
+        """
+        unknown = sorted(set(needs) - {"geo_rows"})
+        if unknown:
+            raise ConfigError(f"the training data cannot provide {unknown}; it provides geo_rows")
+        if "geo_rows" in needs:
+            add_geo_rows(batch, self.target_of(self.train_set), seed=seed)
+        return batch
 
     def splits_record(self) -> dict[str, Any]:
         """What ``splits.json`` of a run holds: the shape names of each split and the pairs the

@@ -1,4 +1,5 @@
-"""Torch datasets of shape pairs, and the conversion of a ``SpectralShape`` to tensors."""
+"""Torch datasets of shape pairs, the conversion of a ``SpectralShape`` to tensors, and the
+geodesic rows that FMNet's loss reads from a training pair."""
 
 from __future__ import annotations
 
@@ -7,8 +8,24 @@ import torch
 from torch.utils.data import Dataset
 
 from rfmnet.data.shapeset import ShapeSet
+from rfmnet.errors import ConfigError
 from rfmnet.geometry.shape import SpectralShape
 from rfmnet.geometry.sparse import to_torch_sparse
+
+#: the fields of a shape's tensors (:func:`shape_tensors`); ``corres`` only with ground truth
+SHAPE_FIELDS = (
+    "name",
+    "verts",
+    "faces",
+    "mass",
+    "evals",
+    "evecs",
+    "feat",
+    "gradX",
+    "gradY",
+    "corres",
+)
+MAX_GEO_ROWS = 1024  # geodesic rows per training pair for FMNet's loss (a seeded subset if more)
 
 
 def shape_tensors(shape: SpectralShape, k: int, feature: str = "hks") -> dict:
@@ -90,3 +107,46 @@ class PairDataset(Dataset):
             cx, cy = self.set_x.pair_corres(i, self.set_y, j)
             x["corres"], y["corres"] = torch.from_numpy(cx), torch.from_numpy(cy)
         return {"x": x, "y": y, "index": (i, j)}
+
+
+def add_geo_rows(
+    batch: dict, target: ShapeSet, max_rows: int = MAX_GEO_ROWS, seed: int = 0
+) -> dict:
+    """Put FMNet's geodesic rows into a pair (in place): ``batch["y"]["geo_rows"] [R, n]``.
+
+    Row ``r`` holds the distances on N (``target[j]``, ``j = batch["index"][1]``) from the
+    ground-truth target vertex ``corres_y[r]`` to every vertex of N, on the unit-area shape. Only
+    the rows valid on both shapes are kept, at most ``max_rows`` of them (a sorted subset drawn by
+    ``numpy.random.default_rng(seed)`` when there are more); both sides' ``corres`` are cut to
+    the same rows.
+
+    Args:
+        batch: a ``PairDataset`` item, its tensors on the model's device.
+        target: the shape set that ``j`` indexes (the pairs' targets).
+        max_rows: most rows per pair.
+        seed: seed of the subset (the training step).
+
+    Returns:
+        ``batch``.
+
+    Raises:
+        ConfigError: the pair has no ground truth.
+    """
+    if "corres" not in batch["x"] or "corres" not in batch["y"]:
+        raise ConfigError(
+            "loss=fmnet_sup needs ground truth (corres/*.vts) for both shapes of every training "
+            "pair; add it to the dataset or use loss=unsup"
+        )
+    j = int(batch["index"][1])
+    cy = batch["y"]["corres"].cpu().numpy()
+    keep = np.flatnonzero((cy >= 0) & (batch["x"]["corres"].cpu().numpy() >= 0))
+    if len(keep) > max_rows:
+        rng = np.random.default_rng(seed)
+        keep = np.sort(rng.choice(keep, max_rows, replace=False))
+    for side in ("x", "y"):
+        batch[side]["corres"] = batch[side]["corres"][torch.as_tensor(keep)]
+    oracle = target.oracle(j)
+    rows = oracle.rows(cy[keep]) / getattr(oracle, "scale", 1.0)  # [R, n]
+    evecs = batch["y"]["evecs"]
+    batch["y"]["geo_rows"] = torch.as_tensor(rows, dtype=evecs.dtype, device=evecs.device)
+    return batch

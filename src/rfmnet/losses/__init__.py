@@ -6,7 +6,7 @@ Pure functions (torch in, torch out, batched ``[B, ...]`` or unbatched) live in
 config choice) combines them. Every loss is reduced within a pair and averaged over a batch.
 """
 
-from rfmnet.losses.composite import LOSS_NAMES, FmapLoss, build_loss
+from rfmnet.losses.composite import GEO_ROWS, LOSS_NAMES, REVERSE_MAP, FmapLoss, build_loss
 from rfmnet.losses.structural import (
     bijectivity_penalty,
     descriptor_penalty,
@@ -22,7 +22,9 @@ from rfmnet.losses.supervised import (
 from rfmnet.losses.unsupervised import rfm_unsup_loss
 
 __all__ = [
+    "GEO_ROWS",
     "LOSS_NAMES",
+    "REVERSE_MAP",
     "FmapLoss",
     "bijectivity_penalty",
     "build_loss",

@@ -18,6 +18,10 @@ Structural terms (weights ``w_orth``, ``w_bij``, ``w_lap``, ``w_desc``, all 0 by
 ``out.C``. Bijectivity needs the map of the reversed pair: pass ``out_yx``, the
 :class:`FmapOutput` of the pair (y, x), to :meth:`FmapLoss.forward`. Descriptor preservation needs
 the learned features: pass ``feat_x`` / ``feat_y``.
+
+What a loss needs beyond the pair's map, its features and its shapes' tensors, it declares in
+:attr:`FmapLoss.needs`: ``"reverse_map"`` (``out_yx``, from the fmap block) and ``"geo_rows"``
+(``batch["y"]["geo_rows"]``, from the training data).
 """
 
 from __future__ import annotations
@@ -50,6 +54,8 @@ DEFAULT_REDUCTION = {"unsup": "mean", "fmap_sup": "sum"}
 FMNET_SOFT = ("auto", "P", "C")
 FMAPS_WITH_P = ("ot", "wavelet")
 WEIGHTS = ("w_orth", "w_bij", "w_lap", "w_desc")
+REVERSE_MAP = "reverse_map"  # a need: the FmapOutput of the reversed pair (y, x)
+GEO_ROWS = "geo_rows"  # a need: batch["y"]["geo_rows"], geodesic rows on N
 
 _CORRES_WHY = "ground-truth correspondences (.vts) for the training set"
 _GEO_WHY = (
@@ -131,6 +137,18 @@ class FmapLoss(nn.Module):
         self.bij_symmetric = bool(bij_symmetric)
         self.normalize_evals = bool(normalize_evals)
         self.fmnet_soft = fmnet_soft
+
+    @property
+    def needs(self) -> frozenset[str]:
+        """The inputs this loss reads beyond the pair's map, its features and its shapes'
+        tensors: :data:`REVERSE_MAP` (``out_yx``, for ``w_bij > 0``) and :data:`GEO_ROWS`
+        (``batch["y"]["geo_rows"]``, for the main term of ``fmnet_sup``)."""
+        needs = set()
+        if self.w_bij > 0:
+            needs.add(REVERSE_MAP)
+        if self.w_main > 0 and self.name == "fmnet_sup":
+            needs.add(GEO_ROWS)
+        return frozenset(needs)
 
     # ------------------------------------------------------------------ set-up checks
     def check_setup(
