@@ -325,7 +325,7 @@ def test_resmlp_structure_and_shapes() -> None:
     torch.manual_seed(0)
     net = ResMLP(out_channels=32, width=64, dropout=0.1)
     assert len(net.blocks) == 7 and net.in_channels == 352
-    assert net.required_fields == ("shot",)
+    assert net.required_fields == ()  # SHOT is its input x, no other field
     x = torch.randn(2, 50, 352)
     assert net(x).shape == (2, 50, 32)
     assert net(x[0], mass=torch.ones(50), evals=None, gradX=None).shape == (50, 32)

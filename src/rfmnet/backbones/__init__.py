@@ -1,8 +1,9 @@
 """Per-vertex feature extractors ("backbones") and their registry.
 
-Every backbone is called as ``backbone(x, **fields)`` with ``x [V, C]`` or ``[B, V, C]`` and
-returns ``[V, C_out]`` / ``[B, V, C_out]``; its ``required_fields`` attribute names the shape
-fields it reads (fields it does not need are accepted and ignored).
+Every backbone is called as ``backbone(x, **fields)`` with ``x [V, C]`` or ``[B, V, C]`` (the
+input descriptor, a shape's ``feat``) and returns ``[V, C_out]`` / ``[B, V, C_out]``; its
+``required_fields`` attribute names the other shape fields it reads, and ``RFMNetModule`` passes
+exactly those, by name (other fields are accepted and ignored).
 
 Example::
 

@@ -69,10 +69,11 @@ class ResMLP(nn.Module):
         dropout: dropout probability inside the blocks.
 
     Attributes:
-        required_fields: shape fields the backbone needs: the SHOT descriptor, passed as ``x``.
+        required_fields: shape fields the backbone reads besides ``x`` (the input descriptor,
+            SHOT with ``input_features: shot``): none.
     """
 
-    required_fields: tuple[str, ...] = ("shot",)
+    required_fields: tuple[str, ...] = ()
 
     def __init__(
         self,
