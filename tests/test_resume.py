@@ -192,3 +192,23 @@ def test_eval_of_a_checkpoint_without_data_uses_the_checkpoints_data(root, tmp_p
         cfg, tmp_path / "eval", overrides=[f"ckpt_path={ckpt}", "data.max_test_pairs=1"]
     )
     assert summary["dataset"] == "TINY" and summary["n_pairs"] == 1
+
+
+def test_a_safe_override_reaches_the_keys_that_interpolate_it():
+    """``paths.cache_dir=X`` on a resume also moves ``data.cache_dir: ${paths.cache_dir}``;
+    a key interpolating an unsafe one (``data.root: ${paths.data_dir}``) is refused with it."""
+    from rfmnet.checkpoints import resumed_config
+
+    stored = {"paths": {"cache_dir": "a", "data_dir": "d"}, "data": {"cache_dir": "a", "root": "d"}}
+    composed = {
+        "paths": {"cache_dir": "b", "data_dir": "e"},
+        "data": {"cache_dir": "b", "root": "e"},
+    }
+    raw = {
+        "paths": {"cache_dir": "b", "data_dir": "e"},
+        "data": {"cache_dir": "${paths.cache_dir}", "root": "${paths.data_dir}"},
+    }
+    out = resumed_config(composed, stored, ["paths.cache_dir=b"], 0, unresolved=raw)
+    assert out["data"]["cache_dir"] == "b" and out["data"]["root"] == "d"
+    with pytest.raises(ConfigError, match="data.root: the run has 'd'"):
+        resumed_config(composed, stored, ["paths.data_dir=e"], 0, unresolved=raw)

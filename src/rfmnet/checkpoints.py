@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import logging
+import re
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -50,12 +51,7 @@ RESUME_SAFE = (
     "data.cache_dir",
 )
 
-#: Keys that interpolate another: overriding the first changes the second too.
-DERIVED = {
-    "paths.cache_dir": ("data.cache_dir",),
-    "paths.data_dir": ("data.root",),
-    "paths.output_dir": ("trainer.default_root_dir",),
-}
+_INTERPOLATION = re.compile(r"\$\{([\w.]+)\}")
 
 #: Config groups whose options set keys all over the config (``# @package _global_``): every
 #: key they change counts as changed on the command line.
@@ -134,11 +130,14 @@ def resumed_config(
     stored: Mapping[str, Any],
     overrides: Iterable[str] | None,
     global_step: int,
+    unresolved: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The config a resume runs with (both configs resolved, as nested dicts).
 
     Args:
         composed: the config of this command (defaults + its overrides).
+        unresolved: ``composed`` before interpolation, when at hand: a key that interpolates an
+            overridden one (``data.cache_dir: ${paths.cache_dir}``) counts as overridden too.
         stored: the config stored in the checkpoint (the run's own).
         overrides: the command-line overrides (``key=value`` strings); ``None``: every key
             that differs counts as changed on purpose (the Python API).
@@ -149,6 +148,8 @@ def resumed_config(
     """
     new, old = _flatten(composed), _flatten(stored)
     explicit = None if overrides is None else _override_keys(overrides)
+    if explicit is not None and unresolved is not None:
+        explicit += _interpolating(_flatten(unresolved), explicit)
     out = dict(old)
     problems = []
     for key in sorted(set(new) | set(old)):
@@ -187,9 +188,18 @@ def _override_keys(overrides: Iterable[str]) -> tuple[str, ...] | None:
             continue
         if key in GLOBAL_GROUPS:
             return None  # e.g. debug=tiny: it may have changed anything
-        key = key.split("@", 1)[0]
-        keys += [key, *DERIVED.get(key, ())]
+        keys.append(key.split("@", 1)[0])
     return tuple(keys)
+
+
+def _interpolating(flat: Mapping[str, Any], keys: tuple[str, ...]) -> tuple[str, ...]:
+    """The leaves whose value interpolates one of ``keys`` (or a key below one of them)."""
+    out = []
+    for leaf, value in flat.items():
+        refs = _INTERPOLATION.findall(value) if isinstance(value, str) else []
+        if any(_matches(ref, keys) for ref in refs):
+            out.append(leaf)
+    return tuple(out)
 
 
 def _matches(key: str, prefixes: Iterable[str]) -> bool:

@@ -68,7 +68,9 @@ def run_training(cfg: DictConfig, run_dir: Path, overrides: Iterable[str] | None
             log.warning("%s stores no run config; resuming with this command's config", path)
         else:
             composed = OmegaConf.to_container(cfg, resolve=True)
-            cfg = OmegaConf.create(resumed_config(composed, stored, overrides, resume_step))
+            raw = OmegaConf.to_container(cfg, resolve=False)
+            resumed = resumed_config(composed, stored, overrides, resume_step, unresolved=raw)
+            cfg = OmegaConf.create(resumed)
         log.info("resuming %s at step %d", path, resume_step)
     with torch_settings(
         cfg.get("torch_threads"), cfg.get("flush_denormal", True), cfg.get("matmul_precision")
