@@ -73,3 +73,35 @@ def write_dataset(
         if len(split) > 2:
             (folder / "val.txt").write_text("\n".join(names[sum(split[:2]) :]) + "\n")
     return folder
+
+
+def write_partial_datasets(
+    root: Path, full_name: str = "SHREC16_null", partial: dict[str, str] | None = None
+) -> Path:
+    """Full shapes ``cat`` / ``dog`` (``root/full_name``, no ``.vts``) and two halves of each as
+    the partial shapes of every folder of ``partial`` (``{folder: name prefix}``, default the
+    SHREC'16 cuts and holes), named ``<prefix>_<full>_shape_<c>`` with a ``.vts`` of 1-based
+    full-shape vertices. Returns the full shapes' folder."""
+    from rfmnet.geometry.io import read_shape
+
+    partial = partial or {"SHREC16_cuts": "cuts", "SHREC16_holes": "holes"}
+    full = write_dataset(root, full_name, n_shapes=2, seed=3)
+    for old, new in {"shape_000": "cat", "shape_001": "dog"}.items():
+        (full / "off" / f"{old}.off").rename(full / "off" / f"{new}.off")
+        (full / "corres" / f"{old}.vts").unlink()
+    for folder_name, prefix in partial.items():
+        folder = root / folder_name
+        (folder / "off").mkdir(parents=True)
+        (folder / "corres").mkdir()
+        for new in ("cat", "dog"):
+            v, f = read_shape(full / "off" / f"{new}.off")
+            for c, side in enumerate((1.0, -1.0)):
+                keep = side * v[:, 0] > -0.2 * np.abs(v[:, 0]).max()
+                kept_f = f[keep[f].all(1)]
+                used = np.unique(kept_f)
+                remap = -np.ones(len(v), np.int64)
+                remap[used] = np.arange(len(used))
+                name = f"{prefix}_{new}_shape_{c}"
+                write_off(folder / "off" / f"{name}.off", v[used], remap[kept_f])
+                np.savetxt(folder / "corres" / f"{name}.vts", used + 1, fmt="%d")
+    return full

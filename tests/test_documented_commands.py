@@ -47,14 +47,11 @@ import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.override_parser.overrides_parser import OverridesParser
-from synthdata import write_dataset
-
-from rfmnet.geometry.io import read_shape, write_off
+from synthdata import write_dataset, write_partial_datasets
 
 REPO = Path(__file__).resolve().parents[1]
 CONF = REPO / "conf"
@@ -278,25 +275,7 @@ def write_standins(root: Path) -> None:
     for seed, v in enumerate(_HUMAN_VARIANTS, start=10):
         folder = write_dataset(root, f"HUMANS_{v}", n_shapes=4, seed=seed, cloud=v == "cloud")
         _write_lists(folder, ("train", "test"))
-    full = write_dataset(root, "SHREC16_null", n_shapes=2, seed=3)
-    for old, new in {"shape_000": "cat", "shape_001": "dog"}.items():
-        (full / "off" / f"{old}.off").rename(full / "off" / f"{new}.off")
-        (full / "corres" / f"{old}.vts").unlink()
-    for kind in PARTIAL:  # two halves of each full shape; .vts: 1-based full-shape vertex
-        folder = root / kind
-        (folder / "corres").mkdir(parents=True)
-        (folder / "off").mkdir()
-        for new in ("cat", "dog"):
-            v, f = read_shape(full / "off" / f"{new}.off")
-            for c, side in enumerate((1.0, -1.0)):
-                keep = side * v[:, 0] > -0.2 * np.abs(v[:, 0]).max()
-                kept_f = f[keep[f].all(1)]
-                used = np.unique(kept_f)
-                remap = -np.ones(len(v), np.int64)
-                remap[used] = np.arange(len(used))
-                name = f"{kind.split('_')[1]}_{new}_shape_{c}"
-                write_off(folder / "off" / f"{name}.off", v[used], remap[kept_f])
-                np.savetxt(folder / "corres" / f"{name}.vts", used + 1, fmt="%d")
+    write_partial_datasets(root, "SHREC16_null", {k: k.split("_")[1] for k in PARTIAL})
 
 
 # ------------------------------------------------------------------------------- running

@@ -19,9 +19,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig, OmegaConf
-from synthdata import write_dataset
-
-from rfmnet.geometry.io import read_shape, write_off
+from synthdata import write_dataset, write_partial_datasets
 
 REPO = Path(__file__).resolve().parents[1]
 CONF = REPO / "conf"
@@ -95,30 +93,6 @@ SWEEP_EXPECTED = {
 }
 
 
-def _partial_datasets(root: Path) -> None:
-    """Full shapes ``cat`` / ``dog`` (SHREC16_null) and two halves of each as the partial
-    shapes of SHREC16_cuts and SHREC16_holes (``.vts``: 1-based full-shape vertex per vertex)."""
-    full = write_dataset(root, "SHREC16_null", n_shapes=2, seed=3)
-    for old, new in {"shape_000": "cat", "shape_001": "dog"}.items():
-        (full / "off" / f"{old}.off").rename(full / "off" / f"{new}.off")
-        (full / "corres" / f"{old}.vts").unlink()
-    for kind in ("cuts", "holes"):
-        folder = root / f"SHREC16_{kind}"
-        (folder / "off").mkdir(parents=True)
-        (folder / "corres").mkdir()
-        for new in ("cat", "dog"):
-            v, f = read_shape(full / "off" / f"{new}.off")
-            for c, side in enumerate((1.0, -1.0)):
-                keep = side * v[:, 0] > -0.2 * np.abs(v[:, 0]).max()
-                kept_f = f[keep[f].all(1)]
-                used = np.unique(kept_f)
-                remap = -np.ones(len(v), np.int64)
-                remap[used] = np.arange(len(used))
-                name = f"{kind}_{new}_shape_{c}"
-                write_off(folder / "off" / f"{name}.off", v[used], remap[kept_f])
-                np.savetxt(folder / "corres" / f"{name}.vts", used + 1, fmt="%d")
-
-
 @pytest.fixture(scope="module")
 def tiny_root(tmp_path_factory) -> Path:
     """Tiny stand-ins (6 shapes, 2 train / 2 test / 2 val) of every dataset the files name."""
@@ -127,7 +101,7 @@ def tiny_root(tmp_path_factory) -> Path:
         write_dataset(root, name, n_shapes=6, split=(2, 2, 2), seed=seed)
     for seed, v in enumerate(HUMAN_VARIANTS, start=10):
         write_dataset(root, f"HUMANS_{v}", n_shapes=4, split=(2, 2), seed=seed, cloud=v == "cloud")
-    _partial_datasets(root)
+    write_partial_datasets(root)
     return root
 
 

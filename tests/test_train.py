@@ -11,10 +11,9 @@ import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from synthdata import write_dataset
+from synthdata import write_dataset, write_partial_datasets
 
 from rfmnet.errors import ConfigError
-from rfmnet.geometry.io import read_shape, write_off
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
 REPO = Path(__file__).resolve().parents[1]
@@ -300,32 +299,12 @@ def test_a_degenerate_pair_is_skipped_by_name_and_training_goes_on(tmp_path, cap
     assert torch.get_num_threads() == threads and not denormals_flushed()
 
 
-def _partial_dataset(root: Path) -> None:
-    """Full shapes ``cat`` / ``dog`` and partial cuts of them, in the SHREC'16 layout."""
-    full = write_dataset(root, "PFULL", n_shapes=2, seed=3)
-    names = {"shape_000": "cat", "shape_001": "dog"}
-    (root / "PCUTS" / "off").mkdir(parents=True)
-    (root / "PCUTS" / "corres").mkdir()
-    for old, new in names.items():
-        (full / "off" / f"{old}.off").rename(full / "off" / f"{new}.off")
-        (full / "corres" / f"{old}.vts").unlink()
-        v, f = read_shape(full / "off" / f"{new}.off")
-        for c, side in enumerate((1.0, -1.0)):
-            keep = side * v[:, 0] > -0.2 * np.abs(v[:, 0]).max()
-            kept_f = f[keep[f].all(1)]
-            used = np.unique(kept_f)
-            remap = -np.ones(len(v), np.int64)
-            remap[used] = np.arange(len(used))
-            write_off(root / "PCUTS" / "off" / f"cuts_{new}_shape_{c}.off", v[used], remap[kept_f])
-            np.savetxt(root / "PCUTS" / "corres" / f"cuts_{new}_shape_{c}.vts", used + 1, fmt="%d")
-
-
 def test_partial_shapes_train_with_shot_resmlp_and_gt_evaluates_to_zero(tmp_path):
     from rfmnet.evaluate_cli import run_evaluation
     from rfmnet.train_cli import run_training
 
     root = tmp_path / "data"
-    _partial_dataset(root)
+    write_partial_datasets(root, "PFULL", {"PCUTS": "cuts"})
     common = [
         "data.full_name=PFULL",
         "data.pairs=partial",

@@ -42,40 +42,18 @@ __all__ = [
 ]
 
 
-def evaluate_model_on_data(
-    model,
-    data_cfg: DictConfig,
-    out_dir: Path,
-    method: str = "rfmnet",
-    norm: str = "sqrt_area",
-    progress: bool = True,
-    save_maps: bool = False,
-    n_color_pairs: int = 3,
-    rows: int | None = None,
-    rows_seed: int = 0,
-) -> dict:
+def evaluate_model_on_data(model, data_cfg: DictConfig, out_dir: Path, **kwargs) -> dict:
     """Evaluate a loaded ``RFMNetModule`` on the test split of a data config.
 
     The data module is built from ``data_cfg`` with the model's ``k`` and input descriptor (see
-    :func:`data_for_model`); the other arguments are those of :func:`evaluate_model`.
+    :func:`data_for_model`); ``kwargs`` are those of :func:`evaluate_model`.
 
     Returns:
         The summary dict.
     """
     dm = build_datamodule(data_for_model(data_cfg, model))
     dm.setup("test")
-    return evaluate_model(
-        model,
-        dm,
-        out_dir,
-        method=method,
-        norm=norm,
-        progress=progress,
-        save_maps=save_maps,
-        n_color_pairs=n_color_pairs,
-        rows=rows,
-        rows_seed=rows_seed,
-    )
+    return evaluate_model(model, dm, out_dir, **kwargs)
 
 
 def evaluate_model(
