@@ -14,6 +14,7 @@ from rfmnet.geometry.gradients import (
     edge_tangent_vectors,
     frames_and_gradients,
     gradient_operators,
+    cloud_ring_edges,
     knn_edges,
     knn_indices,
     mesh_edges,
@@ -249,3 +250,28 @@ def test_bad_inputs_raise_shape_error() -> None:
     with pytest.raises(ShapeError, match="zero"):
         tangent_frames(verts, faces, np.zeros_like(verts))
     assert DEFAULT_EPS_REG == 1e-5
+
+
+def test_cloud_ring_edges_are_the_mesh_one_ring_of_a_delaunay_mesh() -> None:
+    """On the vertices of a jittered planar Delaunay grid, each point's local Delaunay ring is
+    its 1-ring: the cloud's ``ring`` gradients equal the mesh's."""
+    import scipy.spatial
+
+    verts, _ = _grid(n=10, jitter=0.15, seed=3)
+    faces = scipy.spatial.Delaunay(verts[:, :2]).simplices.astype(np.int64)
+    ring = cloud_ring_edges(verts)
+    mesh = mesh_edges(faces, len(verts))
+    interior = (verts[:, 0] > 0.15) & (verts[:, 0] < 0.85) & (verts[:, 1] > 0.15)
+    interior &= verts[:, 1] < 0.85  # away from the border, where the local fans are cut off
+    for i in np.flatnonzero(interior):
+        np.testing.assert_array_equal(ring[1, ring[0] == i], mesh[1, mesh[0] == i])
+    assert 5 <= np.bincount(ring[0]).mean() <= 7
+    cloud = np.zeros((0, 3), dtype=np.int64)
+    frames = tangent_frames(verts, cloud, vertex_normals(verts, cloud))
+    f = verts @ np.array([0.7, -1.3, 0.0])
+    gx, gy = gradient_operators(verts, cloud, frames, eps_reg=0.0, cloud_edges="ring")
+    np.testing.assert_allclose(
+        _grad3d(frames, gx, gy, f), np.tile([0.7, -1.3, 0], (100, 1)), atol=1e-9
+    )
+    with pytest.raises(ShapeError, match="cloud_edges"):
+        gradient_operators(verts, cloud, frames, cloud_edges="radius")

@@ -101,6 +101,32 @@ def knn_indices(points: np.ndarray, k: int) -> np.ndarray:
     return idx[~drop].reshape(n, k)
 
 
+def cloud_ring_edges(verts: np.ndarray) -> np.ndarray:
+    """Directed edges from every point to its ring in its local Delaunay triangulation.
+
+    Each point's neighbours, projected to its tangent plane and Delaunay-triangulated there
+    (potpourri3d's ``PointCloudLocalTriangulation``, the local meshes of the robust point-cloud
+    Laplacian), form a fan around it; the fan's other corners are its ring, the cloud's analogue
+    of a mesh's 1-ring (about 6 points against the 30 of :func:`knn_edges`).
+
+    Args:
+        verts: ``[V, 3]``, ``V >= 3``.
+
+    Returns:
+        ``[2, E]`` int64 rows ``(source, target)``, sorted by source then target.
+    """
+    import potpourri3d as pp3d
+
+    n = len(verts)
+    local = pp3d.PointCloudLocalTriangulation(np.ascontiguousarray(verts, np.float64), True)
+    fan = np.asarray(local.get_local_triangulation(), dtype=np.int64)  # [V, T, 3], -1 padded
+    src = np.repeat(np.arange(n, dtype=np.int64), 2 * fan.shape[1])
+    dst = fan[:, :, 1:].reshape(-1)
+    keep = (dst >= 0) & (dst != src)
+    keys = np.unique(src[keep] * n + dst[keep])
+    return np.stack([keys // n, keys % n])
+
+
 def mesh_edges(faces: np.ndarray, n_verts: int) -> np.ndarray:
     """Unique directed edges of a triangle mesh, both directions, no self loops.
 
@@ -305,6 +331,7 @@ def gradient_operators(
     frames: np.ndarray,
     k_neighbors: int = DEFAULT_K_NEIGHBORS,
     eps_reg: float = DEFAULT_EPS_REG,
+    cloud_edges: str = "knn",
 ) -> tuple[scipy.sparse.csr_matrix, scipy.sparse.csr_matrix]:
     """Least-squares tangent-plane gradient operators (DiffusionNet), vectorized.
 
@@ -335,6 +362,10 @@ def gradient_operators(
         raise ShapeError(f"eps_reg must be >= 0, got {eps_reg}")
     if len(faces):
         edges = mesh_edges(faces, n)
+    elif cloud_edges == "ring" and n >= 4:
+        edges = cloud_ring_edges(verts)
+    elif cloud_edges not in ("knn", "ring"):
+        raise ShapeError(f"cloud_edges must be 'knn' or 'ring', got {cloud_edges!r}")
     elif n >= 2:
         edges = knn_edges(verts, k_neighbors)
     else:
@@ -379,6 +410,7 @@ def frames_and_gradients(
     faces: np.ndarray | None,
     k_neighbors: int = DEFAULT_K_NEIGHBORS,
     eps_reg: float = DEFAULT_EPS_REG,
+    cloud_edges: str = "knn",
 ) -> tuple[np.ndarray, scipy.sparse.csr_matrix, scipy.sparse.csr_matrix]:
     """Normals, frames and gradient operators in one call.
 
@@ -393,5 +425,5 @@ def frames_and_gradients(
     """
     normals = vertex_normals(verts, faces, k_neighbors)
     frames = tangent_frames(verts, faces, normals)
-    grad_x, grad_y = gradient_operators(verts, faces, frames, k_neighbors, eps_reg)
+    grad_x, grad_y = gradient_operators(verts, faces, frames, k_neighbors, eps_reg, cloud_edges)
     return frames, grad_x, grad_y

@@ -37,6 +37,9 @@ class PreprocessConfig:
         shot: compute SHOT descriptors (partial-shape backbone).
         shot_radius: SHOT support radius on the unit-area shape.
         cloud_neighbors: neighbourhood size of point-cloud Laplacians and gradients.
+        cloud_gradient: the edges of a point cloud's gradient operators: ``knn`` (the
+            ``cloud_neighbors`` nearest points, as in DiffusionNet) or ``ring`` (the ring of each
+            point's local Delaunay triangulation, the analogue of a mesh's 1-ring).
         normalize: centre and scale to unit area (SPEC); off only for already normalized data.
         noise: robustness studies: Gaussian noise of standard deviation ``noise * sqrt(area)``
             added to every coordinate after normalization (seeded by the shape name and
@@ -53,6 +56,7 @@ class PreprocessConfig:
     shot: bool = False
     shot_radius: float = 0.06
     cloud_neighbors: int = 30
+    cloud_gradient: str = "knn"
     normalize: bool = True
     noise: float = 0.0
     noise_seed: int = 0
@@ -112,7 +116,9 @@ def preprocess_arrays(
     if cfg.gradients:
         from rfmnet.geometry.gradients import frames_and_gradients
 
-        _, grad_x, grad_y = frames_and_gradients(v, f, k_neighbors=cfg.cloud_neighbors)
+        _, grad_x, grad_y = frames_and_gradients(
+            v, f, k_neighbors=cfg.cloud_neighbors, cloud_edges=cfg.cloud_gradient
+        )
     features = {}
     if cfg.shot:
         from rfmnet.geometry.shot import shot_descriptors
