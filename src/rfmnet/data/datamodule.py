@@ -37,6 +37,22 @@ from rfmnet.geometry.preprocess import PreprocessConfig
 log = logging.getLogger(__name__)
 
 
+def preprocess_config(preprocess: dict | None, k: int, feature: str) -> PreprocessConfig:
+    """The per-shape preprocessing of a data config: its ``preprocess`` fields, ``k``
+    eigenpairs unless they say otherwise, and SHOT descriptors for ``feature="shot"``.
+
+    Args:
+        preprocess: ``PreprocessConfig`` fields (``data.preprocess``); ``None``: the defaults.
+        k: eigenpairs the model uses (``data.k``).
+        feature: the backbone's input descriptor (``data.feature``).
+    """
+    pre = dict(preprocess or {})
+    pre.setdefault("k", int(k))
+    if feature == "shot":
+        pre["shot"] = True
+    return PreprocessConfig(**pre)
+
+
 class ShapePairDataModule(L.LightningDataModule):
     """Pairs of preprocessed shapes for training and evaluation.
 
@@ -114,11 +130,7 @@ class ShapePairDataModule(L.LightningDataModule):
         self.full_name, self.full_split = full_name, full_split
         self.pair_mode, self.include_self = pairs, include_self
         self.feature, self.k = feature, int(k)
-        pre = dict(preprocess or {})
-        pre.setdefault("k", self.k)
-        if feature == "shot":
-            pre["shot"] = True
-        self.preprocess = PreprocessConfig(**pre)
+        self.preprocess = preprocess_config(preprocess, self.k, feature)
         if self.k > self.preprocess.k:
             raise ConfigError(
                 f"model k={self.k} is larger than the preprocessed eigenpairs "

@@ -145,13 +145,33 @@ def load_shape(
     """
     path = Path(path)
     verts, faces = read_shape(path)
+    return preprocess_cached(verts, faces, cfg, cache, name=path.stem)
+
+
+def preprocess_cached(
+    verts: np.ndarray,
+    faces: np.ndarray,
+    cfg: PreprocessConfig,
+    cache: OperatorCache | None = None,
+    name: str = "shape",
+) -> SpectralShape:
+    """:func:`preprocess_arrays` through the operator cache (keyed by the raw geometry and
+    ``cfg``).
+
+    Args:
+        verts: ``[V, 3]`` as read.
+        faces: ``[F, 3]`` (empty for a point cloud).
+        cfg: options.
+        cache: operator cache (``None``: no caching).
+        name: used in messages and stored in the shape (also on a cache hit).
+    """
     key = cache_key(verts, faces, asdict(cfg))
     if cache is not None:
         shape = cache.load(key)
         if shape is not None:
-            shape.name = path.stem
+            shape.name = name
             return shape
-    shape = preprocess_arrays(verts, faces, cfg, name=path.stem)
+    shape = preprocess_arrays(verts, faces, cfg, name=name)
     if cache is not None:
         cache.save(key, shape)
     return shape
