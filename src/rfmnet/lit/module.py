@@ -240,7 +240,28 @@ class RFMNetModule(L.LightningModule):
             refine: ``False``: the module's ``refine`` setting; else ``None`` | ``zoomout`` |
                 ``mwp``.
         """
+        return self.predict_map(batch, refine=refine)[0]
+
+    @torch.no_grad()
+    def predict_map(
+        self, batch: dict, refine: str | None | bool = False, zoomout: dict | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Pointwise and functional map of a pair: ``(p2p [m] int64, C [kx, ky] float32)``,
+        numpy.
+
+        ``p2p[i]`` is a vertex of y for vertex ``i`` of x; ``C`` is the model's map (``out.C``,
+        coefficients on y to coefficients on x, before any refinement: ``refine`` changes only
+        ``p2p``).
+
+        Args:
+            batch: a pair (``PairDataset`` item).
+            refine: ``False``: the module's ``refine`` setting; else ``None`` | ``zoomout`` |
+                ``mwp``.
+            zoomout: ``{"k_start", "step"}`` of ZoomOut; missing or ``None`` values: the
+                module's (its ``zoomout`` argument).
+        """
         refine = self.refine if refine is False else refine
+        zo = {**self.zoomout_cfg, **{k: v for k, v in (zoomout or {}).items() if v is not None}}
         out = self(batch)[0]
         x, y = batch["x"], batch["y"]
         p2p = refine_map(
@@ -251,10 +272,11 @@ class RFMNetModule(L.LightningModule):
             x["evals"],
             y["evals"],
             method=refine,
-            k_start=int(self.zoomout_cfg.get("k_start", DEFAULT_ZOOMOUT["k_start"])),
-            step=int(self.zoomout_cfg.get("step", DEFAULT_ZOOMOUT["step"])),
+            k_start=int(zo.get("k_start", DEFAULT_ZOOMOUT["k_start"])),
+            step=int(zo.get("step", DEFAULT_ZOOMOUT["step"])),
         )
-        return p2p.cpu().numpy().astype(np.int64)
+        C = out.C.detach().float().cpu().numpy()
+        return p2p.cpu().numpy().astype(np.int64), C
 
     # ------------------------------------------------------------- validation
     def validation_step(self, batch: dict, batch_idx: int):

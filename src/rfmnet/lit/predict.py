@@ -9,6 +9,7 @@ import torch
 
 from rfmnet.data.pairs import shape_tensors
 from rfmnet.data.shapeset import ShapeSet
+from rfmnet.geometry.shape import SpectralShape
 from rfmnet.lit.module import RFMNetModule
 
 
@@ -30,6 +31,19 @@ def untrained_like(model: RFMNetModule, seed: int = 0) -> RFMNetModule:
     return fresh.eval()
 
 
+def shape_inputs(model: RFMNetModule, shape: SpectralShape, k: int | None = None) -> dict:
+    """One shape's tensors (:func:`~rfmnet.data.pairs.shape_tensors` with ``k`` eigenpairs,
+    default the model's ``k``) on the model's device, with its learned features ``learned``
+    ``[V, C]`` computed once (no grad; the model should be in eval mode, where they do not
+    depend on the pair). Half of a pair for ``model.predict_map({"x": ..., "y": ...})``."""
+    device = next(model.parameters()).device
+    t = shape_tensors(shape, model.k if k is None else int(k), model.feature)
+    t = {name: (v.to(device) if torch.is_tensor(v) else v) for name, v in t.items()}
+    with torch.no_grad():
+        t["learned"] = model.features(t)
+    return t
+
+
 def checkpoint_predictor(ckpt_path, dm, set_x: ShapeSet, set_y: ShapeSet, model=None):
     """``predict(i, j) -> p2p [m]`` for pairs ``(set_x[i], set_y[j])`` with a trained model.
 
@@ -38,20 +52,12 @@ def checkpoint_predictor(ckpt_path, dm, set_x: ShapeSet, set_y: ShapeSet, model=
     """
     model = model if model is not None else load_model(ckpt_path)
     model.eval()
-    device = next(model.parameters()).device
-
-    def to_device(d: dict) -> dict:
-        return {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in d.items()}
-
     cache: dict = {}
 
     def tensors(shape_set: ShapeSet, i: int) -> dict:
         key = (id(shape_set), i)
         if key not in cache:
-            t = to_device(shape_tensors(shape_set[i], dm.k, model.feature))
-            with torch.no_grad():
-                t["learned"] = model.features(t)
-            cache[key] = t
+            cache[key] = shape_inputs(model, shape_set[i], dm.k)
         return cache[key]
 
     def predict(i: int, j: int) -> np.ndarray:
