@@ -19,6 +19,7 @@ from rfmnet.evaluation import (
     evaluate_with,
     evaluation_pairs,
 )
+from rfmnet.pretrained import resolve_checkpoint
 from rfmnet.runtime import torch_settings
 
 log = logging.getLogger(__name__)
@@ -68,7 +69,7 @@ def _run_evaluation(cfg: DictConfig, out_dir: Path, overrides: list[str] | None 
     if cfg.ckpt_path is not None:
         from rfmnet.lit.predict import load_model, untrained_like
 
-        model = load_model(cfg.ckpt_path)
+        model = load_model(resolve_checkpoint(cfg.ckpt_path))
         if cfg.baseline == "untrained":
             model = untrained_like(model, seed=int(cfg.get("seed", 0)))
         return evaluate_model_on_data(
