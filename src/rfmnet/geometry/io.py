@@ -1,4 +1,4 @@
-"""Reading and writing meshes and point clouds (OFF, PLY, OBJ).
+"""Reading and writing meshes and point clouds (OFF, PLY, OBJ; OFF and colored PLY written).
 
 A file with vertices and no faces is a point cloud: ``faces`` is then an empty ``[0, 3]`` array.
 Polygons with more than three corners are fan-triangulated. PLY and OBJ go through trimesh,
@@ -193,3 +193,42 @@ def write_off(path: str | os.PathLike, verts: np.ndarray, faces: np.ndarray | No
     lines += [f"{x:.9g} {y:.9g} {z:.9g}" for x, y, z in verts]
     lines += [f"3 {a} {b} {c}" for a, b, c in faces]
     atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def write_ply(
+    path: str | os.PathLike,
+    verts: np.ndarray,
+    faces: np.ndarray | None = None,
+    colors: np.ndarray | None = None,
+) -> None:
+    """Write an ASCII PLY file atomically, with optional per-vertex colors. ``faces`` empty or
+    ``None`` writes a point cloud.
+
+    Args:
+        path: destination.
+        verts: ``[V, 3]`` coordinates.
+        faces: ``[F, 3]`` 0-based triangle indices, or ``None``.
+        colors: ``[V, 3]`` RGB in ``[0, 1]`` (stored as 8-bit ``red``/``green``/``blue``), or
+            ``None``.
+    """
+    import io
+
+    verts = np.asarray(verts, dtype=np.float64)
+    faces = np.zeros((0, 3), np.int64) if faces is None else np.asarray(faces, np.int64)
+    header = ["ply", "format ascii 1.0", f"element vertex {len(verts)}"]
+    header += [f"property float {axis}" for axis in "xyz"]
+    columns, fmt = [verts], ["%.9g"] * 3
+    if colors is not None:
+        rgb = np.round(255 * np.clip(np.asarray(colors, np.float64), 0, 1)).astype(np.int64)
+        header += [f"property uchar {c}" for c in ("red", "green", "blue")]
+        columns.append(rgb)
+        fmt += ["%d"] * 3
+    header += [f"element face {len(faces)}", "property list uchar int vertex_indices"]
+    header.append("end_header")
+    buf = io.StringIO()
+    buf.write("\n".join(header) + "\n")
+    if len(verts):
+        np.savetxt(buf, np.column_stack(columns).astype(object), fmt=fmt)
+    if len(faces):
+        np.savetxt(buf, np.column_stack([np.full(len(faces), 3), faces]), fmt="%d")
+    atomic_write_text(path, buf.getvalue())
