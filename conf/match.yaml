@@ -1,0 +1,31 @@
+# python match.py SRC TGT [ckpt_path=PATH|pretrained] [out=DIR] [refine=zoomout]
+# (or src=SRC tgt=TGT): match two shape files (OFF/PLY/OBJ, meshes or point clouds)
+defaults:
+  - _self_
+  - paths: default
+
+src: ???                # source shape file
+tgt: ???                # target shape file (may be the source file)
+ckpt_path: pretrained   # a checkpoint of train.py, or "pretrained" (rfmnet/pretrained)
+out: null               # results folder (new or empty); null: the run dir (hydra.run.dir),
+                        # which keeps Hydra's match.log and .hydra/ either way
+refine: null            # null | zoomout | mwp: test-time refinement of the pointwise map
+zoomout:                # with refine=zoomout (null: the checkpoint's zoomout settings)
+  k_start: null
+  step: null
+data:
+  preprocess:
+    components: null    # error | largest | keep (several components); null: the checkpoint's
+cache_dir: ${paths.cache_dir}   # operator cache ("default": ~/.cache/rfmnet/operators; null: none)
+torch_threads: null     # null: all cores
+flush_denormal: true    # flush float32 denormals to zero (x86: much faster on trained features)
+matmul_precision: highest # highest | high (TF32 on GPU) | medium (bf16); Sinkhorn stays exact
+
+hydra:
+  callbacks:
+    cli_logging:                # every Lightning log line once, no litlogger tip
+      _target_: rfmnet.cli_logging.CliLogging
+  run:
+    dir: ${paths.output_dir}/match/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false
