@@ -1,0 +1,363 @@
+"""``match.py`` / :func:`rfmnet.matching.match_shapes`: two shape files, a tiny checkpoint (a few
+training steps on synthetic shapes), the result files, and the errors.
+
+Quality is checked against what a 2-step model gives on a shape matched to itself (about 85%
+of the vertices are fixed points): the same shape moved, scaled, re-indexed or sampled as a
+point cloud must not do much worse, and a wrong vertex order or index base would drop the
+fixed points to ~0.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+from synthdata import write_dataset
+
+from rfmnet.errors import ConfigError, ShapeError, ShapeReadError
+from rfmnet.geometry.io import read_shape, write_off, write_ply
+from rfmnet.matching import OUTPUT_FILES, match_shapes
+
+REPO = Path(__file__).resolve().parents[1]
+CONF = str(REPO / "conf")
+K = 16  # debug=tiny's k
+
+
+@pytest.fixture(scope="session")
+def tiny_ckpt(tmp_path_factory) -> Path:
+    """A checkpoint of the default model trained for 2 steps (``debug=tiny``) on 4 small shapes
+    (642 vertices), on one thread."""
+    from rfmnet.train_cli import run_training
+
+    root = tmp_path_factory.mktemp("match_data")
+    write_dataset(root, "TINY", n_shapes=4, subdivisions=3, split=(3, 1))
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        cfg = compose(
+            "train",
+            overrides=[
+                "data=generic",
+                f"data.root={root}",
+                "data.name=TINY",
+                "debug=tiny",
+                "data.n_workers=1",
+                "data.val_split=none",
+                f"data.cache_dir={root / 'cache'}",
+            ],
+        )
+    result = run_training(cfg, tmp_path_factory.mktemp("match_run"))
+    return Path(result["best_ckpt"])
+
+
+@pytest.fixture
+def shape(tmp_path) -> tuple[Path, np.ndarray, np.ndarray]:
+    """``(path, verts, faces)`` of a 642-vertex test shape written to ``tmp_path/in/a.off``."""
+    write_dataset(tmp_path / "gen", "ONE", n_shapes=1, subdivisions=3, seed=11)
+    path = tmp_path / "in" / "a.off"
+    path.parent.mkdir()
+    shutil.copy(tmp_path / "gen" / "ONE" / "off" / "shape_000.off", path)
+    verts, faces = read_shape(path)
+    return path, verts, faces
+
+
+def _p2p(out: Path, n_src: int, n_tgt: int) -> np.ndarray:
+    """``p2p.txt`` as 0-based indices, after checking one valid 1-based index per line."""
+    lines = (out / "p2p.txt").read_text().splitlines()
+    assert len(lines) == n_src
+    assert all(line.strip().isdigit() for line in lines)
+    p2p = np.array(lines, dtype=np.int64)
+    assert p2p.min() >= 1 and p2p.max() <= n_tgt
+    return p2p - 1
+
+
+def _quality(verts: np.ndarray, p2p_as_src_vertex: np.ndarray) -> tuple[float, float]:
+    """(fixed-point fraction, mean Euclidean error / bounding-box diagonal) of a map whose
+    image, written as source vertices, should be the identity."""
+    diag = np.linalg.norm(verts.max(0) - verts.min(0))
+    fixed = float(np.mean(p2p_as_src_vertex == np.arange(len(verts))))
+    err = float(np.linalg.norm(verts[p2p_as_src_vertex] - verts, axis=1).mean() / diag)
+    return fixed, err
+
+
+def _moved(verts: np.ndarray, seed: int = 1) -> np.ndarray:
+    q, _ = np.linalg.qr(np.random.default_rng(seed).normal(size=(3, 3)))
+    if np.linalg.det(q) < 0:
+        q[:, 0] *= -1
+    return verts @ q.T * 37.0 + np.array([5.0, -3.0, 100.0])
+
+
+def _digest(folder: Path) -> dict[str, str]:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())}
+
+
+def test_a_shape_to_itself_is_close_to_identity_with_every_output(tiny_ckpt, shape, tmp_path):
+    path, verts, faces = shape
+    before = _digest(path.parent)
+    out = tmp_path / "out"
+    result = match_shapes(path, path, tiny_ckpt, out, cache_dir="default")
+
+    assert sorted(p.name for p in out.iterdir()) == sorted(OUTPUT_FILES)
+    p2p = _p2p(out, len(verts), len(verts))
+    assert np.array_equal(p2p, result["p2p"])
+    fixed, err = _quality(verts, p2p)
+    assert fixed > 0.5 and err < 0.05, (fixed, err)  # a 2-step model: ~0.85 and ~0.01
+
+    C = np.loadtxt(out / "C.txt")
+    assert C.shape == (K, K) and np.allclose(C, result["C"], atol=1e-6)
+    assert (out / "transfer.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    summary = result  # also summary.json, with the arrays left out
+    assert json.loads((out / "summary.json").read_text()) == {
+        k: v for k, v in summary.items() if k not in ("p2p", "C")
+    }
+    assert summary["same_file"] and summary["src"]["vertices"] == len(verts)
+    assert summary["model"]["k"] == K and summary["checkpoint"] == str(tiny_ckpt.resolve())
+    stages = {"read", "load_checkpoint", "preprocess_src", "features", "map", "write"}
+    assert stages <= set(summary["times_s"]) and summary["total_s"] > 0
+
+    import trimesh
+
+    tgt_ply = trimesh.load(out / "tgt_colored.ply", process=False)
+    src_ply = trimesh.load(out / "src_colored.ply", process=False)
+    for ply in (tgt_ply, src_ply):  # the input geometry, as read
+        assert np.allclose(ply.vertices, verts, atol=1e-5 * np.abs(verts).max())
+        assert np.array_equal(ply.faces, faces)
+    tgt_rgb = np.asarray(tgt_ply.visual.vertex_colors)[:, :3]
+    src_rgb = np.asarray(src_ply.visual.vertex_colors)[:, :3]
+    assert np.array_equal(src_rgb, tgt_rgb[p2p])  # source colors = matched target colors
+    assert len(np.unique(tgt_rgb, axis=0)) > len(verts) // 2  # a smooth, varying coloring
+    assert _digest(path.parent) == before  # inputs untouched, nothing written beside them
+
+
+def test_a_moved_scaled_reindexed_copy_gives_the_same_map_as_the_shape_itself(
+    tiny_ckpt, shape, tmp_path
+):
+    """Normalization invariance, through the target file's vertex order and another format,
+    and the convention of ``C.txt``: it gives ``p2p.txt`` back through the predictor's
+    spectral nearest neighbours (coefficients on the target to coefficients on the source)."""
+    from rfmnet.fmap.p2p import p2p_from_fmap
+    from rfmnet.geometry.cache import OperatorCache, default_cache_dir
+    from rfmnet.geometry.preprocess import load_shape
+    from rfmnet.matching import checkpoint_preprocessing, load_checkpoint
+
+    path, verts, faces = shape
+    perm = np.random.default_rng(2).permutation(len(verts))  # copy vertex j = vertex perm[j]
+    inv = np.argsort(perm)
+    moved = tmp_path / "in" / "b moved.ply"  # a space in the name, a PLY
+    write_ply(moved, _moved(verts)[perm], inv[faces])
+
+    self_out, moved_out = tmp_path / "self", tmp_path / "moved"
+    match_shapes(path, path, tiny_ckpt, self_out, cache_dir="default")
+    match_shapes(path, moved, tiny_ckpt, moved_out, cache_dir="default")
+    p2p_self = _p2p(self_out, len(verts), len(verts))
+    p2p_moved = _p2p(moved_out, len(verts), len(verts))
+    fixed_self, err_self = _quality(verts, p2p_self)
+    fixed_moved, err_moved = _quality(verts, perm[p2p_moved])
+    assert fixed_moved >= fixed_self - 0.05, (fixed_self, fixed_moved)
+    assert err_moved <= 1.2 * err_self + 1e-3, (err_self, err_moved)
+
+    model = load_checkpoint(tiny_ckpt)
+    cfg = checkpoint_preprocessing(model)
+    cache = OperatorCache(default_cache_dir())
+    x, y = load_shape(path, cfg, cache), load_shape(moved, cfg, cache)
+    C = np.loadtxt(moved_out / "C.txt", dtype=np.float32)
+    import torch
+
+    ex, ey = (torch.from_numpy(np.ascontiguousarray(s.evecs[:, :K])) for s in (x, y))
+    from_C = p2p_from_fmap(torch.from_numpy(C), ex, ey).numpy()
+    assert np.mean(from_C == p2p_moved) > 0.99  # no repairs: file order = preprocessed order
+
+
+def test_a_point_cloud_copy_runs_and_writes_every_output(tiny_ckpt, shape, tmp_path):
+    path, verts, faces = shape
+    cloud = tmp_path / "in" / "cloud.off"
+    write_off(cloud, verts, None)
+    out = tmp_path / "out"
+    result = match_shapes(path, cloud, tiny_ckpt, out, cache_dir=None)
+    assert sorted(p.name for p in out.iterdir()) == sorted(OUTPUT_FILES)
+    assert result["tgt"]["point_cloud"] and not result["src"]["point_cloud"]
+    p2p = _p2p(out, len(verts), len(verts))
+    fixed, err = _quality(verts, p2p)
+    assert err < 0.1, (fixed, err)  # a 2-step model: ~0.02
+    assert len(read_shape(out / "tgt_colored.ply")[1]) == 0  # a cloud stays a cloud
+    assert np.array_equal(read_shape(out / "src_colored.ply")[1], faces)
+
+
+def test_vertices_that_validation_merges_or_drops_still_get_one_match_each(
+    tiny_ckpt, shape, tmp_path
+):
+    """Two extra vertices used by no face: first a point next to vertex 0 (dropped), last a
+    duplicate of vertex 5 (merged into it). Each gets a line, its neighbour's match, no match
+    points at them, and the others keep their match in the files' order (shifted by one)."""
+    path, verts, faces = shape
+    n = len(verts)
+    messy_verts = np.vstack([verts[0] + 1e-3, verts, verts[5]])  # file vertex i + 1 = vertex i
+    messy = tmp_path / "in" / "messy.off"
+    write_off(messy, messy_verts, faces + 1)
+    out = tmp_path / "out"
+    result = match_shapes(messy, messy, tiny_ckpt, out, cache_dir=None)
+    assert result["src"]["vertices"] == n + 2 and result["src"]["vertices_used"] == n
+    p2p = _p2p(out, n + 2, n + 2)
+    assert p2p[0] == p2p[1] and p2p[n + 1] == p2p[1 + 5]
+    assert 0 not in p2p and n + 1 not in p2p
+    fixed, _ = _quality(verts, p2p[1 : n + 1] - 1)
+    assert fixed > 0.5
+
+
+def test_out_must_be_new_or_empty_and_inputs_stay_byte_identical(tiny_ckpt, shape, tmp_path):
+    path, _, _ = shape
+    before = _digest(path.parent)
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "keep.txt").write_text("not ours\n")
+    with pytest.raises(ConfigError, match="files in it") as err:
+        match_shapes(path, path, tiny_ckpt, foreign)
+    assert "\n" not in str(err.value)
+    assert _digest(foreign) == {"keep.txt": hashlib.sha256(b"not ours\n").hexdigest()}
+    with pytest.raises(ConfigError, match="is a file"):
+        match_shapes(path, path, tiny_ckpt, foreign / "keep.txt")
+
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    match_shapes(path, path, tiny_ckpt, empty, cache_dir=None)
+    assert sorted(p.name for p in empty.iterdir()) == sorted(OUTPUT_FILES)
+    assert _digest(path.parent) == before
+
+
+def test_pretrained_without_the_file_is_one_config_error_saying_how_to_get_one(
+    shape, tmp_path, monkeypatch
+):
+    import rfmnet.pretrained as pretrained
+    from rfmnet.evaluate_cli import run_evaluation
+    from rfmnet.pretrained import resolve_checkpoint
+
+    missing = tmp_path / "nowhere" / "humans_default.ckpt"
+    monkeypatch.setattr(pretrained, "PRETRAINED_CKPT", missing)
+    with pytest.raises(ConfigError, match="python train.py") as err:
+        resolve_checkpoint("pretrained")
+    message = str(err.value)
+    assert str(missing) in message and "ckpt_path=" in message and "\n" not in message
+    assert resolve_checkpoint("runs/last.ckpt") == "runs/last.ckpt"  # other paths as given
+
+    path, _, _ = shape
+    with pytest.raises(ConfigError, match="not installed"):
+        match_shapes(path, path, "pretrained", tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        cfg = compose("match", overrides=[f"src={path}", f"tgt={path}"])
+        assert cfg.ckpt_path == "pretrained"  # match.py's default
+        eval_cfg = compose("eval", overrides=["ckpt_path=pretrained", "progress=false"])
+    with pytest.raises(ConfigError, match="not installed"):  # eval.py resolves the name too
+        run_evaluation(eval_cfg, tmp_path / "eval")
+
+    present = tmp_path / "humans_default.ckpt"
+    present.write_bytes(b"")
+    monkeypatch.setattr(pretrained, "PRETRAINED_CKPT", present)
+    assert resolve_checkpoint("pretrained") == str(present)
+
+
+def test_bad_inputs_are_one_line_errors_naming_the_file(tiny_ckpt, shape, tmp_path):
+    path, verts, _ = shape
+    garbage = tmp_path / "in" / "garbage.off"
+    garbage.write_text("OFF\n3 1 0\n0 0 zero\n")
+    point = tmp_path / "in" / "point.off"
+    write_off(point, np.zeros((40, 3)), None)  # every vertex at one place
+    sparse = tmp_path / "in" / "sparse.off"
+    write_off(sparse, verts[:12], None)  # a point cloud too small for k=16
+    cases = [
+        (tmp_path / "in" / "missing.off", ShapeReadError),
+        (tmp_path / "in" / "a.stl", ShapeReadError),
+        (garbage, ShapeReadError),
+        (point, ShapeError),
+        (sparse, ShapeError),
+    ]
+    (tmp_path / "in" / "a.stl").write_text("solid a\n")
+    for bad, error in cases:
+        for src, tgt in ((bad, path), (path, bad)):
+            with pytest.raises(error) as err:
+                match_shapes(src, tgt, tiny_ckpt, tmp_path / "out", cache_dir=None)
+            assert str(bad) in str(err.value) and "\n" not in str(err.value)
+    with pytest.raises(ConfigError, match="does not exist"):
+        match_shapes(path, path, tmp_path / "none.ckpt", tmp_path / "out")
+    with pytest.raises(ConfigError, match="cannot be loaded"):
+        match_shapes(path, path, garbage, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def test_match_yaml_runs_refinement_and_refuses_a_missing_shape(tiny_ckpt, shape, tmp_path):
+    from rfmnet.match_cli import run_matching
+
+    path, verts, _ = shape
+    out = tmp_path / "zo"
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        cfg = compose(
+            "match",
+            overrides=[
+                f"src={path}",
+                f"tgt={path}",
+                f"ckpt_path={tiny_ckpt}",
+                f"out={out}",
+                "refine=zoomout",
+                "zoomout.k_start=8",
+                "torch_threads=1",
+                "cache_dir=null",
+            ],
+        )
+        no_tgt = compose("match", overrides=[f"src={path}", f"ckpt_path={tiny_ckpt}"])
+    result = run_matching(cfg, tmp_path / "run_dir_unused")
+    assert result["refine"] == "zoomout" and not (tmp_path / "run_dir_unused").exists()
+    fixed, _ = _quality(verts, _p2p(out, len(verts), len(verts)))
+    assert fixed > 0.5
+    with pytest.raises(ConfigError, match="no tgt shape file given; usage: python match.py"):
+        run_matching(no_tgt, tmp_path / "run")
+
+
+def test_positional_arguments_become_src_and_tgt():
+    from rfmnet.match_cli import positional_argv
+
+    assert positional_argv(["match.py", "a.off", "b c.ply", "out=x"]) == [
+        "match.py",
+        "src='a.off'",
+        "tgt='b c.ply'",
+        "out=x",
+    ]
+    unchanged = [["match.py", "src=a.off", "tgt=b.off"], ["match.py", "--cfg", "job"]]
+    for argv in unchanged:
+        assert positional_argv(argv) == argv
+    assert positional_argv(["m", "it's.off", "b.off"])[1] == "src='it\\'s.off'"
+    for argv in (["m", "a.off"], ["m", "a.off", "b.off", "c.off"], ["m", "a", "b", "src=c"]):
+        with pytest.raises(ConfigError, match="usage: python match.py SRC TGT"):
+            positional_argv(argv)
+
+
+def test_match_py_takes_two_positional_files(tiny_ckpt, shape, tmp_path):
+    path, verts, faces = shape
+    moved = tmp_path / "in" / "b moved.off"
+    write_off(moved, _moved(verts), faces)
+    run = tmp_path / "run"
+    env = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join([str(REPO / "src"), os.environ.get("PYTHONPATH", "")]),
+    }
+    cmd = [sys.executable, "match.py", str(path), str(moved), f"ckpt_path={tiny_ckpt}"]
+    cmd += [f"hydra.run.dir={run}", "torch_threads=1"]
+    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert set(OUTPUT_FILES) <= {p.name for p in run.iterdir()}
+    _p2p(run, len(verts), len(verts))
+    log = (run / "match.log").read_text()
+    for stage in ("read", "load checkpoint", "preprocess source", "preprocess target"):
+        assert stage in log
+    for stage in ("features", "map", "write", "total"):
+        assert f"\n{stage}" in log.replace("] - ", "\n"), stage
+
+    bad = subprocess.run(
+        [sys.executable, "match.py", str(path)], cwd=REPO, env=env, capture_output=True, text=True
+    )
+    assert bad.returncode != 0 and "usage: python match.py SRC TGT" in bad.stderr
