@@ -210,6 +210,47 @@ def test_vertices_that_validation_merges_or_drops_still_get_one_match_each(
     assert fixed > 0.5
 
 
+def test_several_components_are_an_error_unless_the_command_keeps_the_largest(
+    tiny_ckpt, shape, tmp_path
+):
+    """The checkpoint's ``components=error`` holds (its message names the key of match.yaml);
+    ``data.preprocess.components=largest`` keeps the shape, and the small copy's vertices
+    (dropped) get the match of their nearest kept vertex."""
+    from rfmnet.match_cli import run_matching
+
+    path, verts, faces = shape
+    n = len(verts)
+    small = 0.3 * verts + np.array([10.0, 0.0, 0.0])  # a second, smaller component
+    two = tmp_path / "in" / "two.off"
+    write_off(two, np.vstack([verts, small]), np.vstack([faces, faces + n]))
+    with pytest.raises(ShapeError, match="data.preprocess.components=largest") as err:
+        match_shapes(two, path, tiny_ckpt, tmp_path / "never", cache_dir=None)
+    assert str(two) in str(err.value)
+    out = tmp_path / "out"
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        cfg = compose(
+            "match",
+            overrides=[
+                f"src={two}",
+                f"tgt={path}",
+                f"ckpt_path={tiny_ckpt}",
+                f"out={out}",
+                "data.preprocess.components=largest",
+                "cache_dir=null",
+                "torch_threads=1",
+            ],
+        )
+    result = run_matching(cfg, tmp_path / "run")
+    assert result["src"]["vertices_used"] == n and result["preprocess"]["components"] == "largest"
+    p2p = _p2p(out, 2 * n, n)
+    from scipy.spatial import cKDTree
+
+    nearest = cKDTree(verts).query(small)[1]  # [n] kept vertex next to each dropped one
+    assert np.array_equal(p2p[n:], p2p[nearest])
+    fixed, _ = _quality(verts, p2p[:n])
+    assert fixed > 0.5
+
+
 def test_out_must_be_new_or_empty_and_inputs_stay_byte_identical(tiny_ckpt, shape, tmp_path):
     path, _, _ = shape
     before = _digest(path.parent)

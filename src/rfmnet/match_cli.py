@@ -13,7 +13,6 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from rfmnet.errors import ConfigError
-from rfmnet.matching import match_shapes
 from rfmnet.runtime import torch_settings
 
 log = logging.getLogger(__name__)
@@ -33,6 +32,8 @@ def run_matching(cfg: DictConfig, run_dir: Path) -> dict:
     Returns:
         The result of :func:`rfmnet.matching.match_shapes`.
     """
+    from rfmnet.matching import match_shapes  # torch: not needed to rewrite the command line
+
     missing = [key for key in ("src", "tgt") if OmegaConf.is_missing(cfg, key) or not cfg[key]]
     if missing:
         raise ConfigError(f"no {' and no '.join(missing)} shape file given; {USAGE}")
