@@ -1,7 +1,8 @@
 """Functional maps: Sinkhorn soft maps, Meyer-wavelet filtering, pointwise maps, refinement.
 
 Pure functions live in :mod:`rfmnet.fmap.functional`; :mod:`rfmnet.fmap.modules` wraps them in one
-``nn.Module`` per ``fmap=`` config choice (:func:`build_fmap`).
+``nn.Module`` per ``fmap=`` config choice (:func:`build_fmap`). Each shape of a pair enters as a
+:class:`Spectrum` (eigenvectors, eigenvalues, vertex areas).
 """
 
 from rfmnet.fmap.modules import (
@@ -14,6 +15,7 @@ from rfmnet.fmap.modules import (
     build_fmap,
 )
 from rfmnet.fmap.sinkhorn import SoftMap
+from rfmnet.fmap.spectrum import Spectrum
 
 __all__ = [
     "FMAP_REGISTRY",
@@ -22,6 +24,7 @@ __all__ = [
     "LstsqFmap",
     "OTFmap",
     "SoftMap",
+    "Spectrum",
     "WaveletFmap",
     "build_fmap",
 ]
