@@ -186,13 +186,15 @@ def _features(n: int, seed: int, torch, device: str = "cpu"):
     return torch.randn(n, Q, generator=g).to(device).requires_grad_()
 
 
-def _spectral(n: int, seed: int, torch, device: str = "cpu"):
+def _spectrum(n: int, seed: int, torch, device: str = "cpu"):
+    from rfmnet.fmap.spectrum import Spectrum
+
     g = torch.Generator().manual_seed(seed)
     evecs = torch.linalg.qr(torch.randn(n, K, generator=g))[0] * (n**0.5)
     mass = torch.full((n,), 1.0 / n)
     evals = torch.sort(torch.rand(K, generator=g) * 200).values
     evals[0] = 0.0
-    return evecs.to(device), mass.to(device), evals.to(device)
+    return Spectrum(evecs, evals, mass).to(device)
 
 
 def torus_cloud(n_points: int, seed: int) -> np.ndarray:
@@ -276,15 +278,16 @@ def make_op(op: str, mode: str, n: int, data: str | None, device: str = "cpu"):
     fmap = WaveletFmap(mode=mode)
     if op == "chain":
         x, y = _features(n, 0, torch, device), _features(n, 1, torch, device)
-        (ex, mx, lx), (ey, my, ly) = _spectral(n, 3, torch, device), _spectral(n, 4, torch, device)
+        sp_x, sp_y = _spectrum(n, 3, torch, device), _spectrum(n, 4, torch, device)
 
         def run():
-            out = fmap(x, y, ex, ey, mx, my, lx, ly)
-            rfm_unsup_loss(out.P, ex, ey, out.C).backward()
+            out = fmap(x, y, sp_x, sp_y)
+            rfm_unsup_loss(out.P, sp_x.evecs, sp_y.evecs, out.C).backward()
             x.grad = y.grad = None
 
         return run
     from rfmnet.backbones.diffusionnet import DiffusionNet
+    from rfmnet.fmap.spectrum import Spectrum
     from rfmnet.geometry.sparse import to_torch_sparse
 
     sx, sy = torch.load(data, weights_only=False)
@@ -293,6 +296,7 @@ def make_op(op: str, mode: str, n: int, data: str | None, device: str = "cpu"):
         for key, value in s.items():
             if isinstance(value, torch.Tensor):
                 s[key] = value.to(device)
+    sp_x, sp_y = Spectrum.from_shape_tensors(sx), Spectrum.from_shape_tensors(sy)
     torch.manual_seed(0)
     net = DiffusionNet(in_channels=16, out_channels=Q).to(device)
     opt = torch.optim.Adam(net.parameters(), lr=1e-3)
@@ -301,9 +305,8 @@ def make_op(op: str, mode: str, n: int, data: str | None, device: str = "cpu"):
         opt.zero_grad(set_to_none=True)
         fx = net(sx["hks"], **{k: v for k, v in sx.items() if k != "hks"})
         fy = net(sy["hks"], **{k: v for k, v in sy.items() if k != "hks"})
-        ev_x, ev_y = sx["evecs"], sy["evecs"]
-        out = fmap(fx, fy, ev_x, ev_y, sx["mass"], sy["mass"], sx["evals"], sy["evals"])
-        rfm_unsup_loss(out.P, ev_x, ev_y, out.C, p_evecs_y=out.P_evecs_y).backward()
+        out = fmap(fx, fy, sp_x, sp_y)
+        rfm_unsup_loss(out.P, sp_x.evecs, sp_y.evecs, out.C, p_evecs_y=out.P_evecs_y).backward()
         opt.step()
 
     return run

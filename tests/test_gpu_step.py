@@ -17,6 +17,7 @@ from synthdata import deform, template_mesh
 import rfmnet.fmap.sinkhorn.kernel as kernel
 from rfmnet.backbones.diffusionnet import DiffusionNet
 from rfmnet.fmap.modules import WaveletFmap
+from rfmnet.fmap.spectrum import Spectrum
 from rfmnet.geometry.preprocess import PreprocessConfig, preprocess_arrays
 from rfmnet.geometry.sparse import to_torch_sparse
 from rfmnet.losses.unsupervised import rfm_unsup_loss
@@ -65,8 +66,9 @@ def _step(shapes, net, fmap, opt) -> torch.Tensor:
     opt.zero_grad(set_to_none=True)
     fx = net(sx["hks"], **{k: v for k, v in sx.items() if k != "hks"})
     fy = net(sy["hks"], **{k: v for k, v in sy.items() if k != "hks"})
-    out = fmap(fx, fy, sx["evecs"], sy["evecs"], sx["mass"], sy["mass"], sx["evals"], sy["evals"])
-    loss = rfm_unsup_loss(out.P, sx["evecs"], sy["evecs"], out.C, p_evecs_y=out.P_evecs_y)
+    spec_x, spec_y = Spectrum.from_shape_tensors(sx), Spectrum.from_shape_tensors(sy)
+    out = fmap(fx, fy, spec_x, spec_y)
+    loss = rfm_unsup_loss(out.P, spec_x.evecs, spec_y.evecs, out.C, p_evecs_y=out.P_evecs_y)
     loss.backward()
     opt.step()
     return loss.detach()

@@ -226,8 +226,8 @@ def test_nonfinite_loss_skips_the_step_and_leaves_weights_untouched(tiny_root, t
     ]
     real = model.loss_fn.forward
 
-    def poisoned(out, batch, **kw):
-        loss, parts = real(out, batch, **kw)
+    def poisoned(out, spec_x, spec_y, batch=None, **kw):
+        loss, parts = real(out, spec_x, spec_y, batch, **kw)
         return loss * float("nan"), parts
 
     model.loss_fn.forward = poisoned

@@ -10,6 +10,7 @@ from scipy.spatial import cKDTree
 
 from rfmnet.errors import CorrespondenceError
 from rfmnet.fmap.functional import fmap_lstsq, zoomout
+from rfmnet.fmap.spectrum import Spectrum
 from rfmnet.geometry.shape import SpectralShape
 
 
@@ -79,19 +80,15 @@ def zoomout_baseline(
         f = torch.cat(parts, dim=1)
         return f / f.norm(dim=0, keepdim=True).clamp_min(1e-12)
 
-    def t(a):
-        return torch.from_numpy(np.asarray(a, np.float64))
+    def spectrum(s: SpectralShape, k: int) -> Spectrum:
+        def t(a):
+            return torch.from_numpy(np.asarray(a, np.float64))
 
+        return Spectrum(t(s.evecs[:, :k]), t(s.evals[:k]), t(s.mass))
+
+    spec_x, spec_y = spectrum(x, k_end), spectrum(y, k_end)
     c0 = fmap_lstsq(
-        feats(x),
-        feats(y),
-        t(x.evecs[:, :k_init]),
-        t(y.evecs[:, :k_init]),
-        t(x.mass),
-        t(y.mass),
-        t(x.evals[:k_init]),
-        t(y.evals[:k_init]),
-        lambda_reg=lambda_reg,
+        feats(x), feats(y), spec_x.truncate(k_init), spec_y.truncate(k_init), lambda_reg
     )
-    p2p, _ = zoomout(c0, t(x.evecs[:, :k_end]), t(y.evecs[:, :k_end]), t(x.mass), step=step)
+    p2p, _ = zoomout(c0, spec_x, spec_y, step=step)
     return p2p.numpy().astype(np.int64)

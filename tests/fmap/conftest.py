@@ -17,6 +17,7 @@ import trimesh
 from scipy.sparse.linalg import eigsh
 from scipy.spatial.transform import Rotation
 
+from rfmnet.fmap.spectrum import Spectrum
 from rfmnet.geometry.normalize import normalize
 
 
@@ -29,6 +30,11 @@ class Spectral:
     evals: torch.Tensor  # [k]
     evecs: torch.Tensor  # [V, k], mass-orthonormal
     mass: torch.Tensor  # [V]
+
+    @property
+    def spectrum(self) -> Spectrum:
+        """The eigenpairs and areas as the fmap functions take them."""
+        return Spectrum(self.evecs, self.evals, self.mass)
 
 
 def eigenpairs(verts: np.ndarray, faces: np.ndarray, k: int) -> Spectral:
@@ -100,10 +106,25 @@ def _mass_orthonormal_basis(n_verts: int, k: int, seed: int) -> tuple[torch.Tens
     return q / mass.sqrt()[:, None], mass
 
 
+def _random_spectrum(n_verts: int, k: int, seed: int) -> Spectrum:
+    """The basis of :func:`_mass_orthonormal_basis` with ascending random eigenvalues (0 first)."""
+    phi, mass = _mass_orthonormal_basis(n_verts, k, seed)
+    gen = torch.Generator().manual_seed(seed + 1000)
+    evals = torch.sort(torch.rand(k, generator=gen, dtype=torch.float64)).values * 10
+    evals[0] = 0.0
+    return Spectrum(phi, evals, mass)
+
+
 @pytest.fixture(scope="session")
 def random_basis():
     """Factory ``(n_verts, k, seed) -> (Phi [V, k], mass [V])``, mass-orthonormal, float64."""
     return _mass_orthonormal_basis
+
+
+@pytest.fixture(scope="session")
+def random_spectrum():
+    """Factory ``(n_verts, k, seed) -> Spectrum``: ``random_basis`` with random eigenvalues."""
+    return _random_spectrum
 
 
 @pytest.fixture(scope="session")

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import torch
 
-from rfmnet.batching import add_batch, drop_batch
+from rfmnet.batching import drop_batch
 from rfmnet.errors import ConfigError
 from rfmnet.fmap.meyer import DEFAULT_N_SCALES
 from rfmnet.fmap.sinkhorn import (
@@ -23,6 +23,7 @@ from rfmnet.fmap.sinkhorn import (
     sinkhorn,
 )
 from rfmnet.fmap.spectral import spectral_project
+from rfmnet.fmap.spectrum import Spectrum
 from rfmnet.fmap.wavelet import wavelet_filter
 
 
@@ -46,11 +47,8 @@ class ChainOutput:
 def soft_fmap_chain(
     feat_x: torch.Tensor,
     feat_y: torch.Tensor,
-    evecs_x: torch.Tensor,
-    evecs_y: torch.Tensor,
-    mass_x: torch.Tensor,
-    evals_x: torch.Tensor | None = None,
-    evals_y: torch.Tensor | None = None,
+    spec_x: Spectrum,
+    spec_y: Spectrum,
     sigma: float = DEFAULT_SIGMA,
     n_iter: int = DEFAULT_N_ITER,
     n_scales: int | None = DEFAULT_N_SCALES,
@@ -67,11 +65,8 @@ def soft_fmap_chain(
     Args:
         feat_x: ``[B, m, q]`` or ``[m, q]`` features of M.
         feat_y: ``[B, n, q]`` or ``[n, q]`` features of N.
-        evecs_x: ``[B, m, kx]`` or ``[m, kx]`` eigenvectors of M (all are used).
-        evecs_y: ``[B, n, ky]`` or ``[n, ky]`` eigenvectors of N.
-        mass_x: ``[B, m]`` or ``[m]`` vertex areas of M.
-        evals_x: ``[B, kx]`` or ``[kx]`` eigenvalues of M (needed for the wavelet filter).
-        evals_y: ``[B, ky]`` or ``[ky]`` eigenvalues of N.
+        spec_x: spectrum of M, ``evecs [B, m, kx]`` or ``[m, kx]`` (all eigenpairs are used).
+        spec_y: spectrum of N, ``evecs [B, n, ky]`` or ``[n, ky]``.
         sigma: entropic temperature.
         n_iter: Sinkhorn rounds.
         n_scales: Meyer wavelets ``L``; ``None`` skips Eq. (6) (``fmap=ot``).
@@ -86,19 +81,16 @@ def soft_fmap_chain(
     if reduction not in ("mean", "sum"):
         raise ConfigError(f"unknown loss reduction {reduction!r}; valid choices: mean, sum")
     P = sinkhorn(feat_x, feat_y, sigma, n_iter, mode=mode, block_elems=block_elems)
-    (ex, ey), batched = add_batch([evecs_x, evecs_y], [2, 2], ["evecs_x", "evecs_y"])
+    batched = spec_x.batched
+    sx, sy = spec_x.lift(batched, "spec_x"), spec_y.lift(batched, "spec_y")
     p = P if batched else P.unsqueeze(0)
-    q = p @ ey  # [B, m, ky]
-    C_raw = drop_batch(spectral_project(q, ex, mass_x if batched else mass_x.unsqueeze(0)), True)
+    q = p @ sy.evecs  # [B, m, ky]
+    C_raw = spectral_project(q, sx.evecs, sx.mass)  # [B, kx, ky]
     if n_scales is None:
         C = C_raw
     else:
-        if evals_x is None or evals_y is None:
-            raise ConfigError("the wavelet filter needs evals_x and evals_y; or pass n_scales=None")
-        lx = evals_x if batched else evals_x.unsqueeze(0)
-        ly = evals_y if batched else evals_y.unsqueeze(0)
-        C = wavelet_filter(C_raw, lx, ly, n_scales, include_scaling)
-    residual = (ex - q @ C.transpose(-1, -2)).square().flatten(1)  # [B, m * kx]
+        C = wavelet_filter(C_raw, sx.evals, sy.evals, n_scales, include_scaling)
+    residual = (sx.evecs - q @ C.transpose(-1, -2)).square().flatten(1)  # [B, m * kx]
     per_pair = residual.mean(1) if reduction == "mean" else residual.sum(1)
     return ChainOutput(
         C=drop_batch(C, batched),

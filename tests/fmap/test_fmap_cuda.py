@@ -11,6 +11,7 @@ import torch
 from fused_chain import soft_fmap_chain
 
 from rfmnet.fmap.sinkhorn import sinkhorn_lean, sinkhorn_naive, soft_map
+from rfmnet.fmap.spectrum import Spectrum
 from rfmnet.runtime import matmul_precision
 
 pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA GPU")
@@ -83,10 +84,11 @@ def test_gpu_fused_chain_runs_without_host_syncs():
     mass = torch.rand(300, device=dev) + 0.5
     lx = torch.sort(torch.rand(20, device=dev) * 50).values
     ly = torch.sort(torch.rand(20, device=dev) * 50).values
+    sp_x, sp_y = Spectrum(ex, lx, mass), Spectrum(ey, ly, torch.ones(280, device=dev))
     torch.cuda.synchronize()
     torch.cuda.set_sync_debug_mode("error")
     try:
-        out = soft_fmap_chain(x, y, ex, ey, mass, lx, ly, mode="lean")
+        out = soft_fmap_chain(x, y, sp_x, sp_y, mode="lean")
         out.loss.backward()
     finally:
         torch.cuda.set_sync_debug_mode("default")

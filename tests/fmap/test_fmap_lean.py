@@ -12,6 +12,7 @@ import rfmnet.fmap.sinkhorn.numerics as numerics
 from rfmnet.errors import ConfigError, ShapeError
 from rfmnet.fmap.modules import WaveletFmap
 from rfmnet.fmap.sinkhorn import SoftMap, sinkhorn, sinkhorn_lean, sinkhorn_naive, soft_map
+from rfmnet.fmap.spectrum import Spectrum
 from rfmnet.losses.unsupervised import rfm_unsup_loss
 from rfmnet.runtime import denormals_flushed, matmul_precision, torch_settings
 
@@ -160,7 +161,7 @@ def test_several_products_share_one_sweep():
     torch.testing.assert_close(gy, ry)
 
 
-def _spectral(m: int, n: int, k: int, seed: int):
+def _spectra(m: int, n: int, k: int, seed: int) -> tuple[Spectrum, Spectrum]:
     ev_x = torch.linalg.qr(torch.randn(m, k, generator=_gen(seed), dtype=F64))[0]
     ev_y = torch.linalg.qr(torch.randn(n, k, generator=_gen(seed + 1), dtype=F64))[0]
     mass_x = torch.rand(m, generator=_gen(seed + 2), dtype=F64) + 0.5
@@ -168,19 +169,20 @@ def _spectral(m: int, n: int, k: int, seed: int):
     lam_x = torch.sort(torch.rand(k, generator=_gen(seed + 4), dtype=F64) * 9).values
     lam_y = torch.sort(torch.rand(k, generator=_gen(seed + 5), dtype=F64) * 7).values
     lam_x[0] = lam_y[0] = 0.0
-    return ev_x, ev_y, mass_x, mass_y, lam_x, lam_y
+    return Spectrum(ev_x, lam_x, mass_x), Spectrum(ev_y, lam_y, mass_y)
 
 
 @pytest.mark.parametrize("mode", ["naive", "dense", "lean", "online"])
 def test_fused_chain_equals_module_plus_loss(mode):
     x, y = _pair(30, 25, 6, 12)
-    ev_x, ev_y, mass_x, mass_y, lam_x, lam_y = _spectral(30, 25, 8, 13)
+    sp_x, sp_y = _spectra(30, 25, 8, 13)
+    ev_x, ev_y = sp_x.evecs, sp_y.evecs
     ref_mod = WaveletFmap(mode="naive")
-    ref = ref_mod(x, y, ev_x, ev_y, mass_x, mass_y, lam_x, lam_y)
+    ref = ref_mod(x, y, sp_x, sp_y)
     ref_loss = rfm_unsup_loss(ref.P, ev_x, ev_y, ref.C)
     ref_g = torch.autograd.grad(ref_loss, (x, y))
 
-    out = soft_fmap_chain(x, y, ev_x, ev_y, mass_x, lam_x, lam_y, mode=mode)
+    out = soft_fmap_chain(x, y, sp_x, sp_y, mode=mode)
     torch.testing.assert_close(out.C, ref.C)
     torch.testing.assert_close(out.C_raw, ref.C_raw)
     torch.testing.assert_close(out.loss, ref_loss)
@@ -189,7 +191,7 @@ def test_fused_chain_equals_module_plus_loss(mode):
 
     # the module in this mode, with the standard loss (two products with P)
     mod = WaveletFmap(mode=mode)
-    res = mod(x, y, ev_x, ev_y, mass_x, mass_y, lam_x, lam_y)
+    res = mod(x, y, sp_x, sp_y)
     assert isinstance(res.P, SoftMap) == (mode in ("lean", "online"))
     loss = rfm_unsup_loss(res.P, ev_x, ev_y, res.C)
     torch.testing.assert_close(loss, ref_loss)
@@ -200,11 +202,14 @@ def test_fused_chain_equals_module_plus_loss(mode):
 
 def test_fused_chain_batched_and_sum_reduction():
     x, y = _pair(14, 10, 4, 20)
-    ev_x, ev_y, mass_x, _, lam_x, lam_y = _spectral(14, 10, 5, 21)
-    one = soft_fmap_chain(x, y, ev_x, ev_y, mass_x, lam_x, lam_y, n_scales=None, reduction="sum")
+    sp_x, sp_y = _spectra(14, 10, 5, 21)
+    one = soft_fmap_chain(x, y, sp_x, sp_y, n_scales=None, reduction="sum")
+
+    def two_of(sp: Spectrum) -> Spectrum:
+        return Spectrum(sp.evecs.expand(2, -1, -1), sp.evals.expand(2, -1), sp.mass.expand(2, -1))
+
     two = soft_fmap_chain(
-        x.expand(2, -1, -1), y.expand(2, -1, -1), ev_x.expand(2, -1, -1),
-        ev_y.expand(2, -1, -1), mass_x.expand(2, -1), lam_x.expand(2, -1), lam_y.expand(2, -1),
+        x.expand(2, -1, -1), y.expand(2, -1, -1), two_of(sp_x), two_of(sp_y),
         n_scales=None, reduction="sum", mode="online",
     )  # fmt: skip
     assert two.C.shape == (2, 5, 5)
@@ -217,7 +222,7 @@ def test_no_mn_tensor_is_saved_for_backward():
     # autograd itself keeps nothing [m, n]; online mode has no buffer at all.
     m, n = 40, 30
     x, y = _pair(m, n, 4, 30)
-    ev_x, ev_y, mass_x, _, lam_x, lam_y = _spectral(m, n, 6, 31)
+    sp_x, sp_y = _spectra(m, n, 6, 31)
     saved: list[int] = []
 
     def pack(t):
@@ -225,7 +230,7 @@ def test_no_mn_tensor_is_saved_for_backward():
         return t
 
     with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
-        out = soft_fmap_chain(x, y, ev_x, ev_y, mass_x, lam_x, lam_y, mode="online")
+        out = soft_fmap_chain(x, y, sp_x, sp_y, mode="online")
     assert max(saved) < m * n
     assert all(k.buf is None for k in out.P._kernels)
     out.loss.backward()
@@ -409,10 +414,11 @@ def test_sync_free_chain_and_float32(no_host_reads):
     mass = torch.rand(2, 120, generator=_gen(3)) + 0.5
     lx = torch.sort(torch.rand(2, 10, generator=_gen(4)) * 50).values
     ly = torch.sort(torch.rand(2, 10, generator=_gen(5)) * 50).values
+    sp_x, sp_y = Spectrum(ex, lx, mass), Spectrum(ey, ly, torch.ones(2, 90))  # mass_y: unread
 
     def run(mode):
         xb, yb = torch.stack([x, 0.8 * x]), torch.stack([y, y + 0.1])
-        out = soft_fmap_chain(xb, yb, ex, ey, mass, lx, ly, mode=mode, block_elems=3000)
+        out = soft_fmap_chain(xb, yb, sp_x, sp_y, mode=mode, block_elems=3000)
         return (out.C.detach(), *torch.autograd.grad(out.loss, (x, y)))
 
     no_host_reads["on"] = False

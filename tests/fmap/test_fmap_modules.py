@@ -6,15 +6,23 @@ import pytest
 import torch
 from torch import nn
 
-from rfmnet.errors import ConfigError
-from rfmnet.fmap import FMAP_REGISTRY, FmapOutput, LstsqFmap, OTFmap, WaveletFmap, build_fmap
+from rfmnet.errors import ConfigError, ShapeError
+from rfmnet.fmap import (
+    FMAP_REGISTRY,
+    FmapOutput,
+    LstsqFmap,
+    OTFmap,
+    Spectrum,
+    WaveletFmap,
+    build_fmap,
+)
 from rfmnet.fmap.functional import p2p_from_fmap, wavelet_filter
 
 
 def _pair_inputs(shape, q: int = 64, seed: int = 0):
     gen = torch.Generator().manual_seed(seed)
     feat = torch.randn(shape.evecs.shape[0], q, generator=gen, dtype=torch.float64)
-    return (feat, feat, shape.evecs, shape.evecs, shape.mass, shape.mass, shape.evals, shape.evals)
+    return (feat, feat, shape.spectrum, shape.spectrum)
 
 
 def test_registry_and_build():
@@ -56,7 +64,7 @@ def test_wavelet_output_is_filtered_raw_map(bumpy, bumpy_moved):
     gen = torch.Generator().manual_seed(1)
     fx = torch.randn(bumpy.evecs.shape[0], 8, generator=gen, dtype=torch.float64)
     fy = torch.randn(moved.evecs.shape[0], 8, generator=gen, dtype=torch.float64)
-    args = (fx, fy, bumpy.evecs, moved.evecs, bumpy.mass, moved.mass, bumpy.evals, moved.evals)
+    args = (fx, fy, bumpy.spectrum, moved.spectrum)
     out = WaveletFmap(k=(20, 24))(*args)
     assert out.C.shape == (20, 24) and out.C_raw.shape == (20, 24)
     torch.testing.assert_close(out.C, wavelet_filter(out.C_raw, bumpy.evals[:20], moved.evals[:24]))
@@ -76,35 +84,38 @@ def test_batched_equals_unbatched(bumpy, bumpy_moved):
     ex, ey = stack(bumpy.evecs, moved.evecs), stack(moved.evecs, bumpy.evecs)
     mx, my = stack(bumpy.mass, moved.mass), stack(moved.mass, bumpy.mass)
     lx, ly = stack(bumpy.evals, moved.evals), stack(moved.evals, bumpy.evals)
+    spec_x, spec_y = Spectrum(ex, lx, mx), Spectrum(ey, ly, my)
     for name, kw in [("lstsq", {"lambda_reg": 1e-3}), ("ot", {}), ("wavelet", {})]:
         module = build_fmap(name, k=16, **kw)
-        out = module(fx, fy, ex, ey, mx, my, lx, ly)
+        out = module(fx, fy, spec_x, spec_y)
         assert out.C.shape == (2, 16, 16)
         for b in range(2):
-            one = module(fx[b], fy[b], ex[b], ey[b], mx[b], my[b], lx[b], ly[b])
-            torch.testing.assert_close(out.C[b], one.C)
+            one_x, one_y = Spectrum(ex[b], lx[b], mx[b]), Spectrum(ey[b], ly[b], my[b])
+            torch.testing.assert_close(out.C[b], module(fx[b], fy[b], one_x, one_y).C)
 
 
 def test_module_errors(bumpy):
     args = _pair_inputs(bumpy, q=8)
-    with pytest.raises(ConfigError, match="evals"):
-        WaveletFmap()(*args[:6])
     with pytest.raises(ConfigError, match="underdetermined"):
         LstsqFmap(k=20)(*args)
-    with pytest.raises(ConfigError, match="eigenvectors"):
+    with pytest.raises(ConfigError, match="only 60 / 60 eigenpairs"):
         OTFmap(k=100)(*args)
+    fx, fy, spec, _ = args
+    with pytest.raises(ShapeError, match="spec_x has no batch axis"):  # batched features
+        LstsqFmap()(fx[None], fy[None], spec, spec)
 
 
 def test_gradients_reach_features(random_basis):
     phi_x, mass_x = random_basis(7, 3, 3)
     phi_y, mass_y = random_basis(6, 3, 4)
     lam = torch.tensor([0.0, 1.0, 2.0], dtype=torch.float64)
+    spec_x, spec_y = Spectrum(phi_x, lam, mass_x), Spectrum(phi_y, lam, mass_y)
     gen = torch.Generator().manual_seed(5)
     fx = torch.randn(7, 4, generator=gen, dtype=torch.float64, requires_grad=True)
     fy = torch.randn(6, 4, generator=gen, dtype=torch.float64, requires_grad=True)
     module = WaveletFmap(sigma=0.5, n_iter=3)
 
     def fn(a, b):
-        return module(a, b, phi_x, phi_y, mass_x, mass_y, lam, lam).C
+        return module(a, b, spec_x, spec_y).C
 
     assert torch.autograd.gradcheck(fn, (fx, fy))

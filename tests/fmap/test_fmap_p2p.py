@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from rfmnet.errors import ConfigError, ShapeError
+from rfmnet.fmap import Spectrum
 from rfmnet.fmap.functional import (
     fmap_from_p2p,
     fmap_lstsq,
@@ -28,6 +29,12 @@ def _noisy_identity(n: int, frac: float, seed: int) -> torch.Tensor:
 
 def _identity_rate(p2p: torch.Tensor) -> float:
     return float((p2p == torch.arange(p2p.numel())).double().mean())
+
+
+def _stack(specs: list[Spectrum]) -> Spectrum:
+    """A batch of spectra with the same sizes."""
+    fields = ("evecs", "evals", "mass")
+    return Spectrum(*(torch.stack([getattr(s, f) for s in specs]) for f in fields))
 
 
 def test_nearest_neighbors_exact():
@@ -57,9 +64,9 @@ def test_brute_force_and_kdtree_agree_in_blocks_and_batches(d, monkeypatch):
 
 
 def test_identity_map_round_trip(bumpy):
-    ev, mass = bumpy.evecs[:, :30], bumpy.mass
-    n = ev.shape[0]
-    C = fmap_from_p2p(torch.arange(n), ev, ev, mass)
+    spec = bumpy.spectrum.truncate(30)
+    ev, n = spec.evecs, spec.n_verts
+    C = fmap_from_p2p(torch.arange(n), spec, spec)
     torch.testing.assert_close(C, torch.eye(30, dtype=torch.float64))
     p2p = p2p_from_fmap(torch.eye(20, dtype=torch.float64), bumpy.evecs, bumpy.evecs)
     assert p2p.dtype == torch.long and p2p.shape == (n,)
@@ -70,7 +77,7 @@ def test_identity_map_round_trip(bumpy):
 
 def test_true_map_to_moved_copy_round_trip(bumpy, bumpy_moved):
     moved, gt = bumpy_moved
-    C = fmap_from_p2p(gt, bumpy.evecs[:, :30], moved.evecs[:, :30], bumpy.mass)
+    C = fmap_from_p2p(gt, bumpy.spectrum.truncate(30), moved.spectrum.truncate(30))
     # An isometry's functional map is orthogonal and (distinct eigenvalues) diagonal up to sign.
     ones = torch.ones(30, dtype=torch.float64)
     torch.testing.assert_close(C.abs().diagonal(), ones, atol=1e-4, rtol=0)
@@ -79,24 +86,28 @@ def test_true_map_to_moved_copy_round_trip(bumpy, bumpy_moved):
 
 def test_batched_equals_unbatched(bumpy, bumpy_moved):
     moved, gt = bumpy_moved
-    ex = torch.stack([bumpy.evecs[:, :15], moved.evecs[:, :15]])
-    ey = torch.stack([moved.evecs[:, :15], bumpy.evecs[:, :15]])
-    mx = torch.stack([bumpy.mass, moved.mass])
+    singles_x = [bumpy.spectrum.truncate(15), moved.spectrum.truncate(15)]
+    singles_y = singles_x[::-1]
+
+    spec_x, spec_y = _stack(singles_x), _stack(singles_y)
     p2p = torch.stack([gt, torch.argsort(gt)])
-    C = fmap_from_p2p(p2p, ex, ey, mx)
+    C = fmap_from_p2p(p2p, spec_x, spec_y)
     assert C.shape == (2, 15, 15)
-    back = p2p_from_fmap(C, ex, ey)
+    back = p2p_from_fmap(C, spec_x.evecs, spec_y.evecs)
     for b in range(2):
-        torch.testing.assert_close(C[b], fmap_from_p2p(p2p[b], ex[b], ey[b], mx[b]))
-        assert torch.equal(back[b], p2p_from_fmap(C[b], ex[b], ey[b]))
+        torch.testing.assert_close(C[b], fmap_from_p2p(p2p[b], singles_x[b], singles_y[b]))
+        assert torch.equal(back[b], p2p_from_fmap(C[b], singles_x[b].evecs, singles_y[b].evecs))
+    with pytest.raises(ShapeError, match="spec_x has a batch axis"):
+        fmap_from_p2p(gt, spec_x, spec_y)
 
 
 def test_bad_p2p_raises(bumpy):
-    ev = bumpy.evecs[:, :5]
+    spec = bumpy.spectrum.truncate(5)
+    ev, n = spec.evecs, spec.n_verts
     with pytest.raises(ShapeError, match="indices"):
-        fmap_from_p2p(torch.full((ev.shape[0],), ev.shape[0]), ev, ev, bumpy.mass)
+        fmap_from_p2p(torch.full((n,), n), spec, spec)
     with pytest.raises(ShapeError, match="integer"):
-        fmap_from_p2p(torch.zeros(ev.shape[0]), ev, ev, bumpy.mass)
+        fmap_from_p2p(torch.zeros(n), spec, spec)
     with pytest.raises(ShapeError, match="eigenvectors"):
         p2p_from_fmap(torch.eye(6), ev, ev)
 
@@ -106,7 +117,7 @@ def test_zoomout_from_truncated_noisy_fmap_recovers_identity(bumpy):
     gen = torch.Generator().manual_seed(0)
     C0 = torch.eye(8, dtype=torch.float64) + 0.2 * torch.randn(8, 8, generator=gen).double()
     assert _identity_rate(p2p_from_fmap(C0, bumpy.evecs, bumpy.evecs)) < 0.9
-    p2p, C = zoomout(C0, bumpy.evecs, bumpy.evecs, bumpy.mass, k_end=40)
+    p2p, C = zoomout(C0, bumpy.spectrum, bumpy.spectrum, k_end=40)
     assert C.shape == (40, 40)
     assert torch.equal(p2p, torch.arange(n))
     torch.testing.assert_close(C, torch.eye(40, dtype=torch.float64))
@@ -115,7 +126,7 @@ def test_zoomout_from_truncated_noisy_fmap_recovers_identity(bumpy):
 def test_zoomout_from_noisy_p2p_recovers_identity(bumpy):
     n = bumpy.evecs.shape[0]
     init = _noisy_identity(n, 0.3, seed=1)
-    p2p, C = zoomout(init, bumpy.evecs, bumpy.evecs, bumpy.mass, k_start=10, k_end=40, step=4)
+    p2p, C = zoomout(init, bumpy.spectrum, bumpy.spectrum, k_start=10, k_end=40, step=4)
     assert C.shape == (40, 40)
     assert torch.equal(p2p, torch.arange(n))
 
@@ -125,11 +136,8 @@ def test_rotated_shuffled_copy_spectral_pipeline(bumpy, bumpy_moved, hks):
     # Intrinsic descriptors -> regularized Eq. (2) at k = 20 -> ZoomOut to 60.
     fx, fy = hks(bumpy.evals, bumpy.evecs), hks(moved.evals, moved.evecs)
     k = 20
-    C = fmap_lstsq(
-        fx, fy, bumpy.evecs[:, :k], moved.evecs[:, :k], bumpy.mass, moved.mass,
-        bumpy.evals[:k], moved.evals[:k], lambda_reg=1e-3,
-    )  # fmt: skip
-    p2p, C = zoomout(C, bumpy.evecs, moved.evecs, bumpy.mass, k_end=60)
+    C = fmap_lstsq(fx, fy, bumpy.spectrum.truncate(k), moved.spectrum.truncate(k), lambda_reg=1e-3)
+    p2p, C = zoomout(C, bumpy.spectrum, moved.spectrum, k_end=60)
     acc = float((p2p == gt).float().mean())
     assert acc > 0.99, acc
     dist = torch.linalg.norm(
@@ -140,39 +148,40 @@ def test_rotated_shuffled_copy_spectral_pipeline(bumpy, bumpy_moved, hks):
 
 def test_zoomout_rectangular_and_batched(bumpy, bumpy_moved):
     moved, gt = bumpy_moved
-    C0 = fmap_from_p2p(gt, bumpy.evecs[:, :10], moved.evecs[:, :12], bumpy.mass)
-    p2p, C = zoomout(C0, bumpy.evecs, moved.evecs, bumpy.mass, k_end=(30, 40), step=3)
+    sx, sy = bumpy.spectrum, moved.spectrum
+    C0 = fmap_from_p2p(gt, sx.truncate(10), sy.truncate(12))
+    p2p, C = zoomout(C0, sx, sy, k_end=(30, 40), step=3)
     assert C.shape == (30, 40)
     assert torch.equal(p2p, gt)
-    ex, ey = torch.stack([bumpy.evecs] * 2), torch.stack([moved.evecs] * 2)
-    pb, Cb = zoomout(torch.stack([gt, gt]), ex, ey, torch.stack([bumpy.mass] * 2), 10, 30)
+    pb, Cb = zoomout(torch.stack([gt, gt]), _stack([sx] * 2), _stack([sy] * 2), 10, 30)
     assert pb.shape == (2, gt.numel()) and Cb.shape == (2, 30, 30)
-    single = zoomout(gt, bumpy.evecs, moved.evecs, bumpy.mass, 10, 30)
+    single = zoomout(gt, sx, sy, 10, 30)
     assert torch.equal(pb[0], single[0])
     torch.testing.assert_close(Cb[1], single[1])
 
 
 def test_zoomout_config_errors(bumpy):
-    ev, mass = bumpy.evecs, bumpy.mass
+    spec = bumpy.spectrum
     with pytest.raises(ConfigError, match="step"):
-        zoomout(torch.eye(5), ev, ev, mass, step=0)
+        zoomout(torch.eye(5), spec, spec, step=0)
     with pytest.raises(ShapeError, match="k_end"):
-        zoomout(torch.eye(5), ev, ev, mass, k_end=999)
+        zoomout(torch.eye(5), spec, spec, k_end=999)
     with pytest.raises(ConfigError, match="k_start"):
-        zoomout(torch.eye(5), ev, ev, mass, k_start=8)
+        zoomout(torch.eye(5), spec, spec, k_start=8)
 
 
 def test_mwp_refine_recovers_identity_and_keeps_size(bumpy):
     n = bumpy.evecs.shape[0]
-    lam = bumpy.evals
-    ev = bumpy.evecs[:, :40]
-    init = fmap_from_p2p(_noisy_identity(n, 0.8, seed=2), ev, ev, bumpy.mass)
+    spec = bumpy.spectrum
+    s40 = spec.truncate(40)
+    ev, lam = s40.evecs, s40.evals
+    init = fmap_from_p2p(_noisy_identity(n, 0.8, seed=2), s40, s40)
     assert _identity_rate(p2p_from_fmap(init, ev, ev)) < 0.6
-    C0 = wavelet_filter(init, lam[:40], lam[:40])
+    C0 = wavelet_filter(init, lam, lam)
     assert _identity_rate(p2p_from_fmap(C0, ev, ev)) < 0.99
-    p2p, C = mwp_refine(C0, bumpy.evecs, bumpy.evecs, bumpy.mass, lam, lam)
+    p2p, C = mwp_refine(C0, spec, spec)
     assert C.shape == (40, 40)
     assert torch.equal(p2p, torch.arange(n))
     # Zero iterations: just the nearest-neighbour map of the input.
-    p0, Cz = mwp_refine(C0, bumpy.evecs, bumpy.evecs, bumpy.mass, lam, lam, n_iter=0)
+    p0, Cz = mwp_refine(C0, spec, spec, n_iter=0)
     assert torch.equal(p0, p2p_from_fmap(C0, bumpy.evecs, bumpy.evecs)) and Cz is C0

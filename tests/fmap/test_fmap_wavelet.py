@@ -69,32 +69,30 @@ def test_shape_mismatch_raises():
 
 
 def test_soft_map_identity_gives_identity(bumpy):
-    ev, mass = bumpy.evecs[:, :20], bumpy.mass
-    P = torch.eye(ev.shape[0], dtype=torch.float64)
+    spec = bumpy.spectrum.truncate(20)
+    P = torch.eye(spec.n_verts, dtype=torch.float64)
     torch.testing.assert_close(
-        fmap_from_soft_map(P, ev, ev, mass), torch.eye(20, dtype=torch.float64)
+        fmap_from_soft_map(P, spec, spec), torch.eye(20, dtype=torch.float64)
     )
 
 
-def test_soft_map_of_permutation_matches_dense_formula(random_basis):
-    phi_x, mass_x = random_basis(20, 5, 6)
-    phi_y, _ = random_basis(15, 4, 7)
+def test_soft_map_of_permutation_matches_dense_formula(random_spectrum):
+    spec_x, spec_y = random_spectrum(20, 5, 6), random_spectrum(15, 4, 7)
     P = torch.softmax(_randn(20, 15, seed=8), dim=-1)
-    ref = phi_x.T @ torch.diag(mass_x) @ P @ phi_y
-    torch.testing.assert_close(fmap_from_soft_map(P, phi_x, phi_y, mass_x), ref)
+    ref = spec_x.evecs.T @ torch.diag(spec_x.mass) @ P @ spec_y.evecs
+    torch.testing.assert_close(fmap_from_soft_map(P, spec_x, spec_y), ref)
     with pytest.raises(ShapeError, match="P"):
-        fmap_from_soft_map(P.T, phi_x, phi_y, mass_x)
+        fmap_from_soft_map(P.T, spec_x, spec_y)
 
 
-def test_gradcheck_wavelet_fmap(random_basis):
-    phi_x, mass_x = random_basis(6, 3, 9)
-    phi_y, _ = random_basis(5, 3, 10)
+def test_gradcheck_wavelet_fmap(random_spectrum):
+    spec_x, spec_y = random_spectrum(6, 3, 9), random_spectrum(5, 3, 10)
     lx, ly = torch.tensor([0.0, 1.0, 2.0]).double(), torch.tensor([0.0, 1.5, 2.2]).double()
     fx = _randn(6, 2, seed=11).requires_grad_()
     fy = _randn(5, 2, seed=12).requires_grad_()
 
     def fn(a, b):
         P = sinkhorn(a, b, sigma=0.5, n_iter=5)
-        return wavelet_filter(fmap_from_soft_map(P, phi_x, phi_y, mass_x), lx, ly)
+        return wavelet_filter(fmap_from_soft_map(P, spec_x, spec_y), lx, ly)
 
     assert torch.autograd.gradcheck(fn, (fx, fy))

@@ -98,13 +98,16 @@ def test_the_reversed_map_is_computed_only_when_the_loss_needs_it(monkeypatch, w
     real = model.fmap.forward
     model.fmap.forward = lambda *a, **kw: calls.append(a) or real(*a, **kw)
     batch = {"x": _shape(10), "y": _shape(12)}
-    out, fx, fy, spectral = model(batch)
-    _, parts = model.compute_loss(batch, out, fx, fy, spectral)
+    out, fx, fy, spec_x, spec_y = model(batch)
+    _, parts = model.compute_loss(batch, out, fx, fy, spec_x, spec_y)
     assert len(calls) == 1 + (w_bij > 0)
     assert ("bij" in parts) == (w_bij > 0)
-    if w_bij:  # the reversed pair: features, bases and areas of y first
+    assert calls[0][2] is spec_x and calls[0][3] is spec_y
+    assert (spec_x.k, spec_y.k) == (4, 4)  # truncated to the model's k
+    if w_bij:  # the reversed pair: features and spectra of y first
         assert calls[1][0] is fy and calls[1][1] is fx
-        assert calls[1][4] is batch["y"]["mass"] and calls[1][5] is batch["x"]["mass"]
+        assert calls[1][2] is spec_y and calls[1][3] is spec_x
+        assert spec_y.mass is batch["y"]["mass"] and spec_x.mass is batch["x"]["mass"]
 
 
 def test_geodesic_rows_come_from_the_data_module():

@@ -82,8 +82,8 @@ def _step(case: str) -> tuple[float, float, float]:
     model = RFMNetModule(DIFFUSIONNET, fmap, loss, **options)
     batch = {"x": _shape(48, 20, 1), "y": _shape(56, 20, 2)}
     torch.manual_seed(1)  # the dropout masks
-    out, fx, fy, spectral = model(batch)
-    value, _ = model.compute_loss(batch, out, fx, fy, spectral)
+    out, fx, fy, spec_x, spec_y = model(batch)
+    value, _ = model.compute_loss(batch, out, fx, fy, spec_x, spec_y)
     value.backward()
     sq = sum(p.grad.double().square().sum() for p in model.parameters() if p.grad is not None)
     return float(value.detach()), float(sq.sqrt()), float(out.C.detach().double().norm())

@@ -8,6 +8,7 @@ import torch
 from rfmnet.errors import ConfigError, CorrespondenceError, ShapeError
 from rfmnet.fmap.functional import fmap_from_p2p, fmap_from_soft_map, spectral_project
 from rfmnet.fmap.modules import FmapOutput
+from rfmnet.fmap.spectrum import Spectrum
 from rfmnet.losses import (
     GEO_ROWS,
     LOSS_NAMES,
@@ -42,6 +43,16 @@ def _basis(n_verts: int, k: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]
     mass = torch.rand(n_verts, generator=g, dtype=F64) + 0.5
     q, _ = torch.linalg.qr(torch.randn(n_verts, k, generator=g, dtype=F64))
     return q / mass.sqrt()[:, None], mass
+
+
+def _spectrum(evecs: torch.Tensor, mass: torch.Tensor, seed: int = 0) -> Spectrum:
+    """A spectrum of a basis ``[V, k]`` or ``[B, V, k]``, with random eigenvalues (for the
+    functions that read none)."""
+    k = evecs.shape[-1]
+    if evecs.ndim == 2:
+        return Spectrum(evecs, _evals(k, 10.0, seed), mass)
+    evals = torch.stack([_evals(k, 10.0, seed + b) for b in range(evecs.shape[0])])
+    return Spectrum(evecs, evals, mass)
 
 
 def _soft_map(m: int, n: int, seed: int) -> torch.Tensor:
@@ -116,7 +127,7 @@ def test_eq7_reuses_p_phi_n_from_the_fmap_module_with_the_same_value_and_gradien
     (ex, mx), (ey, my) = _basis(m, k + 2, seed=40), _basis(n, k + 2, seed=41)
     lx, ly = _evals(k + 2, 40.0, seed=42), _evals(k + 2, 40.0, seed=43)
     fx, fy = _randn(m, 5, seed=44).requires_grad_(), _randn(n, 5, seed=45).requires_grad_()
-    out = WaveletFmap(k=k)(fx, fy, ex, ey, mx, my, lx, ly)
+    out = WaveletFmap(k=k)(fx, fy, Spectrum(ex, lx, mx), Spectrum(ey, ly, my))
     torch.testing.assert_close(out.P_evecs_y, out.P @ ey[:, :k])
     grads = []
     for q in (None, out.P_evecs_y):
@@ -146,22 +157,23 @@ def test_eq7_shape_errors():
 def test_gt_fmap_of_the_identity_pair_is_identity_and_fmap_sup_is_zero():
     ex, mass = _basis(50, 12, seed=20)
     rows = torch.arange(50)
-    C_gt = gt_fmap(rows, rows, ex, ex, mass)
+    spec = _spectrum(ex, mass)
+    C_gt = gt_fmap(rows, rows, spec, spec)
     torch.testing.assert_close(C_gt, torch.eye(12, dtype=F64))
     assert float(fmap_sup_loss(C_gt, torch.eye(12, dtype=F64))) < 1e-24
     # Any full-rank basis (not mass-orthonormal) and a subset of rows still give I.
     raw = _randn(50, 12, seed=21)
     sub = torch.randperm(50, generator=_gen(22))[:30]
-    torch.testing.assert_close(gt_fmap(sub, sub, raw, raw, mass), torch.eye(12, dtype=F64))
+    raw_spec = _spectrum(raw, mass)
+    torch.testing.assert_close(gt_fmap(sub, sub, raw_spec, raw_spec), torch.eye(12, dtype=F64))
 
 
 def test_gt_fmap_with_all_rows_equals_phi_t_a_pi_phi():
-    ex, mass = _basis(40, 8, seed=23)
-    ey, _ = _basis(35, 6, seed=24)
+    spec_x, spec_y = _spectrum(*_basis(40, 8, seed=23)), _spectrum(*_basis(35, 6, seed=24))
     p2p = torch.randint(0, 35, (40,), generator=_gen(25))
     order = torch.randperm(40, generator=_gen(26))  # rows in any order
-    C_gt = gt_fmap(order, p2p[order], ex, ey, mass)
-    torch.testing.assert_close(C_gt, fmap_from_p2p(p2p, ex, ey, mass))
+    C_gt = gt_fmap(order, p2p[order], spec_x, spec_y)
+    torch.testing.assert_close(C_gt, fmap_from_p2p(p2p, spec_x, spec_y))
 
 
 def test_gt_fmap_recovers_an_exact_map_from_rows_and_ignores_missing_rows():
@@ -171,28 +183,38 @@ def test_gt_fmap_recovers_an_exact_map_from_rows_and_ignores_missing_rows():
     cy = torch.arange(20)
     ey = torch.zeros(20, 5, dtype=F64)
     ey[cy] = ex[cx] @ C0  # rows consistent with Phi_M[cx] C0 = Phi_N[cy]
-    torch.testing.assert_close(gt_fmap(cx, cy, ex, ey, mass), C0)
+    spec_x, spec_y = _spectrum(ex, mass), _spectrum(ey, torch.ones(20, dtype=F64))
+    torch.testing.assert_close(gt_fmap(cx, cy, spec_x, spec_y), C0)
     # Rows marked -1 (missing on one shape) carry garbage and must not matter.
     cx2 = torch.cat([cx, torch.tensor([-1, 3, -1])])
     cy2 = torch.cat([cy, torch.tensor([4, -1, -1])])
-    torch.testing.assert_close(gt_fmap(cx2, cy2, ex, ey, mass), C0)
+    torch.testing.assert_close(gt_fmap(cx2, cy2, spec_x, spec_y), C0)
 
 
 def test_gt_fmap_batched_and_errors():
     ex = torch.stack([_basis(20, 5, seed=s)[0] for s in range(2)])
     ey = torch.stack([_basis(22, 4, seed=10 + s)[0] for s in range(2)])
     mass = torch.rand(2, 20, generator=_gen(3), dtype=F64) + 0.5
+    spec_x, spec_y = _spectrum(ex, mass), _spectrum(ey, torch.ones(2, 22, dtype=F64))
     cx = torch.stack([torch.randperm(20, generator=_gen(s))[:15] for s in range(2)])
     cy = torch.randint(0, 22, (2, 15), generator=_gen(4))
-    batched = gt_fmap(cx, cy, ex, ey, mass)
-    for b in range(2):
-        torch.testing.assert_close(batched[b], gt_fmap(cx[b], cy[b], ex[b], ey[b], mass[b]))
+    batched = gt_fmap(cx, cy, spec_x, spec_y)
+    singles = [
+        (Spectrum(spec_x.evecs[b], spec_x.evals[b], spec_x.mass[b]),
+         Spectrum(spec_y.evecs[b], spec_y.evals[b], spec_y.mass[b]))
+        for b in range(2)
+    ]  # fmt: skip
+    for b, (one_x, one_y) in enumerate(singles):
+        torch.testing.assert_close(batched[b], gt_fmap(cx[b], cy[b], one_x, one_y))
+    one_x, one_y = singles[0]
     with pytest.raises(CorrespondenceError, match="0-based"):
-        gt_fmap(torch.tensor([0, 20]), torch.tensor([0, 1]), ex[0], ey[0], mass[0])
+        gt_fmap(torch.tensor([0, 20]), torch.tensor([0, 1]), one_x, one_y)
     with pytest.raises(ShapeError, match="same number of rows"):
-        gt_fmap(torch.tensor([0, 1]), torch.tensor([0]), ex[0], ey[0], mass[0])
+        gt_fmap(torch.tensor([0, 1]), torch.tensor([0]), one_x, one_y)
     with pytest.raises(ShapeError, match="integer"):
-        gt_fmap(torch.tensor([0.0, 1.0]), torch.tensor([0, 1]), ex[0], ey[0], mass[0])
+        gt_fmap(torch.tensor([0.0, 1.0]), torch.tensor([0, 1]), one_x, one_y)
+    with pytest.raises(ShapeError, match="different batch sizes"):
+        gt_fmap(cx[:1], cy[:1], spec_x, spec_y)
 
 
 def test_fmap_sup_values_batching_and_gradcheck():
@@ -384,11 +406,14 @@ def _pair(m: int = 30, n: int = 26, k: int = 8, seed: int = 90, R: int = 20) -> 
     return {"x": x, "y": y}
 
 
+def _spectra(batch: dict) -> tuple[Spectrum, Spectrum]:
+    return Spectrum.from_shape_tensors(batch["x"]), Spectrum.from_shape_tensors(batch["y"])
+
+
 def _output(batch: dict, k: int = 8, seed: int = 0) -> FmapOutput:
-    m, n = batch["x"]["evecs"].shape[-2], batch["y"]["evecs"].shape[-2]
-    P = _soft_map(m, n, seed)
-    C_raw = fmap_from_soft_map(P, batch["x"]["evecs"][:, :k], batch["y"]["evecs"][:, :k],
-                               batch["x"]["mass"])  # fmt: skip
+    spec_x, spec_y = _spectra(batch)
+    P = _soft_map(spec_x.n_verts, spec_y.n_verts, seed)
+    C_raw = fmap_from_soft_map(P, spec_x.truncate(k), spec_y.truncate(k))
     return FmapOutput(C=0.9 * C_raw, C_raw=C_raw, P=P)
 
 
@@ -398,7 +423,7 @@ def test_composite_unsup_matches_the_functional_form_with_weights():
     rev = FmapOutput(C=_randn(8, 8, seed=1), C_raw=_randn(8, 8, seed=1), P=None)
     fx, fy = _randn(30, 5, seed=2), _randn(26, 5, seed=3)
     loss_fn = build_loss("unsup", w_orth=0.5, w_bij=2.0, w_lap=3.0, w_desc=0.25)
-    loss, parts = loss_fn(out, batch, out_yx=rev, feat_x=fx, feat_y=fy)
+    loss, parts = loss_fn(out, *_spectra(batch), out_yx=rev, feat_x=fx, feat_y=fy)
     x, y = batch["x"], batch["y"]
     expected = {
         "unsup": rfm_unsup_loss(out.P, x["evecs"], y["evecs"], out.C),
@@ -419,7 +444,7 @@ def test_composite_unsup_matches_the_functional_form_with_weights():
     weighted = weighted + 3.0 * expected["lap"] + 0.25 * expected["desc"]
     torch.testing.assert_close(loss, weighted)
     # only the main term by default
-    loss, parts = build_loss("unsup")(out, batch)
+    loss, parts = build_loss("unsup")(out, *_spectra(batch), batch)
     assert set(parts) == {"unsup"}
     torch.testing.assert_close(loss, expected["unsup"])
 
@@ -428,11 +453,12 @@ def test_composite_fmap_sup_is_zero_for_the_identity_pair_and_differentiable():
     ex, mass = _basis(30, 8, seed=95)
     side = {"evecs": ex, "mass": mass, "evals": _evals(8, 10.0, 96), "corres": torch.arange(30)}
     batch = {"x": side, "y": dict(side)}
+    spectra = _spectra(batch)
     eye = torch.eye(8, dtype=F64)
-    loss, parts = build_loss("fmap_sup")(FmapOutput(C=eye, C_raw=eye), batch)
+    loss, parts = build_loss("fmap_sup")(FmapOutput(C=eye, C_raw=eye), *spectra, batch)
     assert float(loss) < 1e-24 and set(parts) == {"fmap_sup"}
     C = (eye + 0.1 * _randn(8, 8, seed=97)).requires_grad_()
-    loss, _ = build_loss("fmap_sup")(FmapOutput(C=C, C_raw=C), batch)
+    loss, _ = build_loss("fmap_sup")(FmapOutput(C=C, C_raw=C), *spectra, batch)
     loss.backward()
     torch.testing.assert_close(C.grad, 2 * (C - eye).detach())  # d/dC ||C - I||^2
 
@@ -441,15 +467,16 @@ def test_composite_fmnet_sup_uses_p_or_the_soft_map_of_c():
     batch = _pair()
     out = _output(batch)
     x, y = batch["x"], batch["y"]
-    loss, _ = build_loss("fmnet_sup")(out, batch)
+    spectra = _spectra(batch)
+    loss, _ = build_loss("fmnet_sup")(out, *spectra, batch)
     ref = fmnet_soft_geodesic_loss(out.P, y["geo_rows"], x["corres"], y["corres"])
     torch.testing.assert_close(loss, ref)
     no_p = FmapOutput(C=out.C, C_raw=out.C)
-    loss_c, _ = build_loss("fmnet_sup")(no_p, batch)
+    loss_c, _ = build_loss("fmnet_sup")(no_p, *spectra, batch)
     rows = fmnet_soft_rows(out.C, x["evecs"], y["evecs"], x["corres"])
     ref_c = fmnet_soft_geodesic_loss(rows, y["geo_rows"], x["corres"], y["corres"], True)
     torch.testing.assert_close(loss_c, ref_c)
-    loss_forced, _ = build_loss("fmnet_sup", fmnet_soft="C")(out, batch)
+    loss_forced, _ = build_loss("fmnet_sup", fmnet_soft="C")(out, *spectra, batch)
     torch.testing.assert_close(loss_forced, ref_c)
 
 
@@ -460,8 +487,9 @@ def test_composite_batched_equals_unbatched():
     out = FmapOutput(*(torch.stack([getattr(o, f) for o in outs]) for f in ("C", "C_raw", "P")))
     for name in LOSS_NAMES:
         loss_fn = build_loss(name, w_orth=1.0, w_lap=1.0)
-        single = torch.stack([loss_fn(o, p)[0] for o, p in zip(outs, pairs, strict=True)])
-        torch.testing.assert_close(loss_fn(out, batch)[0], single.mean())
+        single = [loss_fn(o, *_spectra(p), p)[0] for o, p in zip(outs, pairs, strict=True)]
+        batched = loss_fn(out, *_spectra(batch), batch)[0]
+        torch.testing.assert_close(batched, torch.stack(single).mean())
 
 
 def test_config_errors_name_what_is_missing():
@@ -483,27 +511,29 @@ def test_config_errors_name_what_is_missing():
 
     batch = _pair()
     out = _output(batch)
+    sx, sy = _spectra(batch)
     no_gt = {s: {k: v for k, v in batch[s].items() if k != "corres"} for s in "xy"}
     with pytest.raises(ConfigError, match=r"loss=fmap_sup needs ground-truth correspondences"):
-        build_loss("fmap_sup")(out, no_gt)
+        build_loss("fmap_sup")(out, sx, sy, no_gt)
     with pytest.raises(ConfigError, match=r"loss=fmnet_sup needs ground-truth correspondences"):
-        build_loss("fmnet_sup")(out, no_gt)
+        build_loss("fmnet_sup")(out, sx, sy, no_gt)
+    with pytest.raises(ConfigError, match=r"batch\['x'\]\['corres'\] and batch\['y'\]"):
+        build_loss("fmap_sup")(out, sx, sy)  # no batch: no ground truth
+    with pytest.raises(ConfigError, match=r": batch\['y'\]\['corres'\] is missing"):
+        build_loss("fmap_sup")(out, sx, sy, {"x": batch["x"]})
+    with pytest.raises(ConfigError, match=r"reads batch\['y'\] as a dict"):
+        build_loss("fmap_sup")(out, sx, sy, {"x": batch["x"], "y": 3})
     no_geo = {"x": batch["x"], "y": {k: v for k, v in batch["y"].items() if k != "geo_rows"}}
     with pytest.raises(ConfigError, match=r"loss=fmnet_sup needs geodesic distance rows"):
-        build_loss("fmnet_sup")(out, no_geo)
+        build_loss("fmnet_sup")(out, sx, sy, no_geo)
     with pytest.raises(ConfigError, match=r"loss=unsup \(Eq. 7\) needs the Sinkhorn soft map"):
-        build_loss("unsup")(FmapOutput(C=out.C, C_raw=out.C), batch)
+        build_loss("unsup")(FmapOutput(C=out.C, C_raw=out.C), sx, sy)
     with pytest.raises(ConfigError, match="fmnet_soft=P needs"):
-        build_loss("fmnet_sup", fmnet_soft="P")(FmapOutput(C=out.C, C_raw=out.C), batch)
+        build_loss("fmnet_sup", fmnet_soft="P")(FmapOutput(C=out.C, C_raw=out.C), sx, sy, batch)
     with pytest.raises(ConfigError, match="out_yx"):
-        build_loss("unsup", w_bij=1.0)(out, batch)
+        build_loss("unsup", w_bij=1.0)(out, sx, sy)
     with pytest.raises(ConfigError, match="feat_x and feat_y"):
-        build_loss("unsup", w_desc=1.0)(out, batch)
-    no_evals = {s: {k: v for k, v in batch[s].items() if k != "evals"} for s in "xy"}
-    with pytest.raises(ConfigError, match=r"w_lap > 0 needs batch\['x'\]\['evals'\]"):
-        build_loss("unsup", w_lap=1.0)(out, no_evals)
-    with pytest.raises(ConfigError, match=r"needs batch\['y'\]"):
-        build_loss("unsup")(out, {"x": batch["x"]})
+        build_loss("unsup", w_desc=1.0)(out, sx, sy)
 
 
 def test_check_setup_fails_early():

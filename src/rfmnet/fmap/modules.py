@@ -1,9 +1,10 @@
 """Thin ``nn.Module`` wrappers, one per ``fmap=`` config choice, and their registry.
 
-All modules share one call signature and return a :class:`FmapOutput`:
+All modules share one call signature (the features and the
+:class:`~rfmnet.fmap.spectrum.Spectrum` of each shape) and return a :class:`FmapOutput`:
 
 >>> fmap = build_fmap("wavelet", n_scales=5)
->>> out = fmap(feat_x, feat_y, evecs_x, evecs_y, mass_x, mass_y, evals_x, evals_y)
+>>> out = fmap(feat_x, feat_y, spec_x, spec_y)
 >>> out.C.shape  # [B, kx, ky]
 
 - ``lstsq``: Eq. (2), optionally Laplacian-commutativity regularized.
@@ -27,7 +28,8 @@ from rfmnet.errors import ConfigError
 from rfmnet.fmap.lstsq import fmap_lstsq
 from rfmnet.fmap.meyer import DEFAULT_N_SCALES
 from rfmnet.fmap.sinkhorn import DEFAULT_N_ITER, DEFAULT_SIGMA, SoftMap, check_args, sinkhorn
-from rfmnet.fmap.spectral import pull_back, spectral_project
+from rfmnet.fmap.spectral import pull_back
+from rfmnet.fmap.spectrum import Spectrum
 from rfmnet.fmap.wavelet import wavelet_filter
 
 
@@ -65,45 +67,33 @@ class FmapModule(nn.Module):
             self.k = (kx, ky)
 
     def forward(
-        self,
-        feat_x: torch.Tensor,
-        feat_y: torch.Tensor,
-        evecs_x: torch.Tensor,
-        evecs_y: torch.Tensor,
-        mass_x: torch.Tensor,
-        mass_y: torch.Tensor,
-        evals_x: torch.Tensor | None = None,
-        evals_y: torch.Tensor | None = None,
+        self, feat_x: torch.Tensor, feat_y: torch.Tensor, spec_x: Spectrum, spec_y: Spectrum
     ) -> FmapOutput:
         """Compute the functional map of a pair.
 
         Args:
             feat_x: ``[B, m, q]`` or ``[m, q]`` features on M.
             feat_y: ``[B, n, q]`` or ``[n, q]`` features on N.
-            evecs_x: ``[B, m, Kx]`` or ``[m, Kx]`` eigenvectors of M.
-            evecs_y: ``[B, n, Ky]`` or ``[n, Ky]`` eigenvectors of N.
-            mass_x: ``[B, m]`` or ``[m]`` vertex areas of M.
-            mass_y: ``[B, n]`` or ``[n]`` vertex areas of N.
-            evals_x: ``[B, Kx]`` or ``[Kx]`` eigenvalues of M (needed by ``wavelet`` and by
-                regularized ``lstsq``).
-            evals_y: ``[B, Ky]`` or ``[Ky]`` eigenvalues of N.
+            spec_x: spectrum of M, ``evecs [B, m, Kx]`` or ``[m, Kx]`` (batched like the
+                features).
+            spec_y: spectrum of N, ``evecs [B, n, Ky]`` or ``[n, Ky]``.
 
         Returns:
             :class:`FmapOutput` with ``C`` of size ``[kx, ky]`` = ``k`` (default ``[Kx, Ky]``).
         """
         if self.k is not None:
             kx, ky = self.k
-            if evecs_x.shape[-1] < kx or evecs_y.shape[-1] < ky:
+            if spec_x.k < kx or spec_y.k < ky:
                 raise ConfigError(
-                    f"fmap k = {self.k} but only {evecs_x.shape[-1]} / {evecs_y.shape[-1]} "
-                    "eigenvectors were given; lower k or precompute more eigenpairs"
+                    f"fmap k = {self.k} but only {spec_x.k} / {spec_y.k} eigenpairs were given; "
+                    "lower k or precompute more eigenpairs"
                 )
-            evecs_x, evecs_y = evecs_x[..., :kx], evecs_y[..., :ky]
-            evals_x = None if evals_x is None else evals_x[..., :kx]
-            evals_y = None if evals_y is None else evals_y[..., :ky]
-        return self._compute(feat_x, feat_y, evecs_x, evecs_y, mass_x, mass_y, evals_x, evals_y)
+            spec_x, spec_y = spec_x.truncate(kx), spec_y.truncate(ky)
+        return self._compute(feat_x, feat_y, spec_x, spec_y)
 
-    def _compute(self, *args: torch.Tensor | None) -> FmapOutput:  # pragma: no cover
+    def _compute(
+        self, feat_x: torch.Tensor, feat_y: torch.Tensor, spec_x: Spectrum, spec_y: Spectrum
+    ) -> FmapOutput:  # pragma: no cover
         raise NotImplementedError
 
 
@@ -121,10 +111,8 @@ class LstsqFmap(FmapModule):
             raise ConfigError(f"lstsq lambda_reg must be >= 0, got {lambda_reg}")
         self.lambda_reg = float(lambda_reg)
 
-    def _compute(self, feat_x, feat_y, evecs_x, evecs_y, mass_x, mass_y, evals_x, evals_y):
-        C = fmap_lstsq(
-            feat_x, feat_y, evecs_x, evecs_y, mass_x, mass_y, evals_x, evals_y, self.lambda_reg
-        )
+    def _compute(self, feat_x, feat_y, spec_x, spec_y):
+        C = fmap_lstsq(feat_x, feat_y, spec_x, spec_y, self.lambda_reg)
         return FmapOutput(C=C, C_raw=C, P=None)
 
     def extra_repr(self) -> str:
@@ -154,13 +142,13 @@ class OTFmap(FmapModule):
         self.n_iter = int(n_iter)
         self.mode = mode
 
-    def _soft(self, feat_x, feat_y, evecs_x, evecs_y, mass_x):
+    def _soft(self, feat_x, feat_y, spec_x, spec_y):
         P = sinkhorn(feat_x, feat_y, sigma=self.sigma, n_iter=self.n_iter, mode=self.mode)
-        pulled = pull_back(P, evecs_y)  # [B, m, ky]: P Phi_N
-        return P, pulled, spectral_project(pulled, evecs_x, mass_x)
+        pulled = pull_back(P, spec_y.evecs)  # [B, m, ky]: P Phi_N
+        return P, pulled, spec_x.project(pulled)  # Eq. (4): Phi_M^T A_M P Phi_N
 
-    def _compute(self, feat_x, feat_y, evecs_x, evecs_y, mass_x, mass_y, evals_x, evals_y):
-        P, pulled, C = self._soft(feat_x, feat_y, evecs_x, evecs_y, mass_x)
+    def _compute(self, feat_x, feat_y, spec_x, spec_y):
+        P, pulled, C = self._soft(feat_x, feat_y, spec_x, spec_y)
         return FmapOutput(C=C, C_raw=C, P=P, P_evecs_y=pulled)
 
     def extra_repr(self) -> str:
@@ -194,14 +182,9 @@ class WaveletFmap(OTFmap):
         self.n_scales = int(n_scales)
         self.include_scaling = bool(include_scaling)
 
-    def _compute(self, feat_x, feat_y, evecs_x, evecs_y, mass_x, mass_y, evals_x, evals_y):
-        if evals_x is None or evals_y is None:
-            raise ConfigError(
-                "fmap=wavelet needs evals_x and evals_y (the Meyer filters are functions of the "
-                "eigenvalues); pass them, or use fmap=ot"
-            )
-        P, pulled, C_raw = self._soft(feat_x, feat_y, evecs_x, evecs_y, mass_x)
-        C = wavelet_filter(C_raw, evals_x, evals_y, self.n_scales, self.include_scaling)
+    def _compute(self, feat_x, feat_y, spec_x, spec_y):
+        P, pulled, C_raw = self._soft(feat_x, feat_y, spec_x, spec_y)
+        C = wavelet_filter(C_raw, spec_x.evals, spec_y.evals, self.n_scales, self.include_scaling)
         return FmapOutput(C=C, C_raw=C_raw, P=P, P_evecs_y=pulled)
 
     def extra_repr(self) -> str:

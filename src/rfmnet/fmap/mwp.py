@@ -11,6 +11,7 @@ import torch
 from rfmnet.errors import ConfigError
 from rfmnet.fmap.meyer import DEFAULT_N_SCALES
 from rfmnet.fmap.p2p import fmap_from_p2p, p2p_from_fmap
+from rfmnet.fmap.spectrum import Spectrum
 from rfmnet.fmap.wavelet import wavelet_filter
 
 DEFAULT_MWP_ITERS = 5
@@ -19,11 +20,8 @@ DEFAULT_MWP_ITERS = 5
 @torch.no_grad()
 def mwp_refine(
     C: torch.Tensor,
-    evecs_x: torch.Tensor,
-    evecs_y: torch.Tensor,
-    mass_x: torch.Tensor,
-    evals_x: torch.Tensor,
-    evals_y: torch.Tensor,
+    spec_x: Spectrum,
+    spec_y: Spectrum,
     n_iter: int = DEFAULT_MWP_ITERS,
     n_scales: int = DEFAULT_N_SCALES,
     include_scaling: bool = True,
@@ -35,11 +33,8 @@ def mwp_refine(
 
     Args:
         C: ``[B, kx, ky]`` or ``[kx, ky]`` initial map, e.g. the network's ``C_w``.
-        evecs_x: ``[B, m, >=kx]`` or ``[m, >=kx]`` eigenvectors of M.
-        evecs_y: ``[B, n, >=ky]`` or ``[n, >=ky]`` eigenvectors of N.
-        mass_x: ``[B, m]`` or ``[m]`` vertex areas of M.
-        evals_x: ``[B, >=kx]`` or ``[>=kx]`` eigenvalues of M.
-        evals_y: ``[B, >=ky]`` or ``[>=ky]`` eigenvalues of N.
+        spec_x: spectrum of M, ``evecs [B, m, >=kx]`` or ``[m, >=kx]``.
+        spec_y: spectrum of N, ``evecs [B, n, >=ky]`` or ``[n, >=ky]``.
         n_iter: refinement rounds (5 in SPEC).
         n_scales: ``L``, number of wavelets.
         include_scaling: include the scaling function in the filter (SPEC default).
@@ -52,9 +47,9 @@ def mwp_refine(
     if n_iter < 0:
         raise ConfigError(f"mwp n_iter must be >= 0, got {n_iter}")
     kx, ky = C.shape[-2:]
-    ex, ey = evecs_x[..., :kx], evecs_y[..., :ky]
-    lx, ly = evals_x[..., :kx], evals_y[..., :ky]
+    sx, sy = spec_x.truncate(kx), spec_y.truncate(ky)
     for _ in range(n_iter):
-        p2p = p2p_from_fmap(C, ex, ey, workers=workers)
-        C = wavelet_filter(fmap_from_p2p(p2p, ex, ey, mass_x), lx, ly, n_scales, include_scaling)
-    return p2p_from_fmap(C, ex, ey, workers=workers), C
+        p2p = p2p_from_fmap(C, sx.evecs, sy.evecs, workers=workers)
+        C_p2p = fmap_from_p2p(p2p, sx, sy)  # [B, kx, ky]
+        C = wavelet_filter(C_p2p, sx.evals, sy.evals, n_scales, include_scaling)
+    return p2p_from_fmap(C, sx.evecs, sy.evecs, workers=workers), C

@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 
 from rfmnet.batching import add_batch, drop_batch
 from rfmnet.errors import ConfigError, ShapeError
-from rfmnet.fmap.spectral import spectral_project
+from rfmnet.fmap.spectrum import Spectrum
 
 KDTREE_MAX_DIM = 8  # above this, a KD-tree visits most leaves: blocked brute force is faster
 _BLOCK_ELEMS = 1 << 22  # distance entries per block of the brute-force search (32 MiB, float64)
@@ -97,31 +97,28 @@ def p2p_from_fmap(
     return drop_batch(p2p, batched)
 
 
-def fmap_from_p2p(
-    p2p: torch.Tensor, evecs_x: torch.Tensor, evecs_y: torch.Tensor, mass_x: torch.Tensor
-) -> torch.Tensor:
+def fmap_from_p2p(p2p: torch.Tensor, spec_x: Spectrum, spec_y: Spectrum) -> torch.Tensor:
     """Functional map of a pointwise map: ``C = Phi_M^T A_M Pi Phi_N = Phi_M^T A_M Phi_N[p2p]``.
 
     Args:
         p2p: ``[B, m]`` or ``[m]`` integer map M -> N.
-        evecs_x: ``[B, m, kx]`` or ``[m, kx]`` eigenvectors of M.
-        evecs_y: ``[B, n, ky]`` or ``[n, ky]`` eigenvectors of N.
-        mass_x: ``[B, m]`` or ``[m]`` vertex areas of M.
+        spec_x: spectrum of M, ``evecs [B, m, kx]`` or ``[m, kx]`` (its eigenvectors and mass).
+        spec_y: spectrum of N, ``evecs [B, n, ky]`` or ``[n, ky]`` (its eigenvectors).
 
     Returns:
         ``C`` ``[B, kx, ky]`` (or ``[kx, ky]``).
     """
-    (pm, ex, ey, mx), batched = add_batch(
-        [p2p, evecs_x, evecs_y, mass_x], [1, 2, 2, 1], ["p2p", "evecs_x", "evecs_y", "mass_x"]
-    )
+    (pm,), batched = add_batch([p2p], [1], ["p2p"])
+    sx, sy = spec_x.lift(batched, "spec_x"), spec_y.lift(batched, "spec_y")
     if pm.is_floating_point() or pm.is_complex():
         raise ShapeError(f"p2p must hold integer vertex indices, got dtype {p2p.dtype}")
+    ey = sy.evecs
     n = ey.shape[-2]
     if pm.numel() and (int(pm.min()) < 0 or int(pm.max()) >= n):
         raise ShapeError(
             f"p2p has indices in [{int(pm.min())}, {int(pm.max())}] but N has {n} vertices; "
-            "p2p must map vertices of M (evecs_x) to vertices of N (evecs_y)"
+            "p2p must map vertices of M (spec_x) to vertices of N (spec_y)"
         )
     idx = pm.long().to(ey.device).unsqueeze(-1).expand(-1, -1, ey.shape[-1])  # [B, m, ky]
     pulled = torch.gather(ey, 1, idx)  # [B, m, ky] = Pi Phi_N
-    return drop_batch(spectral_project(pulled, ex, mx), batched)
+    return drop_batch(sx.project(pulled), batched)

@@ -14,6 +14,7 @@ import torch
 from rfmnet.errors import ConfigError
 from rfmnet.fmap.mwp import mwp_refine
 from rfmnet.fmap.p2p import p2p_from_fmap
+from rfmnet.fmap.spectrum import Spectrum
 from rfmnet.fmap.zoomout import zoomout
 
 REFINEMENTS = (None, "zoomout", "mwp")
@@ -29,11 +30,8 @@ def check_refinement(method: str | None) -> None:
 @torch.no_grad()
 def refine_map(
     C: torch.Tensor,
-    evecs_x: torch.Tensor,
-    evecs_y: torch.Tensor,
-    mass_x: torch.Tensor,
-    evals_x: torch.Tensor,
-    evals_y: torch.Tensor,
+    spec_x: Spectrum,
+    spec_y: Spectrum,
     method: str | None = None,
     k_start: int = DEFAULT_ZOOMOUT["k_start"],
     step: int = DEFAULT_ZOOMOUT["step"],
@@ -41,15 +39,12 @@ def refine_map(
     """Pointwise map M -> N from a functional map, refined by ``method``.
 
     The plain map and ``mwp`` use the first ``kx`` / ``ky`` eigenpairs (``[kx, ky]`` the size of
-    ``C``); ``zoomout`` grows the map up to all the eigenvectors given.
+    ``C``); ``zoomout`` grows the map up to all the eigenpairs given.
 
     Args:
         C: ``[B, kx, ky]`` or ``[kx, ky]`` functional map (e.g. a model's ``out.C``).
-        evecs_x: ``[B, m, Kx]`` or ``[m, Kx]`` eigenvectors of M, ``Kx >= kx``.
-        evecs_y: ``[B, n, Ky]`` or ``[n, Ky]`` eigenvectors of N, ``Ky >= ky``.
-        mass_x: ``[B, m]`` or ``[m]`` vertex areas of M.
-        evals_x: ``[B, >=kx]`` or ``[>=kx]`` eigenvalues of M (``mwp``).
-        evals_y: ``[B, >=ky]`` or ``[>=ky]`` eigenvalues of N (``mwp``).
+        spec_x: spectrum of M, ``evecs [B, m, Kx]`` or ``[m, Kx]``, ``Kx >= kx``.
+        spec_y: spectrum of N, ``evecs [B, n, Ky]`` or ``[n, Ky]``, ``Ky >= ky``.
         method: ``None`` | ``"zoomout"`` | ``"mwp"``.
         k_start: ZoomOut's starting size (capped by the size of ``C``).
         step: eigenvectors ZoomOut adds per iteration.
@@ -60,9 +55,9 @@ def refine_map(
     check_refinement(method)
     if method == "zoomout":
         k0 = min(int(k_start), C.shape[-1])
-        p2p, _ = zoomout(C[..., :k0, :k0], evecs_x, evecs_y, mass_x, step=int(step))
+        p2p, _ = zoomout(C[..., :k0, :k0], spec_x, spec_y, step=int(step))
     elif method == "mwp":
-        p2p, _ = mwp_refine(C, evecs_x, evecs_y, mass_x, evals_x, evals_y)
+        p2p, _ = mwp_refine(C, spec_x, spec_y)
     else:
-        p2p = p2p_from_fmap(C, evecs_x, evecs_y)
+        p2p = p2p_from_fmap(C, spec_x.evecs, spec_y.evecs)
     return p2p

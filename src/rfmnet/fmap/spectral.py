@@ -8,10 +8,15 @@ Conventions (SPEC "Notation"): eigenvectors are mass-orthonormal, ``Phi^T A Phi 
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 
 from rfmnet.batching import add_batch, drop_batch
 from rfmnet.errors import ShapeError
+
+if TYPE_CHECKING:  # spectrum.py imports spectral_project from here
+    from rfmnet.fmap.spectrum import Spectrum
 
 
 def spectral_project(f: torch.Tensor, evecs: torch.Tensor, mass: torch.Tensor) -> torch.Tensor:
@@ -54,18 +59,15 @@ def pull_back(P: torch.Tensor, evecs_y: torch.Tensor) -> torch.Tensor:
     return drop_batch(p @ ey, batched)
 
 
-def fmap_from_soft_map(
-    P: torch.Tensor, evecs_x: torch.Tensor, evecs_y: torch.Tensor, mass_x: torch.Tensor
-) -> torch.Tensor:
+def fmap_from_soft_map(P: torch.Tensor, spec_x: Spectrum, spec_y: Spectrum) -> torch.Tensor:
     """Functional map of a soft pointwise map, Eq. (4): ``C = Phi_M^T A_M P Phi_N``.
 
     Args:
         P: ``[B, m, n]`` or ``[m, n]`` soft map from M to N (rows are distributions over N).
-        evecs_x: ``[B, m, kx]`` or ``[m, kx]`` eigenvectors of M.
-        evecs_y: ``[B, n, ky]`` or ``[n, ky]`` eigenvectors of N.
-        mass_x: ``[B, m]`` or ``[m]`` vertex areas of M.
+        spec_x: spectrum of M, ``evecs [B, m, kx]`` or ``[m, kx]`` (its eigenvectors and mass).
+        spec_y: spectrum of N, ``evecs [B, n, ky]`` or ``[n, ky]`` (its eigenvectors).
 
     Returns:
         ``C`` ``[B, kx, ky]`` (or ``[kx, ky]``).
     """
-    return spectral_project(pull_back(P, evecs_y), evecs_x, mass_x)
+    return spec_x.project(pull_back(P, spec_y.evecs))

@@ -11,6 +11,7 @@ import torch
 
 from rfmnet.errors import ConfigError, ShapeError
 from rfmnet.fmap.p2p import fmap_from_p2p, p2p_from_fmap
+from rfmnet.fmap.spectrum import Spectrum
 
 DEFAULT_K_START = 32
 
@@ -25,9 +26,8 @@ def _pair(k: int | tuple[int, int]) -> tuple[int, int]:
 @torch.no_grad()
 def zoomout(
     init: torch.Tensor,
-    evecs_x: torch.Tensor,
-    evecs_y: torch.Tensor,
-    mass_x: torch.Tensor,
+    spec_x: Spectrum,
+    spec_y: Spectrum,
     k_start: int | tuple[int, int] | None = None,
     k_end: int | tuple[int, int] | None = None,
     step: int = 1,
@@ -38,12 +38,13 @@ def zoomout(
     Args:
         init: either a functional map ``[B, kx0, ky0]`` / ``[kx0, ky0]`` (floating point) or a
             pointwise map ``[B, m]`` / ``[m]`` (integer dtype) from M to N.
-        evecs_x: ``[B, m, Kx]`` or ``[m, Kx]`` eigenvectors of M, ``Kx >= k_end``.
-        evecs_y: ``[B, n, Ky]`` or ``[n, Ky]`` eigenvectors of N, ``Ky >= k_end``.
-        mass_x: ``[B, m]`` or ``[m]`` vertex areas of M.
+        spec_x: spectrum of M, ``evecs [B, m, Kx]`` or ``[m, Kx]``, ``Kx >= k_end`` (its
+            eigenvectors and mass).
+        spec_y: spectrum of N, ``evecs [B, n, Ky]`` or ``[n, Ky]``, ``Ky >= k_end`` (its
+            eigenvectors).
         k_start: starting size, an int (square) or ``(kx, ky)``. Default: the size of ``init``
             for a functional map (a smaller ``k_start`` truncates it), 32 for a pointwise map.
-        k_end: final size, an int or ``(kx, ky)``; default: all the eigenvectors given.
+        k_end: final size, an int or ``(kx, ky)``; default: all the eigenpairs given.
         step: eigenvectors added per iteration (1 or 4 in the paper's experiments).
         workers: threads for the KD-tree queries (-1: all cores).
 
@@ -57,7 +58,7 @@ def zoomout(
     """
     if step < 1:
         raise ConfigError(f"zoomout step must be >= 1, got {step}")
-    kx_max, ky_max = evecs_x.shape[-1], evecs_y.shape[-1]
+    kx_max, ky_max = spec_x.k, spec_y.k
     kx_end, ky_end = (kx_max, ky_max) if k_end is None else _pair(k_end)
     if kx_end > kx_max or ky_end > ky_max:
         raise ShapeError(
@@ -84,12 +85,12 @@ def zoomout(
         )
 
     if is_p2p:
-        C = fmap_from_p2p(init, evecs_x[..., :kx], evecs_y[..., :ky], mass_x)
+        C = fmap_from_p2p(init, spec_x.truncate(kx), spec_y.truncate(ky))
     else:
         C = init[..., :kx, :ky]
     while True:
-        p2p = p2p_from_fmap(C, evecs_x, evecs_y, workers=workers)
+        p2p = p2p_from_fmap(C, spec_x.evecs, spec_y.evecs, workers=workers)
         if kx == kx_end and ky == ky_end:
             return p2p, C
         kx, ky = min(kx + step, kx_end), min(ky + step, ky_end)
-        C = fmap_from_p2p(p2p, evecs_x[..., :kx], evecs_y[..., :ky], mass_x)
+        C = fmap_from_p2p(p2p, spec_x.truncate(kx), spec_y.truncate(ky))

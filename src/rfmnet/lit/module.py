@@ -28,6 +28,7 @@ from rfmnet.errors import ConfigError
 from rfmnet.fmap.functional import partial_k
 from rfmnet.fmap.modules import build_fmap
 from rfmnet.fmap.refine import DEFAULT_ZOOMOUT, check_refinement, refine_map
+from rfmnet.fmap.spectrum import Spectrum
 from rfmnet.geometry.descriptors import DESCRIPTOR_DIMS
 from rfmnet.lit.guard import NonFiniteError, NonFiniteGuard
 from rfmnet.losses import REVERSE_MAP, build_loss
@@ -121,47 +122,42 @@ class RFMNetModule(L.LightningModule):
         fields = {name: shape.get(name) for name in self.backbone.required_fields}
         return self.backbone(shape["feat"], **fields)
 
-    def _spectral(self, x: dict, y: dict):
-        ky = min(self.k, y["evals"].shape[-1])
-        kx = min(self.k, x["evals"].shape[-1])
+    def _spectra(self, x: dict, y: dict) -> tuple[Spectrum, Spectrum]:
+        """The spectra of a pair's shapes truncated to the map's size: ``k`` eigenpairs (or all a
+        shape has); for partial pairs ``k_M`` on x, those with ``λ^M_i <= λ^N_k``."""
+        spec_x, spec_y = Spectrum.from_shape_tensors(x), Spectrum.from_shape_tensors(y)
+        ky = min(self.k, spec_y.k)
+        kx = min(self.k, spec_x.k)
         if self.partial:
-            kx = partial_k(x["evals"], y["evals"][:ky], ky)
-        return (
-            x["evecs"][..., :kx],
-            y["evecs"][..., :ky],
-            x["evals"][..., :kx],
-            y["evals"][..., :ky],
-        )
+            kx = partial_k(spec_x.evals, spec_y.evals[:ky], ky)
+        return spec_x.truncate(kx), spec_y.truncate(ky)
 
     def forward(self, batch: dict):
         """Features and functional map of a pair.
 
         Returns:
-            ``(out, feat_x, feat_y, spectral)`` with ``out`` an ``FmapOutput`` (``C [kx, ky]``,
-            ``C_raw``, ``P [m, n]``) and ``spectral = (evecs_x, evecs_y, evals_x, evals_y)``
-            truncated to the map's size. A shape dict may carry its learned features already
-            (``"learned"``, set by the predictor in eval mode, where they do not change).
+            ``(out, feat_x, feat_y, spec_x, spec_y)`` with ``out`` an ``FmapOutput``
+            (``C [kx, ky]``, ``C_raw``, ``P [m, n]``) and the shapes'
+            :class:`~rfmnet.fmap.spectrum.Spectrum` truncated to the map's size. A shape dict
+            may carry its learned features already (``"learned"``, set by the predictor in eval
+            mode, where they do not change).
         """
         x, y = batch["x"], batch["y"]
         feat_x = x["learned"] if "learned" in x else self.features(x)
         feat_y = y["learned"] if "learned" in y else self.features(y)
-        spectral = self._spectral(x, y)
-        evecs_x, evecs_y, evals_x, evals_y = spectral
-        out = self.fmap(feat_x, feat_y, evecs_x, evecs_y, x["mass"], y["mass"], evals_x, evals_y)
-        return out, feat_x, feat_y, spectral
+        spec_x, spec_y = self._spectra(x, y)
+        out = self.fmap(feat_x, feat_y, spec_x, spec_y)
+        return out, feat_x, feat_y, spec_x, spec_y
 
-    def compute_loss(self, batch: dict, out, feat_x, feat_y, spectral) -> tuple[torch.Tensor, dict]:
+    def compute_loss(
+        self, batch: dict, out, feat_x, feat_y, spec_x: Spectrum, spec_y: Spectrum
+    ) -> tuple[torch.Tensor, dict]:
         """``(loss, parts)`` of a pair's map (see :class:`~rfmnet.losses.FmapLoss`), with the
-        reversed pair's map when the loss needs it."""
-        evecs_x, evecs_y, evals_x, evals_y = spectral
-        x = {**batch["x"], "evecs": evecs_x, "evals": evals_x}
-        y = {**batch["y"], "evecs": evecs_y, "evals": evals_y}
+        reversed pair's map when the loss needs it; ``batch`` gives the ground truth."""
         out_yx = None
         if REVERSE_MAP in self.loss_fn.needs:  # the bijectivity penalty
-            out_yx = self.fmap(
-                feat_y, feat_x, evecs_y, evecs_x, y["mass"], x["mass"], evals_y, evals_x
-            )
-        return self.loss_fn(out, {"x": x, "y": y}, out_yx=out_yx, feat_x=feat_x, feat_y=feat_y)
+            out_yx = self.fmap(feat_y, feat_x, spec_y, spec_x)
+        return self.loss_fn(out, spec_x, spec_y, batch, out_yx=out_yx, feat_x=feat_x, feat_y=feat_y)
 
     # --------------------------------------------------------------- training
     def training_step(self, batch: dict, batch_idx: int):
@@ -170,8 +166,8 @@ class RFMNetModule(L.LightningModule):
             self.log("perf/iter_s", start - self._step_start, on_step=True, batch_size=1)
         self._step_start = start
         batch = self._with_loss_inputs(batch)
-        out, feat_x, feat_y, spectral = self(batch)
-        loss, parts = self.compute_loss(batch, out, feat_x, feat_y, spectral)
+        out, feat_x, feat_y, spec_x, spec_y = self(batch)
+        loss, parts = self.compute_loss(batch, out, feat_x, feat_y, spec_x, spec_y)
         pair = f"{batch['x']['name']} -> {batch['y']['name']}"
         if not self.guard.step(self, self.optimizers(), loss, pair):
             return None
@@ -263,14 +259,11 @@ class RFMNetModule(L.LightningModule):
         refine = self.refine if refine is False else refine
         zo = {**self.zoomout_cfg, **{k: v for k, v in (zoomout or {}).items() if v is not None}}
         out = self(batch)[0]
-        x, y = batch["x"], batch["y"]
-        p2p = refine_map(
+        spec_x, spec_y = (Spectrum.from_shape_tensors(batch[side]) for side in ("x", "y"))
+        p2p = refine_map(  # zoomout grows the map up to every eigenpair of the shapes
             out.C,
-            x["evecs"],
-            y["evecs"],
-            x["mass"],
-            x["evals"],
-            y["evals"],
+            spec_x,
+            spec_y,
             method=refine,
             k_start=int(zo.get("k_start", DEFAULT_ZOOMOUT["k_start"])),
             step=int(zo.get("step", DEFAULT_ZOOMOUT["step"])),

@@ -1,8 +1,11 @@
 """The training loss of a ``loss=`` config choice: one main term plus weighted structural terms.
 
 >>> loss_fn = build_loss("unsup", w_orth=0.0)
->>> out = fmap(feat_x, feat_y, ...)            # FmapOutput of the pair (x, y)
->>> loss, parts = loss_fn(out, batch)          # parts: {"unsup": ..., ...}, detached
+>>> out = fmap(feat_x, feat_y, spec_x, spec_y)         # FmapOutput of the pair (x, y)
+>>> loss, parts = loss_fn(out, spec_x, spec_y, batch)  # parts: {"unsup": ..., ...}, detached
+
+``spec_x`` / ``spec_y`` are the shapes' :class:`~rfmnet.fmap.spectrum.Spectrum`; ``batch`` (the
+pair's dict) is read only for the ground truth of the supervised terms.
 
 Main terms (``name``):
 
@@ -19,7 +22,7 @@ Structural terms (weights ``w_orth``, ``w_bij``, ``w_lap``, ``w_desc``, all 0 by
 :class:`FmapOutput` of the pair (y, x), to :meth:`FmapLoss.forward`. Descriptor preservation needs
 the learned features: pass ``feat_x`` / ``feat_y``.
 
-What a loss needs beyond the pair's map, its features and its shapes' tensors, it declares in
+What a loss needs beyond the pair's map, its features and its shapes' spectra, it declares in
 :attr:`FmapLoss.needs`: ``"reverse_map"`` (``out_yx``, from the fmap block) and ``"geo_rows"``
 (``batch["y"]["geo_rows"]``, from the training data).
 """
@@ -32,8 +35,8 @@ import torch
 from torch import nn
 
 from rfmnet.errors import ConfigError
-from rfmnet.fmap.functional import spectral_project
 from rfmnet.fmap.modules import FmapOutput
+from rfmnet.fmap.spectrum import Spectrum
 from rfmnet.losses._common import check_reduction
 from rfmnet.losses.structural import (
     bijectivity_penalty,
@@ -141,7 +144,7 @@ class FmapLoss(nn.Module):
     @property
     def needs(self) -> frozenset[str]:
         """The inputs this loss reads beyond the pair's map, its features and its shapes'
-        tensors: :data:`REVERSE_MAP` (``out_yx``, for ``w_bij > 0``) and :data:`GEO_ROWS`
+        spectra: :data:`REVERSE_MAP` (``out_yx``, for ``w_bij > 0``) and :data:`GEO_ROWS`
         (``batch["y"]["geo_rows"]``, for the main term of ``fmnet_sup``)."""
         needs = set()
         if self.w_bij > 0:
@@ -191,23 +194,27 @@ class FmapLoss(nn.Module):
     def forward(
         self,
         out: FmapOutput,
-        batch: dict,
+        spec_x: Spectrum,
+        spec_y: Spectrum,
+        batch: dict | None = None,
         out_yx: FmapOutput | None = None,
         feat_x: torch.Tensor | None = None,
         feat_y: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """Loss of one pair or a batch of pairs (batches are averaged over their pairs).
 
-        Eigenvectors and eigenvalues in ``batch`` may have more columns than ``out.C``; the first
-        ``k_M`` / ``k_N`` are used.
+        The spectra may have more eigenpairs than ``out.C``; the first ``k_M`` / ``k_N`` are used.
 
         Args:
             out: functional-map output of the pair (x, y): ``C [B, k_M, k_N]`` (or unbatched),
                 ``P [B, m, n]`` or ``None``.
-            batch: ``{"x": sx, "y": sy, ...}`` where each side holds ``evecs [B, V, k]``,
-                ``evals [B, k]``, ``mass [B, V]`` (or unbatched), optionally ``corres [B, R]``
-                long (``-1``: missing row) and, on ``"y"``, ``geo_rows [B, R, n]`` (distances on N
-                from ``corres[r]``) for ``fmnet_sup``.
+            spec_x: spectrum of x (M), ``evecs [B, m, >=k_M]`` or ``[m, >=k_M]``.
+            spec_y: spectrum of y (N), ``evecs [B, n, >=k_N]`` or ``[n, >=k_N]``.
+            batch: the pair's ground truth, for ``fmap_sup`` / ``fmnet_sup``: ``{"x": sx,
+                "y": sy, ...}`` where each side holds ``corres [B, R]`` (or ``[R]``) long
+                (``-1``: missing row) and, on ``"y"``, ``geo_rows [B, R, n]`` (distances on N
+                from ``corres[r]``) for ``fmnet_sup``; the shapes' tensors of a
+                ``PairDataset`` item hold them. ``None``: no ground truth.
             out_yx: functional-map output of the reversed pair (y, x), for ``w_bij > 0``.
             feat_x: ``[B, m, q]`` or ``[m, q]`` learned features of x, for ``w_desc > 0``.
             feat_y: ``[B, n, q]`` or ``[n, q]`` learned features of y, for ``w_desc > 0``.
@@ -220,19 +227,13 @@ class FmapLoss(nn.Module):
         Raises:
             ConfigError: a required input is missing (the message names the loss and the input).
         """
-        for side in ("x", "y"):
-            if side not in batch or not isinstance(batch[side], dict):
-                raise ConfigError(
-                    f"loss={self.name} needs batch['{side}'], a dict of the shape's tensors "
-                    "(evecs, evals, mass, corres, ...); got keys " + ", ".join(map(str, batch))
-                )
-        sx, sy = batch["x"], batch["y"]
+        sx, sy = self._sides(batch)
         C = out.C
         kx, ky = C.shape[-2:]
         terms: list[tuple[str, float, torch.Tensor]] = []
 
         if self.w_main > 0:
-            terms.append((self.name, self.w_main, self._main(out, sx, sy, kx, ky)))
+            terms.append((self.name, self.w_main, self._main(out, spec_x, spec_y, sx, sy)))
         if self.w_orth > 0:
             terms.append(("orth", self.w_orth, orthogonality_penalty(C, self.penalty_reduction)))
         if self.w_bij > 0:
@@ -244,8 +245,7 @@ class FmapLoss(nn.Module):
             value = bijectivity_penalty(C, out_yx.C, self.bij_symmetric, self.penalty_reduction)
             terms.append(("bij", self.w_bij, value))
         if self.w_lap > 0:
-            lx = self._need(sx, "evals", "x", "w_lap > 0", "eigenvalues")
-            ly = self._need(sy, "evals", "y", "w_lap > 0", "eigenvalues")
+            lx, ly = spec_x.evals, spec_y.evals
             value = laplacian_penalty(
                 C, lx, ly, normalize=self.normalize_evals, reduction=self.penalty_reduction
             )
@@ -256,12 +256,8 @@ class FmapLoss(nn.Module):
                     "w_desc > 0 needs the learned features of both shapes: pass feat_x and "
                     "feat_y to the loss, or set w_desc = 0"
                 )
-            ex = self._need(sx, "evecs", "x", "w_desc > 0", "eigenvectors")[..., :kx]
-            ey = self._need(sy, "evecs", "y", "w_desc > 0", "eigenvectors")[..., :ky]
-            mx = self._need(sx, "mass", "x", "w_desc > 0", "vertex areas")
-            my = self._need(sy, "mass", "y", "w_desc > 0", "vertex areas")
-            coef_x = spectral_project(feat_x, ex, mx)  # [B, kx, q]
-            coef_y = spectral_project(feat_y, ey, my)  # [B, ky, q]
+            coef_x = spec_x.truncate(kx).project(feat_x)  # [B, kx, q]
+            coef_y = spec_y.truncate(ky).project(feat_y)  # [B, ky, q]
             value = descriptor_penalty(C, coef_x, coef_y, self.penalty_reduction)
             terms.append(("desc", self.w_desc, value))
 
@@ -269,19 +265,27 @@ class FmapLoss(nn.Module):
         parts = {key: v.detach() for key, _, v in terms}
         return loss, parts
 
-    def _need(self, side: dict, key: str, which: str, who: str, what: str) -> torch.Tensor:
-        value = side.get(key)
-        if value is None:
-            raise ConfigError(f"{who} needs batch['{which}']['{key}'] ({what} of the shape)")
-        return value
+    def _sides(self, batch: dict | None) -> tuple[dict, dict]:
+        """The ground-truth dicts of x and y (empty without a batch)."""
+        if batch is None:
+            return {}, {}
+        for side in ("x", "y"):
+            if not isinstance(batch.get(side, {}), dict):
+                raise ConfigError(
+                    f"loss={self.name} reads batch['{side}'] as a dict of the shape's tensors "
+                    f"(corres, geo_rows, ...); got {type(batch[side]).__name__}"
+                )
+        return batch.get("x", {}), batch.get("y", {})
 
-    def _main(self, out: FmapOutput, sx: dict, sy: dict, kx: int, ky: int) -> torch.Tensor:
+    def _main(
+        self, out: FmapOutput, spec_x: Spectrum, spec_y: Spectrum, sx: dict, sy: dict
+    ) -> torch.Tensor:
         who = f"loss={self.name}"
+        kx, ky = out.C.shape[-2:]
+        ex, ey = spec_x.evecs, spec_y.evecs
         if self.name == "unsup":
             if out.P is None:
                 raise ConfigError(self._no_p_message("lstsq"))
-            ex = self._need(sx, "evecs", "x", who, "eigenvectors")
-            ey = self._need(sy, "evecs", "y", who, "eigenvectors")
             return rfm_unsup_loss(out.P, ex, ey, out.C, self.reduction, p_evecs_y=out.P_evecs_y)
 
         cx, cy = sx.get("corres"), sy.get("corres")
@@ -293,12 +297,9 @@ class FmapLoss(nn.Module):
                 f"{who} needs {_CORRES_WHY}: {missing} is missing; add corres/*.vts to the "
                 "dataset or use loss=unsup"
             )
-        ex = self._need(sx, "evecs", "x", who, "eigenvectors")
-        ey = self._need(sy, "evecs", "y", who, "eigenvectors")
         if self.name == "fmap_sup":
-            mx = self._need(sx, "mass", "x", who, "vertex areas")
             with torch.no_grad():  # the target: no gradient flows into the ground truth
-                C_gt = gt_fmap(cx, cy, ex[..., :kx], ey[..., :ky], mx)
+                C_gt = gt_fmap(cx, cy, spec_x.truncate(kx), spec_y.truncate(ky))
             return fmap_sup_loss(out.C, C_gt.to(out.C.dtype), self.reduction)
 
         geo = sy.get("geo_rows")

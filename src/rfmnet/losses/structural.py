@@ -16,7 +16,7 @@ pair, then averaged over the pairs of a batch:
   ``lam^M = lam^N`` and a partial shape's shorter spectrum keeps its place), which makes the term
   independent of the shapes' scale and of ``k`` and its weight transferable between datasets.
 - descriptor preservation: ``||C D_hat_N - D_hat_M||^2`` with ``D_hat = Phi^T A D`` the spectral
-  coefficients of the (learned) descriptors (:func:`rfmnet.fmap.functional.spectral_project`).
+  coefficients of the (learned) descriptors (:meth:`rfmnet.fmap.spectrum.Spectrum.project`).
 """
 
 from __future__ import annotations

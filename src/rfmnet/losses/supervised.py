@@ -17,17 +17,14 @@ import logging
 import torch
 
 from rfmnet.errors import ShapeError
+from rfmnet.fmap.spectrum import Spectrum
 from rfmnet.losses._common import check_index, check_reduction, gather_rows, lift, reduce_pairs
 
 log = logging.getLogger(__name__)
 
 
 def gt_fmap(
-    corres_x: torch.Tensor,
-    corres_y: torch.Tensor,
-    evecs_x: torch.Tensor,
-    evecs_y: torch.Tensor,
-    mass_x: torch.Tensor,
+    corres_x: torch.Tensor, corres_y: torch.Tensor, spec_x: Spectrum, spec_y: Spectrum
 ) -> torch.Tensor:
     """Ground-truth functional map from corresponding rows, by area-weighted least squares.
 
@@ -48,9 +45,9 @@ def gt_fmap(
         corres_x: ``[B, R]`` or ``[R]`` long, vertex of M of each ground-truth row (``-1``:
             missing).
         corres_y: ``[B, R]`` or ``[R]`` long, vertex of N of each row (``-1``: missing).
-        evecs_x: ``[B, m, k_M]`` or ``[m, k_M]`` eigenvectors of M (all columns are used).
-        evecs_y: ``[B, n, k_N]`` or ``[n, k_N]`` eigenvectors of N (all columns are used).
-        mass_x: ``[B, m]`` or ``[m]`` vertex areas of M (the row weights).
+        spec_x: spectrum of M, ``evecs [B, m, k_M]`` or ``[m, k_M]`` (all its eigenvectors are
+            used; its vertex areas are the row weights).
+        spec_y: spectrum of N, ``evecs [B, n, k_N]`` or ``[n, k_N]`` (all its eigenvectors).
 
     Returns:
         ``C_gt`` ``[B, k_M, k_N]`` (or ``[k_M, k_N]``).
@@ -59,21 +56,16 @@ def gt_fmap(
         ShapeError: inconsistent shapes or non-integer indices.
         CorrespondenceError: indices out of range.
     """
-    batched = evecs_x.ndim == 3
+    batched = spec_x.batched
     cx, cy, ex, ey, mx = lift(
-        [corres_x, corres_y, evecs_x, evecs_y, mass_x],
+        [corres_x, corres_y, spec_x.evecs, spec_y.evecs, spec_x.mass],
         [1, 1, 2, 2, 1],
-        ["corres_x", "corres_y", "evecs_x", "evecs_y", "mass_x"],
+        ["corres_x", "corres_y", "spec_x.evecs", "spec_y.evecs", "spec_x.mass"],
     )
     if cx.shape != cy.shape:
         raise ShapeError(
             f"corres_x {tuple(corres_x.shape)} and corres_y {tuple(corres_y.shape)} must have the "
             "same number of rows (row r of every .vts is the same template point)"
-        )
-    if mx.shape[-1] != ex.shape[-2]:
-        raise ShapeError(
-            f"mass_x {tuple(mass_x.shape)} and evecs_x {tuple(evecs_x.shape)} must have the same "
-            "number of vertices; pass the mass of M"
         )
     check_index(cx, ex.shape[-2], "corres_x", "M")
     check_index(cy, ey.shape[-2], "corres_y", "N")
