@@ -17,6 +17,7 @@ from rfmnet.geometry.cache import OperatorCache, cache_key, default_cache_dir
 from rfmnet.geometry.io import read_shape, write_off
 from rfmnet.geometry.preprocess import (
     PreprocessConfig,
+    key_options,
     load_shape,
     preprocess_arrays,
     preprocess_files,
@@ -90,7 +91,7 @@ def _assert_recomputed(a, b):
 
 
 def _key(path, cfg=CFG):
-    return cache_key(*read_shape(path), asdict(cfg))
+    return cache_key(*read_shape(path), key_options(cfg))
 
 
 def test_second_load_hits_the_cache(shape_file, cache, monkeypatch):
@@ -228,3 +229,14 @@ def test_parallel_preprocessing_equals_serial(tmp_path):
     again = preprocess_files(paths, cfg, cache, n_workers=1, progress=False)
     for a, b in zip(parallel, again, strict=True):
         _assert_same(a, b)
+
+
+def test_options_added_later_keep_the_earlier_keys_at_their_old_behaviour():
+    from dataclasses import asdict, replace
+
+    from rfmnet.geometry.preprocess import PreprocessConfig, key_options
+
+    cfg = PreprocessConfig()
+    before = {k: v for k, v in asdict(cfg).items() if k != "cloud_gradient"}  # format 2's options
+    assert key_options(cfg) == before
+    assert key_options(replace(cfg, cloud_gradient="ring"))["cloud_gradient"] == "ring"

@@ -139,6 +139,20 @@ def preprocess_arrays(
     )
 
 
+#: options added after cache format 2, with the value that reproduces the operators made before
+#: them: left out of the key at that value, so the entries cached before stay valid
+_KEYLESS_DEFAULTS = {"cloud_gradient": "knn"}
+
+
+def key_options(cfg: PreprocessConfig) -> dict:
+    """The options that make a shape's cache key (:func:`rfmnet.geometry.cache.cache_key`)."""
+    opts = asdict(cfg)
+    for name, value in _KEYLESS_DEFAULTS.items():
+        if opts.get(name) == value:
+            del opts[name]
+    return opts
+
+
 def load_shape(
     path: str | os.PathLike, cfg: PreprocessConfig, cache: OperatorCache | None = None
 ) -> SpectralShape:
@@ -171,7 +185,7 @@ def preprocess_cached(
         cache: operator cache (``None``: no caching).
         name: used in messages and stored in the shape (also on a cache hit).
     """
-    key = cache_key(verts, faces, asdict(cfg))
+    key = cache_key(verts, faces, key_options(cfg))
     if cache is not None:
         shape = cache.load(key)
         if shape is not None:
