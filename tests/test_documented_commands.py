@@ -57,7 +57,7 @@ REPO = Path(__file__).resolve().parents[1]
 CONF = REPO / "conf"
 DOCS = ("README.md", "docs/reproducing.md")
 SHELL_LANGUAGES = ("bash", "sh", "shell", "console", "zsh", "")
-ENTRY_POINTS = ("train.py", "eval.py")
+ENTRY_POINTS = ("train.py", "eval.py", "match.py")
 
 # ----------------------------------------------------------------------------------- tables
 #: The command whose run stands in for "a trained model" and "a run folder" (the README's first).
@@ -72,6 +72,8 @@ PLACEHOLDERS: list[tuple[str, str, str]] = [
     (r"hydra\.run\.dir=RUN", "hydra.run.dir={run}", "a copy of BASE's run folder"),
     (r"data\.(test_)?root=(PATH|ROOT|/path/to/\S+)", r"data.\1root={root}", "the stand-ins"),
     (r"data/MY_DATASET", "{root}/MY_DATASET", "the MY_DATASET stand-in"),
+    (r"source\.(off|ply|obj)", "{root}/HUMANS/off/shape_000.off", "a user's shape file"),
+    (r"target\.(off|ply|obj)", "{root}/HUMANS_cloud/off/shape_001.off", "a user's point cloud"),
     (r"multirun/\S+", "{sweep}", "the sweep of the train.py -m above"),
     # not a placeholder, a size: the stand-ins hold 2 training, 2 validation and 2 test shapes
     (r"(data\.\w*split)=(first|last):\d+", r"\1=\2:2", "stand-ins are small"),
@@ -112,6 +114,12 @@ TINY: dict[str, list[str]] = {
         "torch_threads=1",
     ],
 }
+TINY["match.py"] = [
+    "ckpt_path={ckpt}",  # BASE's model (tests/test_match.py tests the shipped one)
+    "paths.cache_dir={cache}",
+    "paths.output_dir={out}/outputs",
+    "torch_threads=1",
+]
 #: extra overrides of a resume (``ckpt_path=last``): continue two steps past BASE's end
 RESUME = ["trainer.max_steps=4"]
 
@@ -497,7 +505,10 @@ class DocRunner:
         args = self._substitute(cmd, [w for w in words if w not in ("-m", "--multirun")], slug)
         ctx = {"root": self.root, "cache": self.cache, "out": self.out}
         keys = {override_key(a) for a in args}
-        tiny = [t.format(**ctx) for t in TINY[program] if override_key(t) not in keys]
+        tiny = [t for t in TINY[program] if override_key(t) not in keys]
+        if any("{ckpt}" in t for t in tiny):  # match.py: BASE's model unless the command names one
+            ctx |= self._context(cmd, {"ckpt"}, slug)
+        tiny = [t.format(**ctx) for t in tiny]
         if program == "train.py" and "ckpt_path=last" in args:
             tiny += RESUME
         out_key = "hydra.sweep.dir" if multirun else "hydra.run.dir"
@@ -511,6 +522,9 @@ class DocRunner:
     def _check_jobs(self, cmd: DocCommand, config: str, jobs: list[list[str]]) -> None:
         """Every job composes, on stand-ins only."""
         for job in jobs:
+            if config == "match":  # two files, no dataset
+                compose_config([o for o in job if "=" in o and not o.startswith("hydra.")], config)
+                continue
             cfg = compose_config([o for o in job if not o.startswith("hydra.")], config)
             data = cfg.data
             assert Path(data.root) == self.root and not data.get("generate"), (cmd, job)
