@@ -402,3 +402,25 @@ def test_match_py_takes_two_positional_files(tiny_ckpt, shape, tmp_path):
         [sys.executable, "match.py", str(path)], cwd=REPO, env=env, capture_output=True, text=True
     )
     assert bad.returncode != 0 and "usage: python match.py SRC TGT" in bad.stderr
+
+
+def test_an_exported_checkpoint_is_smaller_and_matches_like_the_original(
+    tiny_ckpt, shape, tmp_path
+):
+    from rfmnet.pretrained.export import export_checkpoint, main
+
+    path, verts, _ = shape
+    slim = tmp_path / "slim.ckpt"
+    info = export_checkpoint(tiny_ckpt, slim)
+    assert info["bytes"] == slim.stat().st_size < 0.6 * tiny_ckpt.stat().st_size  # no Adam moments
+    import torch
+
+    loaded = torch.load(slim, map_location="cpu", weights_only=False)
+    assert "optimizer_states" not in loaded and "config" in loaded["hyper_parameters"]
+    a = match_shapes(path, path, tiny_ckpt, tmp_path / "a", cache_dir="default")
+    b = match_shapes(path, path, slim, tmp_path / "b", cache_dir="default")  # same operators
+    assert np.array_equal(a["p2p"], b["p2p"]) and np.allclose(a["C"], b["C"], atol=1e-6)
+    with pytest.raises(ConfigError, match="cannot read checkpoint"):
+        export_checkpoint(path, tmp_path / "x.ckpt")  # an OFF file is no checkpoint
+    assert not (tmp_path / "x.ckpt").exists()
+    assert main([str(tiny_ckpt), str(tmp_path / "cli.ckpt")]) == 0
