@@ -367,3 +367,31 @@ def test_gpu_trainer_reads_values_every_25_steps_not_every_step(tiny_root):
     assert _progress_bar(cpu, [bar]) == []  # the run's own bar is kept
     quiet = train_cfg(tiny_root, "TINY").trainer
     assert _progress_bar(quiet, []) == []
+
+
+def test_init_from_starts_a_new_run_from_a_checkpoints_weights(trained, tiny_root, tmp_path):
+    """Fine-tuning: the weights come from the checkpoint, the run (steps, optimizer, config) is
+    new; another architecture, or a resume as well, is an error before any data work."""
+    from rfmnet.checkpoints import CheckpointError
+    from rfmnet.lit.predict import load_model
+    from rfmnet.train_cli import build_model, run_training
+
+    src = Path(trained[1]["best_ckpt"])
+    cfg = train_cfg(tiny_root, "TINY", f"init_from={src}", "trainer.max_steps=1")
+    result = run_training(cfg, tmp_path / "ft")
+    ckpt = torch.load(result["best_ckpt"], map_location="cpu", weights_only=False)
+    assert ckpt["global_step"] == 1  # a new run: one step, not the source's count plus one
+    # after one step from the source's weights the network is close to them, unlike a fresh init
+    base = load_model(src).state_dict()
+    fresh = build_model(train_cfg(tiny_root, "TINY", "seed=5")).state_dict()
+    tuned = ckpt["state_dict"]
+
+    def dist(a, b):
+        return sum(float((a[k].float() - b[k].float()).norm()) for k in base)
+
+    assert dist(tuned, base) < 0.2 * dist(fresh, base)
+    with pytest.raises(CheckpointError, match="do not fit"):
+        run_training(
+            train_cfg(tiny_root, "TINY", f"init_from={src}", "backbone.width=8"), tmp_path / "x"
+        )
+    assert not (tmp_path / "x").exists()

@@ -226,3 +226,47 @@ def _unflatten(flat: Mapping[str, Any]) -> dict[str, Any]:
             node = node.setdefault(p, {})
         node[leaf] = value
     return out
+
+
+def load_initial_weights(model: torch.nn.Module, path: str | Path) -> int:
+    """Start a new run from a checkpoint's weights (``init_from=``): fine-tuning, not a resume.
+
+    Only the network's weights are taken; the optimizer, the schedule, the step count, the
+    data order and the config are the new run's own. ``path`` may be ``pretrained``.
+
+    Returns:
+        The checkpoint's step (for the log).
+
+    Raises:
+        CheckpointError: unreadable file, or weights of another architecture (names the keys or
+            the shapes that differ).
+    """
+    from rfmnet.pretrained import resolve_checkpoint
+
+    path = Path(resolve_checkpoint(path))
+    ckpt = read_checkpoint(path)
+    own = model.state_dict()
+    theirs = ckpt["state_dict"]
+    missing = sorted(set(own) - set(theirs))
+    extra = sorted(set(theirs) - set(own))
+    shapes = [
+        f"{k}: {tuple(theirs[k].shape)} vs {tuple(own[k].shape)}"
+        for k in sorted(set(own) & set(theirs))
+        if tuple(theirs[k].shape) != tuple(own[k].shape)
+    ]
+    if missing or extra or shapes:
+        detail = "; ".join(
+            part
+            for part in (
+                f"missing {missing[:3]}" if missing else "",
+                f"unexpected {extra[:3]}" if extra else "",
+                f"shapes (checkpoint vs this run) {shapes[:3]}" if shapes else "",
+            )
+            if part
+        )
+        raise CheckpointError(
+            f"init_from={path}: its weights do not fit this run's network ({detail}); use the "
+            "checkpoint's backbone / fmap settings (its .hydra/config.yaml) or another checkpoint"
+        )
+    model.load_state_dict(theirs, strict=True)
+    return int(ckpt.get("global_step", -1))

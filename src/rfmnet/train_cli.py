@@ -16,7 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from rfmnet.atomic import atomic_write_text
 from rfmnet.builders import build_datamodule
-from rfmnet.checkpoints import find_checkpoint, resumed_config
+from rfmnet.checkpoints import find_checkpoint, load_initial_weights, resumed_config
 from rfmnet.config_checks import check_run_config
 from rfmnet.lit.checkpoint_io import AtomicCheckpointIO
 from rfmnet.lit.module import RFMNetModule
@@ -83,6 +83,11 @@ def _run_training(
 ) -> dict:
     L.seed_everything(cfg.seed, workers=True)
     model = build_model(cfg)  # config errors surface here, before any preprocessing
+    if cfg.get("init_from") and ckpt_path is None:  # a resume has its own weights
+        step = load_initial_weights(model, cfg.init_from)
+        log.info(
+            "initialized from %s (its step %d): a new run, fresh optimizer", cfg.init_from, step
+        )
     dm = build_datamodule(cfg.data)
     dm.shuffle_seed = int(cfg.seed)
     validate = dm.has_validation
