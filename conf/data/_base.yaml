@@ -33,6 +33,8 @@ num_workers: 0             # DataLoader workers
 max_val_pairs: 20         # validation pairs (seeded sample of the validation split's pairs)
 max_test_pairs: null
 max_train_pairs: null
+cloud_augment: 0.0         # training: probability that a pair's shape is swapped for a cloud resampled from it
+cloud_copies: 1            # cloud twins per training shape
 seed: 0
 progress: true
 generate: null             # "humans": generate the embedded dataset when it is absent

@@ -27,6 +27,7 @@ import lightning as L
 import torch
 from torch.utils.data import DataLoader, Sampler
 
+from rfmnet.data.augment import CloudTwins
 from rfmnet.data.layout import default_data_root, locate_dataset
 from rfmnet.data.pairs import PairDataset, add_geo_rows
 from rfmnet.data.shapeset import ShapeSet
@@ -88,6 +89,10 @@ class ShapePairDataModule(L.LightningDataModule):
             run's seed). Epoch ``e`` visits the pairs in a permutation drawn from
             ``(shuffle_seed, e)`` alone, so a resumed run continues the same order.
         progress: progress bars.
+        cloud_augment: training only: the probability that each shape of a training pair is
+            replaced by a point cloud resampled from it (:mod:`rfmnet.data.augment`; 0: off).
+            The shapes of a pair are drawn independently, so mesh-cloud pairs occur too.
+        cloud_copies: point-cloud twins per training shape (each a new sample of its surface).
     """
 
     def __init__(
@@ -117,6 +122,8 @@ class ShapePairDataModule(L.LightningDataModule):
         seed: int = 0,
         shuffle_seed: int | None = None,
         progress: bool = True,
+        cloud_augment: float = 0.0,
+        cloud_copies: int = 1,
     ):
         super().__init__()
         self.name = name
@@ -142,9 +149,21 @@ class ShapePairDataModule(L.LightningDataModule):
         self.n_workers, self.num_workers = n_workers, num_workers
         self.max_val_pairs, self.max_test_pairs = max_val_pairs, max_test_pairs
         self.max_train_pairs, self.seed, self.progress = max_train_pairs, seed, progress
+        self.cloud_augment, self.cloud_copies = float(cloud_augment), int(cloud_copies)
+        if not 0 <= self.cloud_augment <= 1 or self.cloud_copies < 1:
+            raise ConfigError(
+                f"data.cloud_augment={cloud_augment} must be in [0, 1] and "
+                f"data.cloud_copies={cloud_copies} at least 1"
+            )
+        if self.cloud_augment > 0 and pairs == "partial":
+            raise ConfigError(
+                "data.cloud_augment is for full shapes; partial pairs (data.pairs=partial) map "
+                "to another set, whose shapes it does not resample: set data.cloud_augment=0"
+            )
         self.shuffle_seed = seed if shuffle_seed is None else int(shuffle_seed)
         self.train_sampler: EpochSampler | None = None
         self.train_set: ShapeSet | None = None
+        self.train_clouds: CloudTwins | None = None
         self.val_set: ShapeSet | None = None
         self.test_set: ShapeSet | None = None
         self.full_set: ShapeSet | None = None
@@ -239,6 +258,16 @@ class ShapePairDataModule(L.LightningDataModule):
             splits = self.split_names()
             full = self._full(self.root)
             self.train_set = self._set(self.root, self.name, splits["train"], "train", full)
+            if self.cloud_augment > 0 and self.train_clouds is None:
+                self.train_clouds = CloudTwins(
+                    self.train_set,
+                    self.preprocess,
+                    copies=self.cloud_copies,
+                    seed=self.seed,
+                    cache=self.train_set.cache,
+                    n_workers=self.n_workers,
+                    progress=self.progress,
+                )
             if self.has_validation and self.val_set is None:
                 self.val_set = self._set(self.root, self.name, splits["val"], "val", full)
         if stage in (None, "fit", "validate", "test", "predict") and self.test_set is None:
@@ -277,7 +306,16 @@ class ShapePairDataModule(L.LightningDataModule):
     def train_pairs(self) -> PairDataset:
         target, pairs = self.pairs_of(self.train_set, train=True)
         pairs = self._sample(pairs, self.max_train_pairs)
-        return PairDataset(self.train_set, target, pairs, self.k, self.feature)
+        return PairDataset(
+            self.train_set,
+            target,
+            pairs,
+            self.k,
+            self.feature,
+            clouds=self.train_clouds,
+            cloud_prob=self.cloud_augment,
+            cloud_seed=self.shuffle_seed,
+        )
 
     def val_pairs(self) -> PairDataset | None:
         """The validation pairs (seeded sample of ``max_val_pairs``), ``None`` without any."""
@@ -309,6 +347,12 @@ class ShapePairDataModule(L.LightningDataModule):
         if unknown:
             raise ConfigError(f"the training data cannot provide {unknown}; it provides geo_rows")
         if "geo_rows" in needs:
+            if self.train_clouds is not None:
+                raise ConfigError(
+                    "loss=fmnet_sup reads geodesic rows of the training meshes, which the "
+                    "point-cloud twins of data.cloud_augment do not have: set "
+                    "data.cloud_augment=0 or use another loss"
+                )
             add_geo_rows(batch, self.target_of(self.train_set), seed=seed)
         return batch
 
@@ -353,7 +397,9 @@ class ShapePairDataModule(L.LightningDataModule):
 
     def train_dataloader(self) -> DataLoader:
         pairs = self.train_pairs()
-        self.train_sampler = EpochSampler(len(pairs), self.shuffle_seed)
+        self.train_sampler = EpochSampler(
+            len(pairs), self.shuffle_seed, tag_pass=pairs.clouds is not None
+        )
         return self._loader(pairs, self.train_sampler)
 
     def val_dataloader(self) -> DataLoader | list:
@@ -366,7 +412,7 @@ class ShapePairDataModule(L.LightningDataModule):
 
 class EpochSampler(Sampler[int]):
     """Shuffled order of ``n`` items; pass ``e`` (counted by the sampler itself, from 0) is the
-    permutation drawn from ``(seed, e)`` alone.
+    permutation drawn from ``(seed, e)`` alone. With ``tag_pass`` it yields ``(e, item)``.
 
     Its state (``state_dict``: the pass being iterated and how many of its items training has
     consumed, counted by ``rfmnet.lit.resume.ResumeState``) travels in checkpoints through the
@@ -374,8 +420,8 @@ class EpochSampler(Sampler[int]):
     so a resumed run sees exactly the pairs the uninterrupted one would have seen.
     """
 
-    def __init__(self, n: int, seed: int = 0):
-        self.n, self.seed = int(n), int(seed)
+    def __init__(self, n: int, seed: int = 0, tag_pass: bool = False):
+        self.n, self.seed, self.tag_pass = int(n), int(seed), bool(tag_pass)
         self.epoch, self.consumed = 0, 0  # the pass being iterated, items consumed in it
         self._next: tuple[int, int] = (0, 0)  # (pass, items to skip) of the next iteration
 
@@ -387,7 +433,10 @@ class EpochSampler(Sampler[int]):
     def __iter__(self):
         (self.epoch, skip), self._next = self._next, (self._next[0] + 1, 0)
         self.consumed = skip
-        return iter(self.order(self.epoch)[skip:])
+        order = self.order(self.epoch)[skip:]
+        if self.tag_pass:  # (pass, item): what PairDataset's augmentation draws from
+            return iter([(self.epoch, i) for i in order])
+        return iter(order)
 
     def __len__(self) -> int:
         return self.n

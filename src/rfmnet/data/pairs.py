@@ -66,12 +66,21 @@ class PairDataset(Dataset):
     truth, ``x["corres"]`` / ``y["corres"]`` hold the pair's aligned rows. Use with
     ``DataLoader(batch_size=None)`` (one pair per step, as in the paper).
 
+    Point-cloud augmentation (training): with ``clouds`` (the twins of ``set_x``, which must be
+    ``set_y`` too), an item asked for as ``(pass, idx)`` (what ``EpochSampler(tag_pass=True)``
+    yields) has each of its two shapes replaced by one of its cloud twins with probability
+    ``cloud_prob``, drawn from ``(cloud_seed, pass, idx)`` alone: the same in a resumed run,
+    and independent of the random state that dropout uses. A plain ``idx`` is never replaced.
+
     Args:
         set_x: source shapes.
         set_y: target shapes (may be ``set_x``).
         pairs: ``(i, j)`` index pairs.
         k: eigenpairs.
         feature: input descriptor name.
+        clouds: :class:`~rfmnet.data.augment.CloudTwins` of ``set_x``.
+        cloud_prob: probability of replacing each shape of a pair by a twin.
+        cloud_seed: seed of those draws.
     """
 
     def __init__(
@@ -81,32 +90,54 @@ class PairDataset(Dataset):
         pairs: list[tuple[int, int]],
         k: int,
         feature: str = "hks",
+        clouds=None,
+        cloud_prob: float = 0.0,
+        cloud_seed: int = 0,
     ):
         self.set_x, self.set_y, self.pairs = set_x, set_y, list(pairs)
         self.k, self.feature = k, feature
+        if clouds is not None and set_x is not set_y:
+            raise ConfigError("point-cloud augmentation needs pairs within one shape set")
+        self.clouds, self.cloud_prob, self.cloud_seed = clouds, float(cloud_prob), int(cloud_seed)
         self._tensors: dict[tuple[int, int], dict] = {}  # (id(set), index) -> tensors
 
     def __len__(self) -> int:
         return len(self.pairs)
 
-    def _shape(self, which: int, i: int) -> dict:
-        shape_set = self.set_x if which == 0 else self.set_y
+    def _shape(self, shape_set, i: int) -> dict:
         key = (id(shape_set), i)
         if key not in self._tensors:  # converted once, reused by every pair
             s = shape_set[i]
             self._tensors[key] = shape_tensors(s, self.k, self.feature)
         return self._tensors[key]
 
-    def __getitem__(self, idx: int) -> dict:
+    def _sides(self, idx) -> tuple[int, tuple, tuple]:
+        """``(pair index, (set, i) of x, (set, j) of y)`` of an item (see the class docstring)."""
+        pass_ = None
+        if isinstance(idx, tuple):
+            pass_, idx = idx
         i, j = self.pairs[idx]
-        x, y = dict(self._shape(0, i)), dict(self._shape(1, j))
+        sides = [(self.set_x, i), (self.set_y, j)]
+        if pass_ is not None and self.clouds is not None and self.cloud_prob > 0:
+            rng = np.random.default_rng([self.cloud_seed, int(pass_), int(idx)])
+            swap = rng.uniform(size=2) < self.cloud_prob
+            copy = rng.integers(self.clouds.copies, size=2)
+            sides = [
+                (self.clouds, self.clouds.twin(s[1], int(c))) if w else s
+                for s, w, c in zip(sides, swap, copy, strict=True)
+            ]
+        return idx, sides[0], sides[1]
+
+    def __getitem__(self, idx) -> dict:
+        idx, (set_x, i), (set_y, j) = self._sides(idx)
+        x, y = dict(self._shape(set_x, i)), dict(self._shape(set_y, j))
         x.pop("corres", None)
         y.pop("corres", None)
-        sx, sy = self.set_x[i], self.set_y[j]
+        sx, sy = set_x[i], set_y[j]
         if sx.corres is not None and sy.corres is not None:
-            cx, cy = self.set_x.pair_corres(i, self.set_y, j)
+            cx, cy = set_x.pair_corres(i, set_y, j)
             x["corres"], y["corres"] = torch.from_numpy(cx), torch.from_numpy(cy)
-        return {"x": x, "y": y, "index": (i, j)}
+        return {"x": x, "y": y, "index": self.pairs[idx]}
 
 
 def add_geo_rows(

@@ -203,8 +203,11 @@ def _worker_init() -> None:
 
 
 def _load_one(args):
-    path, cfg, root = args
-    return load_shape(path, cfg, OperatorCache(root))
+    item, cfg, root = args
+    if isinstance(item, tuple):  # in-memory geometry: (name, verts, faces)
+        name, verts, faces = item
+        return preprocess_cached(verts, faces, cfg, OperatorCache(root), name=name)
+    return load_shape(item, cfg, OperatorCache(root))
 
 
 def preprocess_files(
@@ -231,15 +234,27 @@ def preprocess_files(
     Returns:
         Shapes in the order of ``paths``.
     """
+    return preprocess_many([Path(p) for p in paths], cfg, cache, n_workers, progress, desc)
+
+
+def preprocess_many(
+    items: list,
+    cfg: PreprocessConfig,
+    cache: OperatorCache | None = None,
+    n_workers: int | None = None,
+    progress: bool = True,
+    desc: str = "preprocessing",
+) -> list[SpectralShape]:
+    """:func:`preprocess_files` for files (``Path`` items) and in-memory geometry
+    (``(name, verts [V, 3], faces [F, 3])`` items) alike, in parallel, in the items' order."""
     from tqdm.auto import tqdm
 
-    paths = [Path(p) for p in paths]
     if n_workers is None:
         n_workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
-    n_workers = max(1, min(n_workers, len(paths)))
+    n_workers = max(1, min(n_workers, len(items)))
     root = None if cache is None else cache.root
-    jobs = [(p, cfg, root) for p in paths]
-    bar = tqdm(total=len(paths), desc=desc, disable=not progress or len(paths) < 2, leave=False)
+    jobs = [(item, cfg, root) for item in items]
+    bar = tqdm(total=len(items), desc=desc, disable=not progress or len(items) < 2, leave=False)
     try:
         if n_workers == 1:
             out = []

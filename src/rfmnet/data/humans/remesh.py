@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from rfmnet.errors import ShapeError
+from rfmnet.geometry.sampling import sample_surface
 
 #: Equilateral-triangle meshes have about twice as many faces as vertices; a triangle of edge
 #: ``L`` has area ``sqrt(3)/4 L^2``, hence ``area ~ 2 V sqrt(3)/4 L^2``.
@@ -244,25 +245,9 @@ def _resample(verts: np.ndarray, faces: np.ndarray, cell: float) -> tuple[np.nda
 def sample_cloud(
     verts: np.ndarray, faces: np.ndarray, n_points: int, rng: np.random.Generator
 ) -> np.ndarray:
-    """``n_points`` independent points, uniform with respect to area on the surface.
-
-    Args:
-        verts: ``[V, 3]``.
-        faces: ``[F, 3]``.
-        n_points: number of points.
-        rng: random generator.
-
-    Returns:
-        ``[n_points, 3]``.
-    """
-    a, b, c = verts[faces[:, 0]], verts[faces[:, 1]], verts[faces[:, 2]]
-    areas = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    tri = rng.choice(len(faces), size=n_points, p=areas / areas.sum())
-    u, w = rng.uniform(size=(2, n_points))
-    su = np.sqrt(u)  # uniform barycentric sampling
-    return ((1 - su)[:, None] * a[tri] + (su * (1 - w))[:, None] * b[tri]) + (su * w)[:, None] * c[
-        tri
-    ]
+    """``n_points`` independent points ``[n, 3]``, uniform with respect to area on the surface
+    (:func:`rfmnet.geometry.sampling.sample_surface`)."""
+    return sample_surface(verts, faces, n_points, rng)[0]
 
 
 def connected_components(n_vertices: int, faces: np.ndarray) -> np.ndarray:
