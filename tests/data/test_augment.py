@@ -1,4 +1,4 @@
-"""Point-cloud augmentation of the training pairs (rfmnet.data.augment, PairDataset, EpochSampler)."""
+"""Point-cloud augmentation of the training pairs (data.augment, PairDataset, EpochSampler)."""
 
 from __future__ import annotations
 

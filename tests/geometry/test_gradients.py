@@ -11,10 +11,10 @@ from scipy.spatial.transform import Rotation
 from rfmnet.errors import ShapeError
 from rfmnet.geometry.gradients import (
     DEFAULT_EPS_REG,
+    cloud_ring_edges,
     edge_tangent_vectors,
     frames_and_gradients,
     gradient_operators,
-    cloud_ring_edges,
     knn_edges,
     knn_indices,
     mesh_edges,
