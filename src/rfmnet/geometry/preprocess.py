@@ -139,6 +139,20 @@ def preprocess_arrays(
     )
 
 
+#: options added after cache format 2, with the value that reproduces the operators made before
+#: them: left out of the key at that value, so the entries cached before stay valid
+_KEYLESS_DEFAULTS = {"cloud_gradient": "knn"}
+
+
+def key_options(cfg: PreprocessConfig) -> dict:
+    """The options that make a shape's cache key (:func:`rfmnet.geometry.cache.cache_key`)."""
+    opts = asdict(cfg)
+    for name, value in _KEYLESS_DEFAULTS.items():
+        if opts.get(name) == value:
+            del opts[name]
+    return opts
+
+
 def load_shape(
     path: str | os.PathLike, cfg: PreprocessConfig, cache: OperatorCache | None = None
 ) -> SpectralShape:
@@ -171,7 +185,7 @@ def preprocess_cached(
         cache: operator cache (``None``: no caching).
         name: used in messages and stored in the shape (also on a cache hit).
     """
-    key = cache_key(verts, faces, asdict(cfg))
+    key = cache_key(verts, faces, key_options(cfg))
     if cache is not None:
         shape = cache.load(key)
         if shape is not None:
@@ -203,8 +217,11 @@ def _worker_init() -> None:
 
 
 def _load_one(args):
-    path, cfg, root = args
-    return load_shape(path, cfg, OperatorCache(root))
+    item, cfg, root = args
+    if isinstance(item, tuple):  # in-memory geometry: (name, verts, faces)
+        name, verts, faces = item
+        return preprocess_cached(verts, faces, cfg, OperatorCache(root), name=name)
+    return load_shape(item, cfg, OperatorCache(root))
 
 
 def preprocess_files(
@@ -231,15 +248,27 @@ def preprocess_files(
     Returns:
         Shapes in the order of ``paths``.
     """
+    return preprocess_many([Path(p) for p in paths], cfg, cache, n_workers, progress, desc)
+
+
+def preprocess_many(
+    items: list,
+    cfg: PreprocessConfig,
+    cache: OperatorCache | None = None,
+    n_workers: int | None = None,
+    progress: bool = True,
+    desc: str = "preprocessing",
+) -> list[SpectralShape]:
+    """:func:`preprocess_files` for files (``Path`` items) and in-memory geometry
+    (``(name, verts [V, 3], faces [F, 3])`` items) alike, in parallel, in the items' order."""
     from tqdm.auto import tqdm
 
-    paths = [Path(p) for p in paths]
     if n_workers is None:
         n_workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
-    n_workers = max(1, min(n_workers, len(paths)))
+    n_workers = max(1, min(n_workers, len(items)))
     root = None if cache is None else cache.root
-    jobs = [(p, cfg, root) for p in paths]
-    bar = tqdm(total=len(paths), desc=desc, disable=not progress or len(paths) < 2, leave=False)
+    jobs = [(item, cfg, root) for item in items]
+    bar = tqdm(total=len(items), desc=desc, disable=not progress or len(items) < 2, leave=False)
     try:
         if n_workers == 1:
             out = []
