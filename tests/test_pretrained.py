@@ -1,0 +1,43 @@
+"""The shipped pretrained checkpoint (src/rfmnet/pretrained): present, small, complete, usable."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from synthdata import template_mesh
+
+from rfmnet.geometry.io import write_off
+from rfmnet.lit.predict import load_model
+from rfmnet.matching import match_shapes
+from rfmnet.pretrained import PRETRAINED_CKPT, PRETRAINED_DIR, resolve_checkpoint
+
+GROUPS = ("data", "backbone", "fmap", "loss", "optim", "trainer", "callbacks", "paths")
+
+
+def test_the_checkpoint_is_shipped_small_and_stores_its_whole_config():
+    assert resolve_checkpoint("pretrained") == str(PRETRAINED_CKPT)
+    assert PRETRAINED_CKPT.stat().st_size < 5_000_000
+    ckpt = torch.load(PRETRAINED_CKPT, map_location="cpu", weights_only=False)
+    assert "optimizer_states" not in ckpt  # evaluation-only (rfmnet.pretrained.export)
+    cfg = ckpt["hyper_parameters"]["config"]
+    assert set(GROUPS) <= set(cfg) and cfg["seed"] == 0 and cfg["k"] == 128
+    assert cfg["data"]["name"] == "HUMANS" and cfg["trainer"]["max_steps"] == 1000
+    assert cfg["fmap"]["name"] == "wavelet" and cfg["loss"]["name"] == "unsup"
+    model = load_model(PRETRAINED_CKPT)
+    assert model.k == 128 and not model.training
+    # the model card states what the file is: its step and its validation error
+    card = (PRETRAINED_DIR / "README.md").read_text()
+    assert f"step {ckpt['global_step']}" in card and "validation" in card
+
+
+def test_the_pretrained_model_matches_a_shape_to_a_moved_copy_of_itself(tmp_path):
+    verts, faces = template_mesh(3)  # 642 vertices, not a human: any shape runs
+    q, _ = np.linalg.qr(np.random.default_rng(0).normal(size=(3, 3)))
+    q *= np.sign(np.linalg.det(q))
+    write_off(tmp_path / "a.off", verts, faces)
+    write_off(tmp_path / "b.off", 3.0 * verts @ q.T + 1.0, faces)
+    result = match_shapes(tmp_path / "a.off", tmp_path / "b.off", "pretrained", tmp_path / "out")
+    fixed = float((result["p2p"] == np.arange(len(verts))).mean())
+    err = np.linalg.norm(verts[result["p2p"]] - verts, axis=1).mean()
+    diag = np.linalg.norm(verts.max(0) - verts.min(0))
+    assert fixed > 0.5 and err < 0.05 * diag, (fixed, err / diag)
