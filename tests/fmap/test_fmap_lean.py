@@ -72,7 +72,9 @@ def test_float32_matches_naive_values_and_gradients(m, n, q):
     for mode, fn in MODES.items():
         got = _value_and_grads(fn, x, y, Z, W)
         errors = [_rel(a, b) for a, b in zip(got, ref, strict=True)]  # P, grad x, grad y
-        assert max(errors) < 1e-5, (mode, errors)
+        # float32 rounding over 700-term sums: up to 1.14e-5 (online, grad y) on some x86 CPUs,
+        # below 1e-5 on others; an algorithmic error is >= 1e-3
+        assert max(errors) < 3e-5, (mode, errors)
 
 
 @pytest.mark.parametrize("n_iter", [0, 1, 3, 10])
