@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from configs import tiny_train_config
 from hydra import compose, initialize_config_dir
 from synthdata import write_dataset
 
@@ -39,19 +40,7 @@ def tiny_ckpt(tmp_path_factory) -> Path:
 
     root = tmp_path_factory.mktemp("match_data")
     write_dataset(root, "TINY", n_shapes=4, subdivisions=3, split=(3, 1))
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        cfg = compose(
-            "train",
-            overrides=[
-                "data=generic",
-                f"data.root={root}",
-                "data.name=TINY",
-                "debug=tiny",
-                "data.n_workers=1",
-                "data.val_split=none",
-                f"data.cache_dir={root / 'cache'}",
-            ],
-        )
+    cfg = tiny_train_config(root, "TINY", "data.val_split=none", f"data.cache_dir={root / 'cache'}")
     result = run_training(cfg, tmp_path_factory.mktemp("match_run"))
     return Path(result["best_ckpt"])
 
@@ -91,6 +80,23 @@ def _moved(verts: np.ndarray, seed: int = 1) -> np.ndarray:
     if np.linalg.det(q) < 0:
         q[:, 0] *= -1
     return verts @ q.T * 37.0 + np.array([5.0, -3.0, 100.0])
+
+
+def _match_cfg(src, tgt, ckpt, out, *overrides: str):
+    """``match.yaml`` for two files, one thread, no operator cache."""
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        return compose(
+            "match",
+            overrides=[
+                f"src={src}",
+                f"tgt={tgt}",
+                f"ckpt_path={ckpt}",
+                f"out={out}",
+                "cache_dir=null",
+                "torch_threads=1",
+                *overrides,
+            ],
+        )
 
 
 def _digest(folder: Path) -> dict[str, str]:
@@ -227,19 +233,7 @@ def test_several_components_are_an_error_unless_the_command_keeps_the_largest(
         match_shapes(two, path, tiny_ckpt, tmp_path / "never", cache_dir=None)
     assert str(two) in str(err.value)
     out = tmp_path / "out"
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        cfg = compose(
-            "match",
-            overrides=[
-                f"src={two}",
-                f"tgt={path}",
-                f"ckpt_path={tiny_ckpt}",
-                f"out={out}",
-                "data.preprocess.components=largest",
-                "cache_dir=null",
-                "torch_threads=1",
-            ],
-        )
+    cfg = _match_cfg(two, path, tiny_ckpt, out, "data.preprocess.components=largest")
     result = run_matching(cfg, tmp_path / "run")
     assert result["src"]["vertices_used"] == n and result["preprocess"]["components"] == "largest"
     p2p = _p2p(out, 2 * n, n)
@@ -336,20 +330,8 @@ def test_match_yaml_runs_refinement_and_refuses_a_missing_shape(tiny_ckpt, shape
 
     path, verts, _ = shape
     out = tmp_path / "zo"
+    cfg = _match_cfg(path, path, tiny_ckpt, out, "refine=zoomout", "zoomout.k_start=8")
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        cfg = compose(
-            "match",
-            overrides=[
-                f"src={path}",
-                f"tgt={path}",
-                f"ckpt_path={tiny_ckpt}",
-                f"out={out}",
-                "refine=zoomout",
-                "zoomout.k_start=8",
-                "torch_threads=1",
-                "cache_dir=null",
-            ],
-        )
         no_tgt = compose("match", overrides=[f"src={path}", f"ckpt_path={tiny_ckpt}"])
     result = run_matching(cfg, tmp_path / "run_dir_unused")
     assert result["refine"] == "zoomout" and not (tmp_path / "run_dir_unused").exists()

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from configs import tiny_train_config
 from hydra import compose, initialize_config_dir
 from synthdata import write_dataset
 
@@ -19,21 +20,14 @@ CONF = str(Path(__file__).resolve().parents[1] / "conf")
 
 
 def cfg_of(root: Path, *overrides: str):
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        return compose(
-            "train",
-            overrides=[
-                "data=generic",
-                f"data.root={root}",
-                "data.name=TINY",
-                "debug=tiny",
-                "data.n_workers=1",
-                "callbacks.periodic.every_n_train_steps=1",
-                "trainer.max_epochs=1000",
-                "trainer.val_check_interval=2",
-                *overrides,
-            ],
-        )
+    return tiny_train_config(
+        root,
+        "TINY",
+        "callbacks.periodic.every_n_train_steps=1",
+        "trainer.max_epochs=1000",
+        "trainer.val_check_interval=2",
+        *overrides,
+    )
 
 
 @pytest.fixture(scope="module")

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from configs import tiny_train_config
 from hydra import compose, initialize_config_dir
 from synthdata import write_dataset, write_partial_datasets
 
@@ -20,18 +21,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def train_cfg(root: Path, name: str = "TINY", *overrides: str):
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        return compose(
-            "train",
-            overrides=[
-                "data=generic",
-                f"data.root={root}",
-                f"data.name={name}",
-                "debug=tiny",
-                "data.n_workers=1",
-                *overrides,
-            ],
-        )
+    return tiny_train_config(root, name, *overrides)
 
 
 def eval_cfg(*overrides: str):

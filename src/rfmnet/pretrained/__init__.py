@@ -1,9 +1,9 @@
 """The pretrained checkpoint that ships with the package (``ckpt_path=pretrained``).
 
 ``humans_default.ckpt`` is the default run (DiffusionNet + wavelet fmap + unsupervised loss)
-trained on the embedded humans dataset. It is package data: a wheel or an editable install
-finds it next to this file. It is not in every checkout (see ``README.md`` here); a command
-that needs it says how to get one.
+trained on the embedded humans dataset; ``README.md`` here is its model card. It is package
+data: a wheel or an editable install finds it next to this file. Should it be missing (a
+stripped copy), a command that needs it says how to get one.
 """
 
 from __future__ import annotations
