@@ -20,7 +20,7 @@ import numpy as np
 import scipy.spatial
 
 from rfmnet.geometry.cache import OperatorCache
-from rfmnet.geometry.preprocess import PreprocessConfig, preprocess_many
+from rfmnet.geometry.preprocess import PreprocessConfig, preprocess_files
 from rfmnet.geometry.sampling import sample_surface
 from rfmnet.geometry.shape import SpectralShape
 
@@ -67,7 +67,7 @@ class CloudTwins:
                 # the cloud point nearest to every mesh vertex (ground truth carried over)
                 nearest.append(scipy.spatial.cKDTree(points).query(shape.verts)[1])
         todo = [i for i, item in enumerate(items) if item is not None]
-        made = preprocess_many(
+        made = preprocess_files(
             [items[i] for i in todo], cfg, cache, n_workers, progress, desc="cloud twins"
         )
         self.shapes: list[SpectralShape] = []

@@ -225,33 +225,6 @@ def _load_one(args):
 
 
 def preprocess_files(
-    paths: list[str | os.PathLike],
-    cfg: PreprocessConfig,
-    cache: OperatorCache | None = None,
-    n_workers: int | None = None,
-    progress: bool = True,
-    desc: str = "preprocessing",
-) -> list[SpectralShape]:
-    """Preprocess many files, in parallel processes (one per core by default), with a progress bar.
-
-    An error in any shape, Ctrl-C, or SIGTERM under :func:`rfmnet.runtime.clean_shutdown`
-    terminates the worker processes at once (no queued job runs on).
-
-    Args:
-        paths: shape files.
-        cfg: options.
-        cache: operator cache; workers write entries, the results come back in order.
-        n_workers: processes (default: all cores; 0 or 1: in this process).
-        progress: show a tqdm bar.
-        desc: bar label.
-
-    Returns:
-        Shapes in the order of ``paths``.
-    """
-    return preprocess_many([Path(p) for p in paths], cfg, cache, n_workers, progress, desc)
-
-
-def preprocess_many(
     items: list,
     cfg: PreprocessConfig,
     cache: OperatorCache | None = None,
@@ -259,14 +232,31 @@ def preprocess_many(
     progress: bool = True,
     desc: str = "preprocessing",
 ) -> list[SpectralShape]:
-    """:func:`preprocess_files` for files (``Path`` items) and in-memory geometry
-    (``(name, verts [V, 3], faces [F, 3])`` items) alike, in parallel, in the items' order."""
+    """Preprocess many shapes, in parallel processes (one per core by default), with a progress
+    bar.
+
+    An error in any shape, Ctrl-C, or SIGTERM under :func:`rfmnet.runtime.clean_shutdown`
+    terminates the worker processes at once (no queued job runs on).
+
+    Args:
+        items: shape files (paths), or in-memory geometry as ``(name, verts [V, 3],
+            faces [F, 3])`` tuples, or a mix.
+        cfg: options.
+        cache: operator cache; workers write entries, the results come back in order.
+        n_workers: processes (default: all cores; 0 or 1: in this process).
+        progress: show a tqdm bar.
+        desc: bar label.
+
+    Returns:
+        Shapes in the order of ``items``.
+    """
     from tqdm.auto import tqdm
 
     if n_workers is None:
         n_workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
     n_workers = max(1, min(n_workers, len(items)))
     root = None if cache is None else cache.root
+    items = [item if isinstance(item, tuple) else Path(item) for item in items]
     jobs = [(item, cfg, root) for item in items]
     bar = tqdm(total=len(items), desc=desc, disable=not progress or len(items) < 2, leave=False)
     try:
