@@ -144,3 +144,28 @@ def test_eval_rows_scores_a_seeded_subset_and_says_so(dataset, tmp_path):
     assert other["geo_err_mean"] != sub[0]["geo_err_mean"]
     with pytest.raises(ValueError, match="eval.rows=0"):
         run_evaluation(_cfg(["baseline=gt", "eval.rows=0", *_data(dataset)]), tmp_path / "bad")
+
+
+def test_evaluation_uses_the_mesh_normals_the_model_was_trained_with() -> None:
+    from types import SimpleNamespace
+
+    from omegaconf import OmegaConf
+
+    from rfmnet.evaluation import data_for_model, model_mesh_normals
+
+    data = OmegaConf.create({"k": 128, "feature": "hks", "preprocess": {"k": 128}})
+    data.preprocess.mesh_normals = "unit"
+
+    def model(preprocess):
+        config = {"data": {"preprocess": preprocess}} if preprocess is not None else {}
+        return SimpleNamespace(hparams={"config": config}, k=64, feature="hks")
+
+    old = model({"k": 128})  # a checkpoint from before the option: area-weighted normals
+    assert model_mesh_normals(old) == "area"
+    assert data_for_model(data, old).preprocess.mesh_normals == "area"
+    new = model({"k": 128, "mesh_normals": "unit"})
+    assert data_for_model(data, new).preprocess.mesh_normals == "unit"
+    bare = model(None)  # no stored data config: the data config decides
+    assert model_mesh_normals(bare) is None
+    assert data_for_model(data, bare).preprocess.mesh_normals == "unit"
+    assert data.preprocess.mesh_normals == "unit"  # the caller's config is not modified

@@ -23,6 +23,7 @@ preprocess:
   shot_radius: 0.06
   cloud_neighbors: 30
   cloud_gradient: knn      # point-cloud gradient edges: knn (DiffusionNet) | ring (local Delaunay 1-ring)
+  mesh_normals: unit       # mesh vertex normals: unit (DiffusionNet: face normals normalized, then summed) | area
   noise: 0.0               # robustness: Gaussian vertex noise, fraction of sqrt(area)
   noise_seed: 0
   as_cloud: false          # robustness: drop the faces (point-cloud shapes)

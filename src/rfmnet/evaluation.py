@@ -79,8 +79,9 @@ def evaluate_model(
 
 
 def data_for_model(data_cfg: DictConfig, model) -> DictConfig:
-    """A copy of the data config with the model's k and input descriptor (a checkpoint decides
-    them): ``k``, ``feature``, ``preprocess.k >= k`` and ``preprocess.shot`` for SHOT."""
+    """A copy of the data config with what the model decides (a checkpoint's network only works
+    with its own inputs): ``k``, ``feature``, ``preprocess.k >= k``, ``preprocess.shot`` for SHOT
+    and ``preprocess.mesh_normals`` (see :func:`model_mesh_normals`)."""
     data_cfg = data_cfg.copy()
     with open_dict(data_cfg):
         data_cfg.k = model.k
@@ -88,7 +89,27 @@ def data_for_model(data_cfg: DictConfig, model) -> DictConfig:
         data_cfg.preprocess.k = max(int(data_cfg.preprocess.k), model.k)
         if model.feature == "shot":
             data_cfg.preprocess.shot = True
+        normals = model_mesh_normals(model)
+        if normals is not None:
+            if data_cfg.preprocess.get("mesh_normals", normals) != normals:
+                log.info(
+                    "mesh normals: %s (the model was trained with them), not data's %s",
+                    normals,
+                    data_cfg.preprocess.mesh_normals,
+                )
+            data_cfg.preprocess.mesh_normals = normals
     return data_cfg
+
+
+def model_mesh_normals(model) -> str | None:
+    """The mesh-normal weighting a model was trained with: its stored
+    ``data.preprocess.mesh_normals``, ``"area"`` for a checkpoint that stores a preprocessing
+    without that option (made before it existed, with area-weighted normals), ``None`` when the
+    model stores no data config."""
+    stored = ((model.hparams.get("config") or {}).get("data") or {}).get("preprocess")
+    if not stored:
+        return None
+    return str(stored.get("mesh_normals", "area"))
 
 
 def evaluation_pairs(dm):

@@ -12,6 +12,7 @@ import pytest
 import trimesh
 
 from rfmnet.atomic import atomic_write_bytes
+from rfmnet.errors import ConfigError
 from rfmnet.geometry import preprocess as preprocess_mod
 from rfmnet.geometry.cache import OperatorCache, cache_key, default_cache_dir
 from rfmnet.geometry.io import read_shape, write_off
@@ -236,7 +237,15 @@ def test_options_added_later_keep_the_earlier_keys_at_their_old_behaviour():
 
     from rfmnet.geometry.preprocess import PreprocessConfig, key_options
 
-    cfg = PreprocessConfig()
-    before = {k: v for k, v in asdict(cfg).items() if k != "cloud_gradient"}  # format 2's options
-    assert key_options(cfg) == before
-    assert key_options(replace(cfg, cloud_gradient="ring"))["cloud_gradient"] == "ring"
+    old = replace(PreprocessConfig(), mesh_normals="area")  # the operators of format 2
+    later = ("cloud_gradient", "mesh_normals")
+    before = {k: v for k, v in asdict(old).items() if k not in later}  # format 2's options
+    assert key_options(old) == before
+    assert key_options(replace(old, cloud_gradient="ring"))["cloud_gradient"] == "ring"
+    # the default normals are new operators for meshes (a new key), nothing new for clouds
+    assert key_options(PreprocessConfig())["mesh_normals"] == "unit"
+    assert key_options(PreprocessConfig(), cloud=True) == before
+    with pytest.raises(ConfigError, match="mesh_normals"):
+        PreprocessConfig(mesh_normals="angle")
+    with pytest.raises(ConfigError, match="cloud_gradient"):
+        PreprocessConfig(cloud_gradient="delaunay")

@@ -169,13 +169,17 @@ def test_rotation_equivariance(cloud: bool) -> None:
     )
 
 
-def test_mesh_normals_area_weighted_and_outward() -> None:
-    # a pyramid apex: the big face dominates the area-weighted normal of the shared vertex
+def test_mesh_normals_unit_and_area_weighted_and_outward() -> None:
+    # a pyramid apex: faces with normals +z (area 0.5) and +y (area 0.05) share vertex 0
     verts = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 0.1]], dtype=float)
-    faces = np.array([[0, 1, 2], [0, 3, 1]])  # normals +z (area 0.5) and +y (area 0.05)
-    n = vertex_normals(verts, faces)
-    expected = np.array([0.0, 0.05, 0.5])  # sum of area-weighted face normals at vertex 0
+    faces = np.array([[0, 1, 2], [0, 3, 1]])
+    n = vertex_normals(verts, faces, weighting="area")  # the big face dominates
+    expected = np.array([0.0, 0.05, 0.5])
     np.testing.assert_allclose(n[0], expected / np.linalg.norm(expected), atol=1e-12)
+    n = vertex_normals(verts, faces)  # default "unit", as the reference: both faces count once
+    np.testing.assert_allclose(n[0], np.array([0.0, 1.0, 1.0]) / np.sqrt(2.0), atol=1e-12)
+    with pytest.raises(ValueError, match="weighting"):
+        vertex_normals(verts, faces, weighting="angle")
     verts, faces = _bumpy_sphere(subdiv=2)
     n = vertex_normals(verts, faces)
     assert (np.einsum("ij,ij->i", n, verts) > 0).all()  # star-shaped: outward normals
@@ -275,3 +279,24 @@ def test_cloud_ring_edges_are_the_mesh_one_ring_of_a_delaunay_mesh() -> None:
     )
     with pytest.raises(ShapeError, match="cloud_edges"):
         gradient_operators(verts, cloud, frames, cloud_edges="radius")
+
+
+def test_unit_normals_match_the_reference_formula() -> None:
+    """Reference DiffusionNet: normalize every face normal, add it to its three vertices,
+    normalize (``np.add.at``); here on an irregular mesh where the two weightings differ."""
+    verts, faces = _bumpy_sphere(subdiv=2)
+    rng = np.random.default_rng(3)
+    verts = verts * rng.uniform(0.7, 1.3, size=(len(verts), 1))  # faces of very unequal areas
+    tri = verts[faces]
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    fn /= np.linalg.norm(fn, axis=1, keepdims=True)
+    ref = np.zeros_like(verts)
+    for c in range(3):
+        np.add.at(ref, faces[:, c], fn)
+    ref /= np.linalg.norm(ref, axis=1, keepdims=True)
+    np.testing.assert_allclose(vertex_normals(verts, faces), ref, atol=1e-12)
+    area = vertex_normals(verts, faces, weighting="area")
+    assert np.abs(area - ref).max() > 1e-3  # the two options are not the same operator
+    _, gx_u, _ = frames_and_gradients(verts, faces)
+    _, gx_a, _ = frames_and_gradients(verts, faces, normal_weighting="area")
+    assert abs(gx_u - gx_a).max() > 1e-6

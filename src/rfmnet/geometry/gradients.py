@@ -215,14 +215,23 @@ def point_cloud_normals(verts: np.ndarray, k_neighbors: int = DEFAULT_K_NEIGHBOR
     return orient_cloud_normals(verts, _pca_normals(verts, neigh), neigh)
 
 
-def vertex_normals(
-    verts: np.ndarray, faces: np.ndarray | None, k_neighbors: int = DEFAULT_K_NEIGHBORS
-) -> np.ndarray:
-    """Unit vertex normals of a mesh (area weighted) or a point cloud (``faces`` empty).
+#: how the face normals around a vertex are summed: ``unit`` (each face counts once, as in the
+#: reference DiffusionNet) or ``area`` (each face by its area; this project before 2026-12-18)
+NORMAL_WEIGHTINGS = ("unit", "area")
 
-    Mesh normals are the sums of the adjacent faces' un-normalized normals ``(b - a) x (c - a)``
-    (so larger faces weigh more), oriented by the face winding. Vertices where that sum vanishes
-    (unreferenced vertices, cancelling faces) fall back to a PCA normal of their nearest
+
+def vertex_normals(
+    verts: np.ndarray,
+    faces: np.ndarray | None,
+    k_neighbors: int = DEFAULT_K_NEIGHBORS,
+    weighting: str = "unit",
+) -> np.ndarray:
+    """Unit vertex normals of a mesh or of a point cloud (``faces`` empty).
+
+    Mesh normals are the normalized sums of the adjacent faces' normals ``(b - a) x (c - a)``,
+    oriented by the face winding: each face normalized first (``weighting="unit"``, the reference
+    DiffusionNet's ``vertex_normals``) or by its area (``"area"``). Vertices where that sum
+    vanishes (unreferenced vertices, cancelling faces) fall back to a PCA normal of their nearest
     neighbours, signed to agree with the neighbours' normals. Point clouds use
     :func:`point_cloud_normals`.
 
@@ -230,15 +239,21 @@ def vertex_normals(
         verts: ``[V, 3]``.
         faces: ``[F, 3]``; ``None`` or ``[0, 3]`` for a point cloud.
         k_neighbors: neighbourhood size for point clouds and for the fallback.
+        weighting: one of :data:`NORMAL_WEIGHTINGS`.
 
     Returns:
         ``[V, 3]`` unit normals.
     """
+    if weighting not in NORMAL_WEIGHTINGS:
+        raise ValueError(f"weighting={weighting!r}: use one of {NORMAL_WEIGHTINGS}")
     verts, faces = _check_shape(verts, faces)
     if len(faces) == 0:
         return point_cloud_normals(verts, k_neighbors)
     tri = verts[faces]  # [F, 3, 3]
     fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # [F, 3], |fn| = 2 area
+    if weighting == "unit":  # degenerate faces (|fn| = 0) add nothing
+        length = np.linalg.norm(fn, axis=1, keepdims=True)
+        fn = np.divide(fn, length, out=np.zeros_like(fn), where=length > 0)
     n_verts = len(verts)
     idx = faces.ravel()
     acc = np.stack(
@@ -411,6 +426,7 @@ def frames_and_gradients(
     k_neighbors: int = DEFAULT_K_NEIGHBORS,
     eps_reg: float = DEFAULT_EPS_REG,
     cloud_edges: str = "knn",
+    normal_weighting: str = "unit",
 ) -> tuple[np.ndarray, scipy.sparse.csr_matrix, scipy.sparse.csr_matrix]:
     """Normals, frames and gradient operators in one call.
 
@@ -419,11 +435,13 @@ def frames_and_gradients(
         faces: ``[F, 3]``; ``None`` or ``[0, 3]`` for a point cloud.
         k_neighbors: neighbourhood size for point clouds.
         eps_reg: see :func:`gradient_operators`.
+        cloud_edges: see :func:`gradient_operators`.
+        normal_weighting: mesh normals, see :func:`vertex_normals`.
 
     Returns:
         ``(frames [V, 3, 3], gradX [V, V], gradY [V, V])``.
     """
-    normals = vertex_normals(verts, faces, k_neighbors)
+    normals = vertex_normals(verts, faces, k_neighbors, weighting=normal_weighting)
     frames = tangent_frames(verts, faces, normals)
     grad_x, grad_y = gradient_operators(verts, faces, frames, k_neighbors, eps_reg, cloud_edges)
     return frames, grad_x, grad_y

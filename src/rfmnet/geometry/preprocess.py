@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rfmnet.errors import ShapeError
+from rfmnet.errors import ConfigError, ShapeError
 from rfmnet.geometry.cache import OperatorCache, cache_key
 from rfmnet.geometry.checks import clean_shape
 from rfmnet.geometry.eigen import eigendecomposition
@@ -40,6 +40,10 @@ class PreprocessConfig:
         cloud_gradient: the edges of a point cloud's gradient operators: ``knn`` (the
             ``cloud_neighbors`` nearest points, as in DiffusionNet) or ``ring`` (the ring of each
             point's local Delaunay triangulation, the analogue of a mesh's 1-ring).
+        mesh_normals: how a mesh's vertex normals (the tangent frames of the gradient
+            operators) sum the face normals: ``unit`` (the reference DiffusionNet) or ``area``
+            (this project's operators before 2026-12-18, which checkpoints without this option
+            were trained with; see :func:`rfmnet.geometry.gradients.vertex_normals`).
         normalize: centre and scale to unit area (SPEC); off only for already normalized data.
         noise: robustness studies: Gaussian noise of standard deviation ``noise * sqrt(area)``
             added to every coordinate after normalization (seeded by the shape name and
@@ -57,10 +61,23 @@ class PreprocessConfig:
     shot_radius: float = 0.06
     cloud_neighbors: int = 30
     cloud_gradient: str = "knn"
+    mesh_normals: str = "unit"
     normalize: bool = True
     noise: float = 0.0
     noise_seed: int = 0
     as_cloud: bool = False
+
+    def __post_init__(self) -> None:
+        from rfmnet.geometry.gradients import NORMAL_WEIGHTINGS
+
+        for key, allowed in (
+            ("cloud_gradient", ("knn", "ring")),
+            ("mesh_normals", NORMAL_WEIGHTINGS),
+        ):
+            if getattr(self, key) not in allowed:
+                raise ConfigError(
+                    f"data.preprocess.{key}={getattr(self, key)!r}: use one of {allowed}"
+                )
 
 
 def preprocess_arrays(
@@ -117,7 +134,11 @@ def preprocess_arrays(
         from rfmnet.geometry.gradients import frames_and_gradients
 
         _, grad_x, grad_y = frames_and_gradients(
-            v, f, k_neighbors=cfg.cloud_neighbors, cloud_edges=cfg.cloud_gradient
+            v,
+            f,
+            k_neighbors=cfg.cloud_neighbors,
+            cloud_edges=cfg.cloud_gradient,
+            normal_weighting=cfg.mesh_normals,
         )
     features = {}
     if cfg.shot:
@@ -141,14 +162,23 @@ def preprocess_arrays(
 
 #: options added after cache format 2, with the value that reproduces the operators made before
 #: them: left out of the key at that value, so the entries cached before stay valid
-_KEYLESS_DEFAULTS = {"cloud_gradient": "knn"}
+_KEYLESS_DEFAULTS = {"cloud_gradient": "knn", "mesh_normals": "area"}
+
+#: options that change nothing on a point cloud (left out of a cloud's key)
+_MESH_ONLY = ("mesh_normals",)
 
 
-def key_options(cfg: PreprocessConfig) -> dict:
-    """The options that make a shape's cache key (:func:`rfmnet.geometry.cache.cache_key`)."""
+def key_options(cfg: PreprocessConfig, cloud: bool = False) -> dict:
+    """The options that make a shape's cache key (:func:`rfmnet.geometry.cache.cache_key`).
+
+    Args:
+        cfg: options.
+        cloud: the shape is a point cloud (no faces, or ``cfg.as_cloud``): mesh-only options
+            are left out, so clouds share their cache entries across them.
+    """
     opts = asdict(cfg)
     for name, value in _KEYLESS_DEFAULTS.items():
-        if opts.get(name) == value:
+        if opts.get(name) == value or (cloud and name in _MESH_ONLY):
             del opts[name]
     return opts
 
@@ -185,7 +215,8 @@ def preprocess_cached(
         cache: operator cache (``None``: no caching).
         name: used in messages and stored in the shape (also on a cache hit).
     """
-    key = cache_key(verts, faces, key_options(cfg))
+    cloud = cfg.as_cloud or len(faces) == 0
+    key = cache_key(verts, faces, key_options(cfg, cloud=cloud))
     if cache is not None:
         shape = cache.load(key)
         if shape is not None:
