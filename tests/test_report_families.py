@@ -32,3 +32,22 @@ def test_rows_count_pairs_of_each_family_over_the_common_pairs(tmp_path, capsys)
     assert rows["**all**"][0].strip() == "3"
     assert main(["nolabel", "--manifest", str(manifest)]) == 2
     assert main([f"x={tmp_path}", "--manifest", str(manifest)]) == 2  # no pairs.csv there
+
+
+def test_by_age_groups_pairs_by_their_subjects_age_classes(tmp_path, capsys):
+    manifest = tmp_path / "manifest.json"
+    subjects = [
+        {"id": "s01", "morphological_age": 40.0},
+        {"id": "s02", "morphological_age": 7.5},
+        {"id": "s03", "morphological_age": 17.9},
+    ]
+    manifest.write_text(json.dumps({"subjects": subjects, "poses": []}))
+    pairs = [("s01_p01", "s02_p01"), ("s02_p01", "s01_p02"), ("s02_p01", "s03_p01")]
+    ev = _write(tmp_path / "ev", dict(zip(pairs, [10.0, 20.0, 3.0], strict=True)))
+    assert main(["--by", "age", "--manifest", str(manifest), f"tta={ev}"]) == 0
+    rows = {
+        r.split("|")[1].strip(): r.split("|")[2:-1] for r in capsys.readouterr().out.splitlines()
+    }
+    assert [c.strip() for c in rows["adult-child"]] == ["2", "15.00 / 15.00 / 1"]  # 20 > 10, 10 is not
+    assert [c.strip() for c in rows["child-child"]] == ["1", "3.00 / 3.00 / 0"]  # 17.9: a child
+    assert "adult-adult" not in rows

@@ -30,7 +30,7 @@ def build_datamodule(cfg_data: DictConfig) -> ShapePairDataModule:
 
 
 def ensure_embedded_humans(
-    root: str, name: str, vertices: int | None = None, variants: bool = True
+    root: str, name: str, vertices: int | None = None, variants: bool = True, **fields
 ) -> None:
     """Generate the embedded humans dataset under ``root/name`` unless it is complete.
 
@@ -39,6 +39,8 @@ def ensure_embedded_humans(
         name: dataset folder.
         vertices: remeshing target (``None``: the generator's default, 5000).
         variants: also write the re-discretized test sets (Table 2).
+        **fields: other :class:`~rfmnet.data.humans.HumansConfig` fields (e.g. ``children``,
+            ``n_test_poses`` of the non-isometric benchmark, ``conf/data/humans_kids.yaml``).
     """
     try:
         from rfmnet.data.humans import HumansConfig, ensure_humans
@@ -53,5 +55,10 @@ def ensure_embedded_humans(
         kwargs["target_vertices"] = int(vertices)
     if not variants:
         kwargs["variants"] = ()
+    known = set(HumansConfig.__dataclass_fields__) - {"name", "target_vertices", "variants"}
+    unknown = sorted(set(fields) - known)
+    if unknown:
+        raise ConfigError(f"data.humans: unknown settings {unknown}; known: {sorted(known)}")
+    kwargs.update(fields)
     ensure_humans(root, HumansConfig(**kwargs))
     log.debug("humans dataset ready in %.1f s", time.perf_counter() - start)

@@ -247,6 +247,8 @@ def test_config_round_trips_through_json():
         ({"variants": (VariantConfig("_x", "voxel"),)}, "unknown kind"),
         ({"variants": (VariantConfig("_x", "iso"), VariantConfig("_x", "mc"))}, "unique"),
         ({"min_age": 50, "max_age": 20}, "ages"),
+        ({"children": 5}, "children=5"),
+        ({"children": 1, "child_min_age": 12, "child_max_age": 8}, "child ages"),
     ],
 )
 def test_config_validation(overrides, match):
@@ -254,6 +256,57 @@ def test_config_validation(overrides, match):
         HumansConfig(**overrides).validate()
     with pytest.raises(ConfigError):
         generate_humans(Path("/nonexistent-never-written"), HumansConfig(**overrides))
+
+
+def test_children_are_the_last_test_and_validation_subjects_and_old_folders_stay_valid():
+    from rfmnet.data.humans import generate as gen
+
+    cfg = HumansConfig(children=2)  # 8 train, 4 test (8-11), 3 validation subjects (12-14)
+    assert [i for i in range(cfg.n_subjects) if cfg.is_child(i)] == [10, 11, 13, 14]
+    assert cfg.age_range(10) == (4.0, 11.0) and cfg.age_range(9) == (18.0, 70.0)
+    assert "children" not in HumansConfig().to_dict()  # the manifests written before it match
+    assert HumansConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+
+    class Recorder:  # records the age range every subject is drawn from
+        def __init__(self):
+            self.calls = []
+
+        def sample_subject(self, index, seed, min_age, max_age):
+            self.calls.append((index, min_age, max_age))
+
+    model = Recorder()
+    gen._Poser(cfg, model)
+    ranges = {i: (lo, hi) for i, lo, hi in model.calls}
+    assert {i for i, r in ranges.items() if r == (4.0, 11.0)} == {10, 11, 13, 14}
+    assert all(ranges[i] == (18.0, 70.0) for i in range(10))
+
+
+def test_the_kids_data_config_is_the_documented_command(tmp_path, monkeypatch):
+    """``data=humans_kids`` asks the generator for the folder that its comment's
+    ``python -m rfmnet.data.humans ...`` command writes (so either makes it complete)."""
+    from hydra import compose, initialize_config_dir
+
+    import rfmnet.data.humans as humans_pkg
+    from rfmnet.builders import build_datamodule
+    from rfmnet.data.humans.__main__ import build_parser, config_from_args
+
+    seen = []
+
+    def fake_ensure(root, config):
+        seen.append(config)
+        raise RuntimeError("stop here")
+
+    monkeypatch.setattr(humans_pkg, "ensure_humans", fake_ensure)
+    conf = Path(__file__).resolve().parents[2] / "conf"
+    with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
+        cfg = compose("eval", overrides=["data=humans_kids", f"paths.data_dir={tmp_path}"])
+    with pytest.raises(RuntimeError, match="stop here"):
+        build_datamodule(cfg.data)
+    text = (conf / "data" / "humans_kids.yaml").read_text()
+    command = text.split("`python -m rfmnet.data.humans", 1)[1].split("`", 1)[0]
+    args = build_parser().parse_args(command.replace("#", " ").split())
+    assert seen == [config_from_args(args)]
+    assert seen[0].children == 2 and seen[0].is_child(seen[0].n_subjects - 1)
 
 
 def test_splits_are_disjoint_by_construction():

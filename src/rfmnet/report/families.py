@@ -8,6 +8,13 @@ shape ``sNN_pMM`` is pose ``pMM``'s in the generator's manifest (``--manifest``,
 ``data/HUMANS/manifest.json``). A row holds the pairs with at least one shape of that family (a
 pair of two families counts in both), over the pairs that every evaluation has; a cell is mean /
 median / pairs above ``--fail`` (10 by default, a failed map).
+
+``--by age`` groups the pairs by their subjects' age classes instead (``adult-adult``,
+``adult-child``, ``child-child``; a child is a subject of morphological age under 18 in the
+manifest), for the non-isometric benchmark (``data=humans_kids``):
+
+    python -m rfmnet.report.families --by age --manifest data/HUMANS_kids/manifest.json \
+        plain=outputs/eval/HUMANS_kids/T1 tta=outputs/eval/HUMANS_kids/T2
 """
 
 from __future__ import annotations
@@ -29,6 +36,15 @@ def pose_families(manifest: str | Path) -> dict[str, str]:
     return {p["id"]: p["family"] for p in data["poses"]}
 
 
+def age_classes(manifest: str | Path) -> dict[str, str]:
+    """``{subject id: "adult" | "child"}`` from a humans manifest (``subjects[*]``)."""
+    data = json.loads(Path(manifest).read_text())
+    return {
+        s["id"]: "child" if float(s["morphological_age"]) < 18 else "adult"
+        for s in data["subjects"]
+    }
+
+
 def read_pair_errors(path: str | Path) -> dict[tuple[str, str], float]:
     """``{(source, target): error x 100}`` of an eval run folder or its ``pairs.csv``."""
     path = Path(path)
@@ -43,10 +59,7 @@ def read_pair_errors(path: str | Path) -> dict[tuple[str, str], float]:
 def family_table(
     evals: dict[str, dict[tuple[str, str], float]], families: dict[str, str], fail: float = 10.0
 ) -> str:
-    """Markdown table (see the module docstring)."""
-    common = sorted(set.intersection(*(set(e) for e in evals.values())))
-    if not common:
-        raise ConfigError("the evaluations have no pair in common")
+    """Markdown table per pose family (see the module docstring)."""
 
     def family(shape: str) -> str:
         pose = shape.split("_")[1] if "_" in shape else shape
@@ -54,18 +67,48 @@ def family_table(
             raise ConfigError(f"shape {shape!r}: pose {pose!r} is not in the manifest")
         return families[pose]
 
-    fams = sorted({family(s) for pair in common for s in pair})
+    def groups(pair: tuple[str, str]) -> set[str]:
+        return {family(pair[0]), family(pair[1])}
+
+    return group_table(evals, groups, "pairs with a shape of this pose family", fail)
+
+
+def age_table(
+    evals: dict[str, dict[tuple[str, str], float]], ages: dict[str, str], fail: float = 10.0
+) -> str:
+    """Markdown table per pair of age classes (``--by age``)."""
+
+    def age(shape: str) -> str:
+        subject = shape.lstrip(">").split("_")[0]
+        if subject not in ages:
+            raise ConfigError(f"shape {shape!r}: subject {subject!r} is not in the manifest")
+        return ages[subject]
+
+    def groups(pair: tuple[str, str]) -> set[str]:
+        return {"-".join(sorted((age(pair[0]), age(pair[1]))))}
+
+    return group_table(evals, groups, "pairs of these subjects", fail)
+
+
+def group_table(evals: dict, groups, title: str, fail: float = 10.0) -> str:
+    """Markdown table: a row per group (``groups(pair)``: the groups a pair counts in) and one for
+    all, over the pairs every evaluation has; a cell is mean / median / pairs above ``fail``."""
+    common = sorted(set.intersection(*(set(e) for e in evals.values())))
+    if not common:
+        raise ConfigError("the evaluations have no pair in common")
+    names = sorted({g for pair in common for g in groups(pair)})
     head = " | ".join(f"{label}: mean / median / > {fail:g}" for label in evals)
-    lines = [f"| pairs with a shape of this pose family | pairs | {head} |"]
+    lines = [f"| {title} | pairs | {head} |"]
     lines.append("|---|---|" + "---|" * len(evals))
-    for fam in [*fams, None]:
-        rows = [p for p in common if fam is None or fam in (family(p[0]), family(p[1]))]
+    for name in [*names, None]:
+        rows = [p for p in common if name is None or name in groups(p)]
         cells = []
         for e in evals.values():
             err = np.array([e[p] for p in rows])
             cells.append(f"{err.mean():.2f} / {np.median(err):.2f} / {int((err > fail).sum())}")
-        name = "**all**" if fam is None else fam
-        lines.append(f"| {name} | {len(rows)} | " + " | ".join(cells) + " |")
+        lines.append(
+            f"| {'**all**' if name is None else name} | {len(rows)} | " + " | ".join(cells) + " |"
+        )
     return "\n".join(lines)
 
 
@@ -74,6 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("evals", nargs="+", metavar="LABEL=PATH")
     parser.add_argument("--manifest", default="data/HUMANS/manifest.json")
     parser.add_argument("--fail", type=float, default=10.0)
+    parser.add_argument("--by", choices=("family", "age"), default="family")
     args = parser.parse_args(argv)
     try:
         evals = {}
@@ -82,7 +126,10 @@ def main(argv: list[str] | None = None) -> int:
             if not sep:
                 raise ConfigError(f"{item!r}: expected LABEL=PATH")
             evals[label] = read_pair_errors(path)
-        print(family_table(evals, pose_families(args.manifest), args.fail))
+        if args.by == "age":
+            print(age_table(evals, age_classes(args.manifest), args.fail))
+        else:
+            print(family_table(evals, pose_families(args.manifest), args.fail))
     except (ConfigError, OSError, KeyError, json.JSONDecodeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

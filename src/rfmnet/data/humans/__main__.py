@@ -49,6 +49,13 @@ def build_parser() -> argparse.ArgumentParser:
         ("--val-poses", "n_val_poses"),
     ):
         p.add_argument(flag, type=int, default=None, help=f"default: {getattr(defaults, key)}")
+    p.add_argument(
+        "--children",
+        type=int,
+        default=None,
+        help="non-isometric benchmark: this many of the test and of the validation subjects "
+        "are children aged 4-11 (default: 0, all adults; use another --name)",
+    )
     p.add_argument("--vertices", type=int, default=None, help="remeshing target (default: 5000)")
     p.add_argument("--no-variants", action="store_true", help="skip the re-discretized test sets")
     p.add_argument(
@@ -74,6 +81,7 @@ def config_from_args(args: argparse.Namespace) -> HumansConfig:
         "n_val_subjects": args.val_subjects,
         "n_val_poses": args.val_poses,
         "target_vertices": args.vertices,
+        "children": args.children,
         "name": args.name,
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}

@@ -85,6 +85,11 @@ DEFAULT_VARIANTS: tuple[VariantConfig, ...] = (
 )
 
 
+#: fields added after generator version 2's folders, with the value that changes nothing: left out
+#: of the manifest's config at that value, so the folders written before them stay complete
+_ADDED_LATER = {"children": 0, "child_min_age": 4.0, "child_max_age": 11.0}
+
+
 @dataclass(frozen=True)
 class HumansConfig:
     """Size, resolution and randomness of a generated human dataset.
@@ -112,6 +117,12 @@ class HumansConfig:
         name: dataset folder name under the data root.
         min_age: youngest morphological age of the sampled adults (years).
         max_age: oldest morphological age (years).
+        children: non-isometric benchmark: the last ``children`` subjects of the test split, and
+            of the validation split, are children (morphological ages uniform in
+            ``[child_min_age, child_max_age]``) instead of adults; training stays adult. ``0``
+            (default): every subject is an adult, the folders of earlier versions byte for byte.
+        child_min_age: youngest child (years).
+        child_max_age: oldest child (years).
         remesh_iterations: iterations of the isotropic remeshing.
         max_surface_distance: the remeshing rejects edits that move the surface further than
             this fraction of the target edge length.
@@ -132,6 +143,9 @@ class HumansConfig:
     name: str = "HUMANS"
     min_age: float = 18.0
     max_age: float = 70.0
+    children: int = 0
+    child_min_age: float = 4.0
+    child_max_age: float = 11.0
     remesh_iterations: int = 10
     max_surface_distance: float = 0.5
     max_attempts: int = 8
@@ -188,6 +202,18 @@ class HumansConfig:
                 f"ages must satisfy 0 <= min_age < max_age <= 90, got {self.min_age}, "
                 f"{self.max_age}"
             )
+        if self.children < 0 or self.children > min(
+            self.n_test_subjects, self.n_val_subjects or self.n_test_subjects
+        ):
+            raise ConfigError(
+                f"children={self.children}: must be between 0 and the number of test subjects "
+                f"({self.n_test_subjects}) and of validation subjects ({self.n_val_subjects})"
+            )
+        if not 0 <= self.child_min_age < self.child_max_age <= 18:
+            raise ConfigError(
+                "child ages must satisfy 0 <= child_min_age < child_max_age <= 18, got "
+                f"{self.child_min_age}, {self.child_max_age}"
+            )
         if self.remesh_iterations < 1 or self.max_attempts < 1 or self.max_surface_distance <= 0:
             raise ConfigError(
                 "remesh_iterations and max_attempts must be >= 1, max_surface_distance > 0"
@@ -202,6 +228,9 @@ class HumansConfig:
         """JSON-ready dict (the key a manifest is compared with)."""
         out = dataclasses.asdict(self)
         out["variants"] = [dataclasses.asdict(v) for v in self.variants]
+        for key, value in _ADDED_LATER.items():  # folders made before them stay complete
+            if out[key] == value:
+                del out[key]
         return out
 
     @classmethod
@@ -214,6 +243,21 @@ class HumansConfig:
                 f"unknown HumansConfig keys {sorted(unknown)}; known: {sorted(names)}"
             )
         return cls(**data)
+
+    def is_child(self, subject: int) -> bool:
+        """Whether subject ``subject`` (index over training, test, validation) is a child."""
+        if self.children == 0:
+            return False
+        test_end = self.n_train_subjects + self.n_test_subjects
+        in_test = test_end - self.children <= subject < test_end
+        in_val = self.n_val_subjects > 0 and self.n_subjects - self.children <= subject
+        return in_test or in_val
+
+    def age_range(self, subject: int) -> tuple[float, float]:
+        """``(youngest, oldest)`` morphological age subject ``subject`` is drawn from."""
+        if self.is_child(subject):
+            return self.child_min_age, self.child_max_age
+        return self.min_age, self.max_age
 
     def variant_name(self, variant: VariantConfig) -> str:
         """Folder name of a variant dataset, e.g. ``HUMANS_cloud``."""

@@ -377,7 +377,7 @@ class _Poser:
         self.config = config
         self.model = model
         self.subjects = [
-            model.sample_subject(i, config.seed, config.min_age, config.max_age)
+            model.sample_subject(i, config.seed, *config.age_range(i))
             for i in range(config.n_subjects)
         ]
         families = P.pose_families(

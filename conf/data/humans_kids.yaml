@@ -1,0 +1,18 @@
+# Non-isometric benchmark: the test split is 2 adult and 2 child subjects (anny ages 4-11) in
+# 3 poses, the validation split 1 adult and 2 children in 2 poses; the (1-shape) training split
+# is not meant for training: evaluate a model trained on data=humans, e.g.
+#   python eval.py ckpt_path=pretrained data=humans_kids
+# Written by the same generator as `python -m rfmnet.data.humans --name HUMANS_kids --children 2
+# --train-subjects 1 --train-poses 1 --test-poses 3 --val-poses 2 --no-variants`.
+defaults:
+  - _base
+name: HUMANS_kids
+generate: humans
+humans:
+  vertices: null
+  variants: false
+  children: 2
+  n_train_subjects: 1
+  n_train_poses: 1
+  n_test_poses: 3
+  n_val_poses: 2
