@@ -1,6 +1,7 @@
 # python eval.py baseline=gt|zoomout data=...      (no model)
 # python eval.py ckpt_path=PATH [data=...]         (a trained model)
 # python eval.py baseline=untrained ckpt_path=PATH  (that model's network, randomly initialized)
+# python eval.py ckpt_path=PATH refine=tta [tta.steps=N tta.scope=pair|set tta.then=zoomout]
 defaults:
   - _self_
   - paths: default
@@ -10,6 +11,13 @@ k: 128                  # eigenpairs (a checkpoint's own k wins)
 baseline: null          # gt | zoomout | untrained (with ckpt_path); null with ckpt_path
 ckpt_path: null
 seed: 0                 # initialization of baseline=untrained (the training seed: its start)
+refine: checkpoint      # checkpoint (the model's own) | null | zoomout | mwp | tta (test-time adaptation)
+tta:                    # refine=tta: fine-tune a copy of the model on each test pair with Eq. 7
+  steps: 10             # Adam steps per pair (scope=pair) or in all (scope=set)
+  lr: 1.0e-3
+  scope: pair           # pair (a fresh copy per pair) | set (one copy adapted on all test pairs)
+  then: null            # refinement after it: null | zoomout | mwp
+  seed: 0               # order of the pairs with scope=set
 method: null            # name in summary.json (default: baseline name or "rfmnet")
 norm: sqrt_area         # sqrt_area | diameter
 eval:

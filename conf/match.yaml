@@ -1,4 +1,4 @@
-# python match.py SRC TGT [ckpt_path=PATH|pretrained] [out=DIR] [refine=zoomout]
+# python match.py SRC TGT [ckpt_path=PATH|pretrained] [out=DIR] [refine=zoomout|tta]
 # (or src=SRC tgt=TGT): match two shape files (OFF/PLY/OBJ, meshes or point clouds)
 defaults:
   - _self_
@@ -9,7 +9,14 @@ tgt: ???                # target shape file (may be the source file)
 ckpt_path: pretrained   # a checkpoint of train.py, or "pretrained" (rfmnet/pretrained)
 out: null               # results folder (new or empty); null: the run dir (hydra.run.dir),
                         # which keeps Hydra's match.log and .hydra/ either way
-refine: null            # null | zoomout | mwp: test-time refinement of the pointwise map
+refine: null            # null | zoomout | mwp: refinement of the pointwise map;
+                        # tta: adapt a copy of the model to the pair first (then: tta.then)
+tta:                    # refine=tta: Adam steps on the pair with Eq. 7 (the checkpoint stays)
+  steps: 10
+  lr: 1.0e-3
+  scope: pair           # match.py adapts on its one pair
+  then: null            # refinement after it: null | zoomout | mwp
+  seed: 0
 zoomout:                # with refine=zoomout (null: the checkpoint's zoomout settings)
   k_start: null
   step: null

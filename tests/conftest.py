@@ -6,6 +6,7 @@ import logging
 from pathlib import Path
 
 import pytest
+from configs import tiny_train_config
 from synthdata import write_dataset
 
 
@@ -25,3 +26,16 @@ def _isolated_cache(tmp_path, monkeypatch):
     """Every test gets its own operator cache (never the user's ~/.cache)."""
     monkeypatch.setenv("RFMNET_CACHE", str(tmp_path / "cache"))
     logging.getLogger("rfmnet").setLevel(logging.INFO)
+
+
+@pytest.fixture(scope="session")
+def tiny_ckpt(tmp_path_factory) -> Path:
+    """A checkpoint of the default model trained for 2 steps (``debug=tiny``, k=16) on 4 small
+    shapes (642 vertices), on one thread."""
+    from rfmnet.train_cli import run_training
+
+    root = tmp_path_factory.mktemp("tiny_ckpt_data")
+    write_dataset(root, "TINY", n_shapes=4, subdivisions=3, split=(3, 1))
+    cfg = tiny_train_config(root, "TINY", "data.val_split=none", f"data.cache_dir={root / 'cache'}")
+    result = run_training(cfg, tmp_path_factory.mktemp("tiny_ckpt_run"))
+    return Path(result["best_ckpt"])

@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from configs import tiny_train_config
 from hydra import compose, initialize_config_dir
 from synthdata import write_dataset
 
@@ -30,19 +29,6 @@ from rfmnet.matching import OUTPUT_FILES, match_shapes
 REPO = Path(__file__).resolve().parents[1]
 CONF = str(REPO / "conf")
 K = 16  # debug=tiny's k
-
-
-@pytest.fixture(scope="session")
-def tiny_ckpt(tmp_path_factory) -> Path:
-    """A checkpoint of the default model trained for 2 steps (``debug=tiny``) on 4 small shapes
-    (642 vertices), on one thread."""
-    from rfmnet.train_cli import run_training
-
-    root = tmp_path_factory.mktemp("match_data")
-    write_dataset(root, "TINY", n_shapes=4, subdivisions=3, split=(3, 1))
-    cfg = tiny_train_config(root, "TINY", "data.val_split=none", f"data.cache_dir={root / 'cache'}")
-    result = run_training(cfg, tmp_path_factory.mktemp("match_run"))
-    return Path(result["best_ckpt"])
 
 
 @pytest.fixture
@@ -339,6 +325,31 @@ def test_match_yaml_runs_refinement_and_refuses_a_missing_shape(tiny_ckpt, shape
     assert fixed > 0.5
     with pytest.raises(ConfigError, match="no tgt shape file given; usage: python match.py"):
         run_matching(no_tgt, tmp_path / "run")
+
+
+def test_match_refine_tta_adapts_a_copy_and_logs_its_losses(tiny_ckpt, shape, tmp_path, caplog):
+    from rfmnet.match_cli import run_matching
+
+    path, verts, faces = shape
+    tgt = tmp_path / "in" / "b.off"
+    write_off(tgt, _moved(verts), faces)
+    before = hashlib.sha256(Path(tiny_ckpt).read_bytes()).hexdigest()
+    out = tmp_path / "tta"
+    cfg = _match_cfg(path, tgt, tiny_ckpt, out, "refine=tta", "tta.steps=3", "tta.then=zoomout")
+    with caplog.at_level("INFO", logger="rfmnet"):
+        result = run_matching(cfg, tmp_path / "unused")
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["refine"] == "tta" and summary["tta"]["then"] == "zoomout"
+    assert len(summary["tta"]["losses"]) == 3 and "tta" in summary["times_s"]
+    assert "tta pair step 2: loss" in caplog.text  # every step's loss in the log
+    fixed, _ = _quality(verts, _p2p(out, len(verts), len(verts)))
+    assert fixed > 0.5 and len(result["p2p"]) == len(verts)
+    assert hashlib.sha256(Path(tiny_ckpt).read_bytes()).hexdigest() == before
+    with pytest.raises(ConfigError, match="tta.scope"):
+        run_matching(
+            _match_cfg(path, tgt, tiny_ckpt, tmp_path / "b", "refine=tta", "tta.scope=x"),
+            tmp_path / "u2",
+        )
 
 
 def test_positional_arguments_become_src_and_tgt():

@@ -66,17 +66,24 @@ def _run_evaluation(cfg: DictConfig, out_dir: Path, overrides: list[str] | None 
         )
     ev = cfg.get("eval") or {}
     rows = {"rows": ev.get("rows"), "rows_seed": int(ev.get("rows_seed", 0))}
+    refine = cfg.get("refine", "checkpoint")
+    if refine != "checkpoint" and cfg.ckpt_path is None:
+        raise ConfigError(
+            f"refine={refine} refines a model's maps: pass ckpt_path=PATH (baselines take none)"
+        )
     if cfg.ckpt_path is not None:
         from rfmnet.lit.predict import load_model, untrained_like
 
         model = load_model(resolve_checkpoint(cfg.ckpt_path))
         if cfg.baseline == "untrained":
             model = untrained_like(model, seed=int(cfg.get("seed", 0)))
+        tta, suffix = _refinement(cfg, model, refine)
         return evaluate_model_on_data(
             model,
             _checkpoint_data(cfg, model, overrides),
             out_dir,
-            method=cfg.method or cfg.baseline or "rfmnet",
+            tta=tta,
+            method=cfg.method or (cfg.baseline or "rfmnet") + suffix,
             norm=cfg.norm,
             progress=cfg.progress,
             save_maps=cfg.save_maps,
@@ -98,6 +105,29 @@ def _run_evaluation(cfg: DictConfig, out_dir: Path, overrides: list[str] | None 
         n_color_pairs=0,
         **rows,
     )
+
+
+def _refinement(cfg: DictConfig, model, refine):
+    """``(tta, method suffix)`` of ``refine=``: ``checkpoint`` keeps the model's own
+    refinement; ``null`` / ``zoomout`` / ``mwp`` replace it; ``tta`` adapts the model at test
+    time (the ``tta:`` group) and refines with ``tta.then``."""
+    from rfmnet.fmap.refine import check_refinement
+    from rfmnet.lit.adapt import TTAConfig
+
+    if refine == "checkpoint":
+        return None, ""
+    if refine == "tta":
+        group = cfg.get("tta")
+        tta = TTAConfig.from_mapping(
+            None if group is None else OmegaConf.to_container(group, resolve=True)
+        )
+        return tta, "+tta" + (f"+{tta.then}" if tta.then else "")
+    try:
+        check_refinement(refine)
+    except ConfigError as exc:
+        raise ConfigError(f"{exc}, tta or checkpoint (the model's own)") from exc
+    model.refine = refine
+    return None, f"+{refine}" if refine else ""
 
 
 def _checkpoint_data(cfg: DictConfig, model, overrides: list[str] | None) -> DictConfig:

@@ -16,6 +16,7 @@ Example::
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Mapping
 from pathlib import Path
@@ -67,15 +68,63 @@ def evaluate_model(
     n_color_pairs: int = 3,
     rows: int | None = None,
     rows_seed: int = 0,
+    tta=None,
 ) -> dict:
-    """Evaluate a trained ``RFMNetModule`` on ``dm``'s test pairs (see :func:`evaluate_with`)."""
-    from rfmnet.lit.predict import checkpoint_predictor
+    """Evaluate a trained ``RFMNetModule`` on ``dm``'s test pairs (see :func:`evaluate_with`).
 
-    set_x, set_y, _ = evaluation_pairs(dm)
-    predict = checkpoint_predictor(None, dm, set_x, set_y, model=model)
+    Args:
+        tta: a :class:`~rfmnet.lit.adapt.TTAConfig`: adapt the model at test time first
+            (``refine=tta``; the per-step losses go to ``tta_losses.csv``, the settings and the
+            adaptation time per pair to the summary); ``None``: predict with the model as is.
+        Others: see :func:`evaluate_with`.
+    """
+    from rfmnet.lit.predict import checkpoint_predictor, tta_predictor
+
+    set_x, set_y, pairs = evaluation_pairs(dm)
+    if tta is None:
+        predict = checkpoint_predictor(None, dm, set_x, set_y, model=model)
+        extra = None
+    else:
+        predict = tta_predictor(model, dm, set_x, set_y, pairs, tta)
+
+        def extra() -> dict:
+            return _tta_summary(predict.records, tta, out_dir, len(pairs))
+
     return evaluate_with(
-        predict, dm, out_dir, method, norm, progress, save_maps, n_color_pairs, rows, rows_seed
+        predict,
+        dm,
+        out_dir,
+        method,
+        norm,
+        progress,
+        save_maps,
+        n_color_pairs,
+        rows,
+        rows_seed,
+        extra=extra,
     )
+
+
+def _tta_summary(records: list[dict], tta, out_dir: Path, n_pairs: int) -> dict:
+    """Write ``tta_losses.csv`` (one row per adaptation step) and return the summary's
+    ``tta_*`` entries: the settings, the adaptation time (per pair) and the mean first and last
+    step losses."""
+    rows = [
+        {"adaptation": r["label"], "step": s, "loss": loss}
+        for r in records
+        for s, loss in enumerate(r["losses"])
+    ]
+    write_pair_csv(out_dir / "tta_losses.csv", rows)
+    seconds = sum(r["seconds"] for r in records)
+    first = [r["losses"][0] for r in records if r["losses"]]
+    last = [r["losses"][-1] for r in records if r["losses"]]
+    return {
+        "tta": dataclasses.asdict(tta),
+        "tta_s": round(seconds, 3),
+        "tta_s_per_pair": round(seconds / max(n_pairs, 1), 3),
+        "tta_loss_first": float(np.mean(first)) if first else None,
+        "tta_loss_last": float(np.mean(last)) if last else None,
+    }
 
 
 def data_for_model(data_cfg: DictConfig, model) -> DictConfig:
@@ -140,6 +189,7 @@ def evaluate_with(
     n_color_pairs: int = 0,
     rows: int | None = None,
     rows_seed: int = 0,
+    extra=None,
 ) -> dict:
     """Run ``predict`` over the test pairs of ``dm`` and write the result files.
 
@@ -155,6 +205,7 @@ def evaluate_with(
         rows: score a seeded subset of this many ground-truth rows per pair (``None``: all);
             ``summary.json`` says which (``eval_rows``, ``eval_rows_seed``).
         rows_seed: seed of that subset.
+        extra: ``extra() -> dict``, called after the predictions: more summary entries.
 
     Returns:
         The summary dict (also written to ``summary.json``).
@@ -198,6 +249,8 @@ def evaluate_with(
     if rows is not None:
         summary["eval_rows_seed"] = int(rows_seed)
     summary.update({k: round(v, 3) for k, v in acc.timing.items()})
+    if extra is not None:
+        summary.update(extra())
     write_pair_csv(out_dir / "pairs.csv", acc.pair_rows())
     write_summary(out_dir / "summary.json", summary)
     thresholds, fractions = pck_curve(acc.pooled())

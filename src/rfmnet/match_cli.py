@@ -39,6 +39,7 @@ def run_matching(cfg: DictConfig, run_dir: Path) -> dict:
         raise ConfigError(f"no {' and no '.join(missing)} shape file given; {USAGE}")
     out = cfg.get("out")
     zoomout = cfg.get("zoomout")
+    tta = cfg.get("tta")
     components = OmegaConf.select(cfg, "data.preprocess.components")
     with torch_settings(
         cfg.get("torch_threads"), cfg.get("flush_denormal", True), cfg.get("matmul_precision")
@@ -50,6 +51,7 @@ def run_matching(cfg: DictConfig, run_dir: Path) -> dict:
             Path(out) if out else run_dir,
             refine=cfg.get("refine"),
             zoomout=None if zoomout is None else OmegaConf.to_container(zoomout, resolve=True),
+            tta=None if tta is None else OmegaConf.to_container(tta, resolve=True),
             components=components,
             cache_dir=cfg.get("cache_dir"),
             own_dir=not out,

@@ -86,6 +86,7 @@ def match_shapes(
     *,
     refine: str | None = None,
     zoomout: Mapping | None = None,
+    tta: Mapping | None = None,
     components: str | None = None,
     cache_dir: str | os.PathLike | None = None,
     own_dir: bool = False,
@@ -98,9 +99,14 @@ def match_shapes(
         ckpt_path: a Lightning checkpoint of this project, or ``"pretrained"``
             (:func:`rfmnet.pretrained.resolve_checkpoint`).
         out_dir: where the files go: a folder that does not exist yet or is empty.
-        refine: ``None`` | ``"zoomout"`` | ``"mwp"`` (:func:`rfmnet.fmap.refine.refine_map`).
+        refine: ``None`` | ``"zoomout"`` | ``"mwp"`` (:func:`rfmnet.fmap.refine.refine_map`), or
+            ``"tta"``: adapt a copy of the model to the pair first
+            (:mod:`rfmnet.lit.adapt`; the checkpoint is not modified), then refine with
+            ``tta["then"]``.
         zoomout: ``{"k_start", "step"}`` of ``refine="zoomout"``; ``None`` values: the
             checkpoint's.
+        tta: :class:`~rfmnet.lit.adapt.TTAConfig` fields of ``refine="tta"`` (``None``: the
+            defaults).
         components: meshes with several connected components: ``error`` | ``largest`` |
             ``keep``; ``None``: the checkpoint's setting.
         cache_dir: operator cache folder; ``"default"``: ``$RFMNET_CACHE`` or
@@ -117,8 +123,14 @@ def match_shapes(
         ConfigError: ``out_dir`` is a non-empty folder, a file, or the checkpoint is unusable.
     """
     from rfmnet.fmap.refine import check_refinement
+    from rfmnet.lit.adapt import TTAConfig
 
-    check_refinement(refine)
+    tta_cfg = TTAConfig.from_mapping(tta) if refine == "tta" else None
+    if tta_cfg is None:
+        try:
+            check_refinement(refine)
+        except ConfigError as exc:
+            raise ConfigError(f"{exc} or tta") from exc
     out_dir = Path(out_dir)
     if not own_dir:
         check_out_dir(out_dir)
@@ -146,6 +158,11 @@ def match_shapes(
 
     from rfmnet.lit.predict import shape_inputs
 
+    losses = None
+    if tta_cfg is not None:
+        with _stage(times, "tta", f"test-time adaptation ({tta_cfg.steps} steps)"):
+            model, losses = _adapted(model, x, y, tta_cfg)
+        refine = tta_cfg.then
     with _stage(times, "features"):
         tx = shape_inputs(model, x)
         ty = tx if same else shape_inputs(model, y)
@@ -162,9 +179,11 @@ def match_shapes(
         "checkpoint": str(Path(ckpt).resolve()),
         "model": {"k": model.k, "feature": model.feature, "fmap": model.fmap_name},
         "preprocess": asdict(cfg),
-        "refine": refine,
+        "refine": "tta" if tta_cfg is not None else refine,
         "C_shape": list(C.shape),
     }
+    if tta_cfg is not None:
+        summary["tta"] = {**asdict(tta_cfg), "losses": losses}
     with _stage(times, "write"):
         out_dir.mkdir(parents=True, exist_ok=True)
         _write_outputs(out_dir, src, tgt, raw_x, raw_y, x, y, p2p, p2p_files, C)
@@ -175,6 +194,26 @@ def match_shapes(
     atomic_write_text(out_dir / "summary.json", json.dumps(summary, indent=1) + "\n")
     log.info("%-32s %7.2f s; results in %s", "total", total, out_dir)
     return {**summary, "p2p": p2p_files, "C": C}
+
+
+def _adapted(model, x, y, cfg) -> tuple:
+    """``(adapted copy, per-step losses)`` of ``model`` on the pair, both directions in turn."""
+    import torch
+
+    from rfmnet.data.pairs import shape_tensors
+    from rfmnet.lit.adapt import adapt
+
+    device = next(model.parameters()).device
+
+    def tensors(shape) -> dict:
+        t = shape_tensors(shape, model.k, model.feature)
+        return {n: (v.to(device) if torch.is_tensor(v) else v) for n, v in t.items()}
+
+    tx = tensors(x)
+    ty = tx if y is x else tensors(y)
+    pairs = [(tx, ty)] if y is x else [(tx, ty), (ty, tx)]
+    adapted = adapt(model, pairs, cfg, label="pair", log_steps=True)
+    return adapted.model, [round(v, 6) for v in adapted.losses]
 
 
 # ------------------------------------------------------------------ checkpoint

@@ -153,6 +153,30 @@ class NonFiniteGuard:
         self._skips_in_a_row = 0
         return True
 
+    def step_plain(
+        self, loss: torch.Tensor, opt: torch.optim.Optimizer, params: list, pair: str, step: int
+    ) -> bool:
+        """The eager step without a Trainer (test-time adaptation): backward of ``loss`` and a
+        step of the plain optimizer ``opt`` over ``params``, unless the loss or a gradient is
+        non-finite.
+
+        Returns:
+            Whether the weights were updated.
+        """
+        opt.zero_grad(set_to_none=True)
+        if not bool(torch.isfinite(loss.detach())):
+            self._report(None, "loss", pair, step)
+            return False
+        loss.backward()
+        grads = [p.grad for p in params if p.grad is not None]
+        if grads and not bool(torch.isfinite(torch.stack([g.abs().amax() for g in grads]).amax())):
+            opt.zero_grad(set_to_none=True)
+            self._report(None, "gradient", pair, step)
+            return False
+        opt.step()
+        self._skips_in_a_row = 0
+        return True
+
     def _deferred_step(self, module: L.LightningModule, opt, loss: torch.Tensor, pair: str) -> None:
         """Backward and a fused Adam step that the device skips when the flag is set."""
         opt.zero_grad(set_to_none=True)
@@ -190,7 +214,12 @@ class NonFiniteGuard:
         self._report(module, what, pair, module.global_step)
 
     def _report(
-        self, module: L.LightningModule, what: str, pair: str, step: int, in_step: bool = True
+        self,
+        module: L.LightningModule | None,
+        what: str,
+        pair: str,
+        step: int,
+        in_step: bool = True,
     ) -> None:
         self.n_skipped += 1
         self._skips_in_a_row += 1
@@ -204,5 +233,5 @@ class NonFiniteGuard:
                 "max_skips_in_a_row); the weights are those of the last finite step"
             )
         log.warning("%s: step skipped, weights unchanged (%d skipped so far)", msg, self.n_skipped)
-        if in_step:  # Lightning takes metrics from training steps, not from every hook
+        if in_step and module is not None:  # Lightning takes metrics from training steps only
             module.log("train/skipped_steps", float(self.n_skipped), on_step=True, batch_size=1)

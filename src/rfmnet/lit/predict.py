@@ -65,3 +65,56 @@ def checkpoint_predictor(ckpt_path, dm, set_x: ShapeSet, set_y: ShapeSet, model=
         return model.predict_p2p(batch)
 
     return predict
+
+
+def tta_predictor(model: RFMNetModule, dm, set_x: ShapeSet, set_y: ShapeSet, pairs, cfg):
+    """``predict(i, j) -> p2p [m]`` with test-time adaptation (:mod:`rfmnet.lit.adapt`).
+
+    ``cfg.scope="pair"``: a fresh copy of ``model`` adapted on each pair (both directions in
+    turn) predicts that pair; ``"set"``: one copy adapted on all of ``pairs`` (here, before the
+    first prediction) predicts every pair. ``model`` is never modified.
+
+    Args:
+        model: the trained model.
+        dm: the data module (its ``k``).
+        set_x: source shapes.
+        set_y: target shapes.
+        pairs: the ``(i, j)`` pairs that will be predicted (``scope="set"`` adapts on them).
+        cfg: a :class:`~rfmnet.lit.adapt.TTAConfig`.
+
+    Returns:
+        ``predict``, with attribute ``records``: per adaptation, its label, seconds and losses.
+    """
+    from rfmnet.lit.adapt import adapt, check_adaptable
+
+    check_adaptable(model)
+    device = next(model.parameters()).device
+    cache: dict = {}
+
+    def tensors(shape_set: ShapeSet, i: int) -> dict:
+        key = (id(shape_set), i)
+        if key not in cache:
+            t = shape_tensors(shape_set[i], dm.k, model.feature)
+            cache[key] = {n: (v.to(device) if torch.is_tensor(v) else v) for n, v in t.items()}
+        return cache[key]
+
+    records: list[dict] = []
+
+    def record(label: str, adapted) -> None:
+        records.append({"label": label, "seconds": adapted.seconds, "losses": adapted.losses})
+
+    if cfg.scope == "set":
+        adapted = adapt(model, [(tensors(set_x, i), tensors(set_y, j)) for i, j in pairs], cfg)
+        record("test set", adapted)
+        predict = checkpoint_predictor(None, dm, set_x, set_y, model=adapted.model)
+    else:
+
+        def predict(i: int, j: int) -> np.ndarray:
+            x, y = tensors(set_x, i), tensors(set_y, j)
+            label = f"{x['name']} -> {y['name']}"
+            adapted = adapt(model, [(x, y), (y, x)], cfg, label=label)
+            record(label, adapted)
+            return adapted.model.predict_p2p({"x": x, "y": y, "index": (i, j)}, refine=cfg.then)
+
+    predict.records = records
+    return predict
