@@ -48,6 +48,6 @@ def test_by_age_groups_pairs_by_their_subjects_age_classes(tmp_path, capsys):
     rows = {
         r.split("|")[1].strip(): r.split("|")[2:-1] for r in capsys.readouterr().out.splitlines()
     }
-    assert [c.strip() for c in rows["adult-child"]] == ["2", "15.00 / 15.00 / 1"]  # 20 > 10, 10 is not
+    assert [c.strip() for c in rows["adult-child"]] == ["2", "15.00 / 15.00 / 1"]  # 10: no fail
     assert [c.strip() for c in rows["child-child"]] == ["1", "3.00 / 3.00 / 0"]  # 17.9: a child
     assert "adult-adult" not in rows
