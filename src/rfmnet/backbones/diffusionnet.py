@@ -32,6 +32,7 @@ from torch import nn
 from torch.autograd.function import once_differentiable
 
 from rfmnet.backbones.dropout import FastDropout
+from rfmnet.backbones.registry import BACKBONES
 from rfmnet.errors import ConfigError, ShapeError
 
 __all__ = [
@@ -367,6 +368,7 @@ _ACTIVATIONS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
 }
 
 
+@BACKBONES.register("diffusionnet")
 class DiffusionNet(nn.Module):
     """DiffusionNet: input linear, ``n_blocks`` DiffusionNet blocks, output linear.
 

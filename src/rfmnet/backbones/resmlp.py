@@ -24,6 +24,7 @@ import torch
 from torch import nn
 
 from rfmnet.backbones.dropout import FastDropout
+from rfmnet.backbones.registry import BACKBONES
 from rfmnet.errors import ConfigError, ShapeError
 
 __all__ = ["ResMLP", "ResMLPBlock"]
@@ -58,6 +59,7 @@ class ResMLPBlock(nn.Module):
         return torch.relu(h + self.bn2(self.lin2(y)))
 
 
+@BACKBONES.register("resmlp")
 class ResMLP(nn.Module):
     """Residual MLP backbone for SHOT features.
 

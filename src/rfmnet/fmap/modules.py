@@ -18,7 +18,6 @@ All modules share one call signature (the features and the
 
 from __future__ import annotations
 
-import inspect
 from dataclasses import dataclass
 
 import torch
@@ -31,6 +30,11 @@ from rfmnet.fmap.sinkhorn import DEFAULT_N_ITER, DEFAULT_SIGMA, SoftMap, check_a
 from rfmnet.fmap.spectral import pull_back
 from rfmnet.fmap.spectrum import Spectrum
 from rfmnet.fmap.wavelet import wavelet_filter
+from rfmnet.registry import Registry
+
+FMAP_REGISTRY = Registry("fmap", package="rfmnet.fmap")
+"""Registry of ``fmap=`` names to :class:`FmapModule` classes; a class in any module of
+:mod:`rfmnet.fmap` registers itself with ``@FMAP_REGISTRY.register("name")``."""
 
 
 @dataclass
@@ -97,6 +101,7 @@ class FmapModule(nn.Module):
         raise NotImplementedError
 
 
+@FMAP_REGISTRY.register("lstsq")
 class LstsqFmap(FmapModule):
     """``fmap=lstsq``: descriptor preservation, Eq. (2).
 
@@ -119,6 +124,7 @@ class LstsqFmap(FmapModule):
         return f"lambda_reg={self.lambda_reg}, k={self.k}"
 
 
+@FMAP_REGISTRY.register("ot")
 class OTFmap(FmapModule):
     """``fmap=ot``: Sinkhorn soft map (Eq. 3) converted to a functional map (Eq. 4).
 
@@ -155,6 +161,7 @@ class OTFmap(FmapModule):
         return f"sigma={self.sigma}, n_iter={self.n_iter}, k={self.k}, mode={self.mode}"
 
 
+@FMAP_REGISTRY.register("wavelet")
 class WaveletFmap(OTFmap):
     """``fmap=wavelet``: the ``ot`` map filtered by Meyer wavelet preservation (Eq. 6).
 
@@ -191,32 +198,15 @@ class WaveletFmap(OTFmap):
         return f"{super().extra_repr()}, n_scales={self.n_scales}, scaling={self.include_scaling}"
 
 
-FMAP_REGISTRY: dict[str, type[FmapModule]] = {
-    "lstsq": LstsqFmap,
-    "ot": OTFmap,
-    "wavelet": WaveletFmap,
-}
-
-
 def build_fmap(name: str, **kwargs: object) -> FmapModule:
     """Build the functional-map module of a ``fmap=`` config choice.
 
     Args:
-        name: one of ``FMAP_REGISTRY`` (``lstsq``, ``ot``, ``wavelet``).
+        name: a name of :data:`FMAP_REGISTRY` (``lstsq``, ``ot``, ``wavelet``, or one registered
+            in another module of :mod:`rfmnet.fmap`).
         **kwargs: constructor arguments of that module.
 
     Raises:
-        ConfigError: unknown name, or arguments the module does not take.
+        ConfigError: unknown name, arguments the module does not take, or required ones missing.
     """
-    if name not in FMAP_REGISTRY:
-        raise ConfigError(
-            f"unknown fmap {name!r}; valid choices: {', '.join(sorted(FMAP_REGISTRY))}"
-        )
-    cls = FMAP_REGISTRY[name]
-    params = [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
-    unknown = sorted(set(kwargs) - set(params))
-    if unknown:
-        raise ConfigError(
-            f"fmap {name!r} does not take {', '.join(unknown)}; it accepts {', '.join(params)}"
-        )
-    return cls(**kwargs)
+    return FMAP_REGISTRY.build(name, **kwargs)
