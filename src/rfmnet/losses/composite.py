@@ -25,11 +25,14 @@ the learned features: pass ``feat_x`` / ``feat_y``.
 What a loss needs beyond the pair's map, its features and its shapes' spectra, it declares in
 :attr:`FmapLoss.needs`: ``"reverse_map"`` (``out_yx``, from the fmap block) and ``"geo_rows"``
 (``batch["y"]["geo_rows"]``, from the training data).
+
+Each main term is a subclass of :class:`FmapLoss` registered in :data:`LOSSES` under its name
+(``@LOSSES.register("name")``, in this module or any other module of :mod:`rfmnet.losses`); it
+implements :meth:`FmapLoss._main` and, when it needs more than the map, ``_main_needs`` and
+``_check_main``.
 """
 
 from __future__ import annotations
-
-import inspect
 
 import torch
 from torch import nn
@@ -51,9 +54,12 @@ from rfmnet.losses.supervised import (
     gt_fmap,
 )
 from rfmnet.losses.unsupervised import rfm_unsup_loss
+from rfmnet.registry import Registry
 
-LOSS_NAMES = ("unsup", "fmap_sup", "fmnet_sup")
-DEFAULT_REDUCTION = {"unsup": "mean", "fmap_sup": "sum"}
+LOSSES = Registry("loss", package="rfmnet.losses")
+"""Registry of ``loss=`` names to :class:`FmapLoss` subclasses (``unsup``, ``fmap_sup``,
+``fmnet_sup``, in that order)."""
+LOSS_NAMES = LOSSES  # the older name: iterating the registry gives the names
 FMNET_SOFT = ("auto", "P", "C")
 FMAPS_WITH_P = ("ot", "wavelet")
 WEIGHTS = ("w_orth", "w_bij", "w_lap", "w_desc")
@@ -68,34 +74,40 @@ _GEO_WHY = (
 
 
 class FmapLoss(nn.Module):
-    """Main loss ``name`` plus weighted SURFMNet-style penalties on the functional map.
+    """A main term (a subclass's :meth:`_main`) plus weighted SURFMNet-style penalties on the map.
 
     ``loss = w_main * main + w_orth * orth + w_bij * bij + w_lap * lap + w_desc * desc``; a term
-    with weight 0 is neither computed nor required.
+    with weight 0 is neither computed nor required. Build a subclass by name with
+    :func:`build_loss`.
 
     Args:
-        name: main term, one of ``LOSS_NAMES`` (``unsup``, ``fmap_sup``, ``fmnet_sup``).
         w_orth: weight of the orthogonality penalty ``||C^T C - I||^2``.
         w_bij: weight of the bijectivity penalty ``||C_xy C_yx - I||^2`` (needs ``out_yx``).
         w_lap: weight of the Laplacian-commutativity penalty (max-normalized eigenvalues).
         w_desc: weight of descriptor preservation ``||C D_hat_N - D_hat_M||^2`` (needs features).
         w_main: weight of the main term (0: structural terms only, SURFMNet-style).
         reduction: reduction of the main term, ``"mean"`` or ``"sum"``; ``None`` takes the
-            default of the term (``unsup``: mean, as the authors' code; ``fmap_sup``: sum, the
-            squared Frobenius norm). ``fmnet_sup`` always averages over rows and takes none.
+            default of the term, :attr:`default_reduction` (``unsup``: mean, as the authors'
+            code; ``fmap_sup``: sum, the squared Frobenius norm). ``fmnet_sup`` always averages
+            over rows and takes none.
         penalty_reduction: reduction of the structural terms (``"sum"``, as SURFMNet).
         bij_symmetric: also penalize ``||C_yx C_xy - I||^2``.
         normalize_evals: scale eigenvalues by their max in the Laplacian term.
-        fmnet_soft: soft map of ``fmnet_sup``: ``"P"`` (Sinkhorn map, needs ``fmap=ot|wavelet``),
-            ``"C"`` (FMNet's soft map from ``out.C``) or ``"auto"`` (``P`` when present).
+
+    Attributes:
+        name: the ``loss=`` name, also the key of the main term in the ``parts`` of
+            :meth:`forward` (a subclass sets it to the name it registers under).
+        default_reduction: the main term's reduction when ``reduction`` is ``None``.
 
     Raises:
-        ConfigError: unknown name or option, negative weights, or no active term.
+        ConfigError: unknown option, negative weights, or no active term.
     """
+
+    name: str = ""
+    default_reduction: str | None = "mean"
 
     def __init__(
         self,
-        name: str = "unsup",
         w_orth: float = 0.0,
         w_bij: float = 0.0,
         w_lap: float = 0.0,
@@ -105,11 +117,8 @@ class FmapLoss(nn.Module):
         penalty_reduction: str = "sum",
         bij_symmetric: bool = False,
         normalize_evals: bool = True,
-        fmnet_soft: str = "auto",
     ) -> None:
         super().__init__()
-        if name not in LOSS_NAMES:
-            raise ConfigError(f"unknown loss {name!r}; valid choices: {', '.join(LOSS_NAMES)}")
         weights = {"w_main": w_main, "w_orth": w_orth, "w_bij": w_bij, "w_lap": w_lap}
         weights["w_desc"] = w_desc
         for key, value in weights.items():
@@ -120,38 +129,30 @@ class FmapLoss(nn.Module):
                 "the loss has no active term: w_main and all structural weights are 0; set "
                 "w_main > 0 or one of w_orth, w_bij, w_lap, w_desc"
             )
-        if name == "fmnet_sup" and reduction is not None:
-            raise ConfigError(
-                "loss=fmnet_sup averages over the ground-truth rows and takes no reduction; "
-                "leave reduction unset (null)"
-            )
         if reduction is not None:
             check_reduction(reduction)
         check_reduction(penalty_reduction)
-        if fmnet_soft not in FMNET_SOFT:
-            raise ConfigError(
-                f"unknown fmnet_soft {fmnet_soft!r}; valid choices: {', '.join(FMNET_SOFT)}"
-            )
-        self.name = name
         self.w_main, self.w_orth, self.w_bij = float(w_main), float(w_orth), float(w_bij)
         self.w_lap, self.w_desc = float(w_lap), float(w_desc)
-        self.reduction = reduction if reduction is not None else DEFAULT_REDUCTION.get(name)
+        self.reduction = reduction if reduction is not None else self.default_reduction
         self.penalty_reduction = penalty_reduction
         self.bij_symmetric = bool(bij_symmetric)
         self.normalize_evals = bool(normalize_evals)
-        self.fmnet_soft = fmnet_soft
 
     @property
     def needs(self) -> frozenset[str]:
         """The inputs this loss reads beyond the pair's map, its features and its shapes'
         spectra: :data:`REVERSE_MAP` (``out_yx``, for ``w_bij > 0``) and :data:`GEO_ROWS`
         (``batch["y"]["geo_rows"]``, for the main term of ``fmnet_sup``)."""
-        needs = set()
+        needs = set(self._main_needs()) if self.w_main > 0 else set()
         if self.w_bij > 0:
             needs.add(REVERSE_MAP)
-        if self.w_main > 0 and self.name == "fmnet_sup":
-            needs.add(GEO_ROWS)
         return frozenset(needs)
+
+    def _main_needs(self) -> frozenset[str]:
+        """What the main term needs beyond the map, the features and the spectra (see
+        :attr:`needs`); subclasses that need more override it."""
+        return frozenset()
 
     # ------------------------------------------------------------------ set-up checks
     def check_setup(
@@ -170,25 +171,13 @@ class FmapLoss(nn.Module):
         Raises:
             ConfigError: saying which loss needs what. ``None`` arguments are not checked.
         """
-        if self.w_main > 0 and fmap is not None and fmap not in FMAPS_WITH_P:
-            if self.name == "unsup":
-                raise ConfigError(self._no_p_message(fmap))
-            if self.name == "fmnet_sup" and self.fmnet_soft == "P":
-                raise ConfigError(
-                    f"loss=fmnet_sup with fmnet_soft=P needs the Sinkhorn soft map, which "
-                    f"fmap={fmap} does not produce; use fmap=ot|wavelet or fmnet_soft=auto"
-                )
-        needs_gt = self.w_main > 0 and self.name in ("fmap_sup", "fmnet_sup")
-        if needs_gt and has_corres is False:
-            raise ConfigError(f"loss={self.name} needs {_CORRES_WHY}; or use loss=unsup")
-        if self.w_main > 0 and self.name == "fmnet_sup" and has_geo_rows is False:
-            raise ConfigError(f"loss=fmnet_sup needs {_GEO_WHY}; or use loss=fmap_sup")
+        if self.w_main > 0:
+            self._check_main(fmap, has_corres, has_geo_rows)
 
-    def _no_p_message(self, fmap: str) -> str:
-        return (
-            f"loss=unsup (Eq. 7) needs the Sinkhorn soft map P, which fmap={fmap} does not "
-            "produce; use fmap=ot or fmap=wavelet, or a supervised loss (loss=fmap_sup)"
-        )
+    def _check_main(
+        self, fmap: str | None, has_corres: bool | None, has_geo_rows: bool | None
+    ) -> None:
+        """The main term's part of :meth:`check_setup` (same arguments); nothing by default."""
 
     # ------------------------------------------------------------------ forward
     def forward(
@@ -280,31 +269,134 @@ class FmapLoss(nn.Module):
     def _main(
         self, out: FmapOutput, spec_x: Spectrum, spec_y: Spectrum, sx: dict, sy: dict
     ) -> torch.Tensor:
-        who = f"loss={self.name}"
-        kx, ky = out.C.shape[-2:]
-        ex, ey = spec_x.evecs, spec_y.evecs
-        if self.name == "unsup":
-            if out.P is None:
-                raise ConfigError(self._no_p_message("lstsq"))
-            return rfm_unsup_loss(out.P, ex, ey, out.C, self.reduction, p_evecs_y=out.P_evecs_y)
+        """The main term (unweighted, averaged over a batch), implemented by each subclass.
 
+        Args:
+            out: the pair's functional-map output.
+            spec_x: spectrum of x, with at least the map's ``k_M`` eigenpairs.
+            spec_y: spectrum of y, with at least ``k_N``.
+            sx: the ground truth of x (``batch["x"]``; ``{}`` without a batch).
+            sy: the ground truth of y (``batch["y"]``).
+        """
+        raise NotImplementedError(f"{type(self).__name__} implements no main term (_main)")
+
+    def _corres(self, sx: dict, sy: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        """The ground-truth rows ``(corres_x, corres_y)`` of a pair, for supervised terms."""
         cx, cy = sx.get("corres"), sy.get("corres")
         if cx is None or cy is None:
             missing = " and ".join(
                 f"batch['{s}']['corres']" for s, c in (("x", cx), ("y", cy)) if c is None
             )
             raise ConfigError(
-                f"{who} needs {_CORRES_WHY}: {missing} is missing; add corres/*.vts to the "
-                "dataset or use loss=unsup"
+                f"loss={self.name} needs {_CORRES_WHY}: {missing} is missing; add corres/*.vts "
+                "to the dataset or use loss=unsup"
             )
-        if self.name == "fmap_sup":
-            with torch.no_grad():  # the target: no gradient flows into the ground truth
-                C_gt = gt_fmap(cx, cy, spec_x.truncate(kx), spec_y.truncate(ky))
-            return fmap_sup_loss(out.C, C_gt.to(out.C.dtype), self.reduction)
+        return cx, cy
 
+    def _check_corres(self, has_corres: bool | None) -> None:
+        """Raise :class:`ConfigError` when the training set has no ground truth."""
+        if has_corres is False:
+            raise ConfigError(f"loss={self.name} needs {_CORRES_WHY}; or use loss=unsup")
+
+    def extra_repr(self) -> str:
+        weights = ", ".join(f"{k}={getattr(self, k)}" for k in ("w_main", *WEIGHTS))
+        return f"name={self.name}, {weights}, reduction={self.reduction}"
+
+
+def _no_p_message(fmap: str) -> str:
+    return (
+        f"loss=unsup (Eq. 7) needs the Sinkhorn soft map P, which fmap={fmap} does not "
+        "produce; use fmap=ot or fmap=wavelet, or a supervised loss (loss=fmap_sup)"
+    )
+
+
+@LOSSES.register("unsup")
+class UnsupLoss(FmapLoss):
+    """``loss=unsup``: RFMNet's Eq. (7) on the filtered map ``out.C`` and the soft map ``out.P``
+    (needs ``fmap=ot`` or ``fmap=wavelet``); arguments of :class:`FmapLoss`."""
+
+    name = "unsup"
+    default_reduction = "mean"
+
+    def _check_main(self, fmap, has_corres, has_geo_rows):
+        if fmap is not None and fmap not in FMAPS_WITH_P:
+            raise ConfigError(_no_p_message(fmap))
+
+    def _main(self, out, spec_x, spec_y, sx, sy):
+        if out.P is None:
+            raise ConfigError(_no_p_message("lstsq"))
+        ex, ey = spec_x.evecs, spec_y.evecs
+        return rfm_unsup_loss(out.P, ex, ey, out.C, self.reduction, p_evecs_y=out.P_evecs_y)
+
+
+@LOSSES.register("fmap_sup")
+class FmapSupLoss(FmapLoss):
+    """``loss=fmap_sup``: GeomFMNet's ``||C - C_gt||^2`` with ``C_gt`` from the ground-truth
+    rows; arguments of :class:`FmapLoss`."""
+
+    name = "fmap_sup"
+    default_reduction = "sum"
+
+    def _check_main(self, fmap, has_corres, has_geo_rows):
+        self._check_corres(has_corres)
+
+    def _main(self, out, spec_x, spec_y, sx, sy):
+        cx, cy = self._corres(sx, sy)
+        kx, ky = out.C.shape[-2:]
+        with torch.no_grad():  # the target: no gradient flows into the ground truth
+            C_gt = gt_fmap(cx, cy, spec_x.truncate(kx), spec_y.truncate(ky))
+        return fmap_sup_loss(out.C, C_gt.to(out.C.dtype), self.reduction)
+
+
+@LOSSES.register("fmnet_sup")
+class FmnetSupLoss(FmapLoss):
+    """``loss=fmnet_sup``: FMNet's soft geodesic error on ``out.P`` or FMNet's soft map from
+    ``out.C``.
+
+    Args:
+        fmnet_soft: the soft map: ``"P"`` (Sinkhorn map, needs ``fmap=ot|wavelet``), ``"C"``
+            (FMNet's soft map from ``out.C``) or ``"auto"`` (``P`` when present).
+        **kwargs: the arguments of :class:`FmapLoss` but ``reduction`` (the term averages over
+            the ground-truth rows).
+
+    Raises:
+        ConfigError: a reduction, an unknown ``fmnet_soft``, or a bad :class:`FmapLoss` option.
+    """
+
+    name = "fmnet_sup"
+    default_reduction = None
+
+    def __init__(self, fmnet_soft: str = "auto", **kwargs: object) -> None:
+        if kwargs.get("reduction") is not None:
+            raise ConfigError(
+                "loss=fmnet_sup averages over the ground-truth rows and takes no reduction; "
+                "leave reduction unset (null)"
+            )
+        if fmnet_soft not in FMNET_SOFT:
+            raise ConfigError(
+                f"unknown fmnet_soft {fmnet_soft!r}; valid choices: {', '.join(FMNET_SOFT)}"
+            )
+        super().__init__(**kwargs)
+        self.fmnet_soft = fmnet_soft
+
+    def _main_needs(self) -> frozenset[str]:
+        return frozenset({GEO_ROWS})
+
+    def _check_main(self, fmap, has_corres, has_geo_rows):
+        if fmap is not None and fmap not in FMAPS_WITH_P and self.fmnet_soft == "P":
+            raise ConfigError(
+                f"loss=fmnet_sup with fmnet_soft=P needs the Sinkhorn soft map, which "
+                f"fmap={fmap} does not produce; use fmap=ot|wavelet or fmnet_soft=auto"
+            )
+        self._check_corres(has_corres)
+        if has_geo_rows is False:
+            raise ConfigError(f"loss=fmnet_sup needs {_GEO_WHY}; or use loss=fmap_sup")
+
+    def _main(self, out, spec_x, spec_y, sx, sy):
+        cx, cy = self._corres(sx, sy)
         geo = sy.get("geo_rows")
         if geo is None:
-            raise ConfigError(f"{who} needs {_GEO_WHY}; or use loss=fmap_sup")
+            raise ConfigError(f"loss=fmnet_sup needs {_GEO_WHY}; or use loss=fmap_sup")
         use_p = self.fmnet_soft == "P" or (self.fmnet_soft == "auto" and out.P is not None)
         if use_p:
             if out.P is None:
@@ -313,32 +405,20 @@ class FmapLoss(nn.Module):
                     "fmap does not produce; use fmap=ot|wavelet or fmnet_soft=auto"
                 )
             return fmnet_soft_geodesic_loss(out.P, geo, cx, cy)
-        rows = fmnet_soft_rows(out.C, ex, ey, cx)  # [B, R, n]
+        rows = fmnet_soft_rows(out.C, spec_x.evecs, spec_y.evecs, cx)  # [B, R, n]
         return fmnet_soft_geodesic_loss(rows, geo, cx, cy, rows_given=True)
-
-    def extra_repr(self) -> str:
-        weights = ", ".join(f"{k}={getattr(self, k)}" for k in ("w_main", *WEIGHTS))
-        return f"name={self.name}, {weights}, reduction={self.reduction}"
 
 
 def build_loss(name: str, **kwargs: object) -> FmapLoss:
     """Build the loss of a ``loss=`` config choice.
 
     Args:
-        name: one of ``LOSS_NAMES`` (``unsup``, ``fmap_sup``, ``fmnet_sup``).
+        name: a name of :data:`LOSSES` (``unsup``, ``fmap_sup``, ``fmnet_sup``, or one registered
+            in another module of :mod:`rfmnet.losses`).
         **kwargs: options of :class:`FmapLoss` (``w_orth``, ``w_bij``, ``w_lap``, ``w_desc``,
-            ``w_main``, ``reduction``, ...).
+            ``w_main``, ``reduction``, ...) and of the loss's own class (``fmnet_soft``).
 
     Raises:
         ConfigError: unknown name or option.
     """
-    if name not in LOSS_NAMES:
-        raise ConfigError(f"unknown loss {name!r}; valid choices: {', '.join(LOSS_NAMES)}")
-    params = [p for p in inspect.signature(FmapLoss.__init__).parameters if p not in ("self",)]
-    params.remove("name")
-    unknown = sorted(set(kwargs) - set(params))
-    if unknown:
-        raise ConfigError(
-            f"loss {name!r} does not take {', '.join(unknown)}; it accepts {', '.join(params)}"
-        )
-    return FmapLoss(name, **kwargs)
+    return LOSSES.build(name, **kwargs)
