@@ -3,9 +3,10 @@
 One training step (one ordered pair, as in the paper) reads as features -> fmap -> loss -> guard:
 features of both shapes from the shared backbone, a functional map from the ``fmap`` module
 (Eq. 2, Eq. 4 or Eq. 6), the loss (Eq. 7, supervised variants, optional structural penalties),
-one Adam step through the non-finite guard (:mod:`rfmnet.lit.guard`: a NaN/Inf loss or gradient
-never reaches the weights). What the loss needs besides the map (:attr:`FmapLoss.needs`) comes
-from the fmap block (the reversed pair's map) or from the data module (geodesic rows).
+one optimizer step (Adam by default) through the non-finite guard (:mod:`rfmnet.lit.guard`: a
+NaN/Inf loss or gradient never reaches the weights). What the loss needs besides the map
+(:attr:`FmapLoss.needs`) comes from the fmap block (the reversed pair's map) or from the data
+module (geodesic rows).
 
 The constructor takes plain dicts (the resolved ``backbone`` / ``fmap`` / ``loss`` / ``optim``
 config groups), which Lightning stores in every checkpoint, so ``load_from_checkpoint(path)``
@@ -31,6 +32,7 @@ from rfmnet.fmap.refine import DEFAULT_ZOOMOUT, check_refinement, refine_map
 from rfmnet.fmap.spectrum import Spectrum
 from rfmnet.geometry.descriptors import DESCRIPTOR_DIMS
 from rfmnet.lit.guard import NonFiniteError, NonFiniteGuard
+from rfmnet.lit.optim import build_optimizer
 from rfmnet.losses import REVERSE_MAP, build_loss
 
 __all__ = ["NonFiniteError", "RFMNetModule"]
@@ -45,7 +47,8 @@ class RFMNetModule(L.LightningModule):
         backbone: ``{"name", "input_features", **constructor args}``.
         fmap: ``{"name", **constructor args}`` (``lstsq`` | ``ot`` | ``wavelet``).
         loss: ``{"name", **weights}`` (``unsup`` | ``fmap_sup`` | ``fmnet_sup``).
-        optim: ``{"name": "adam", "lr", "weight_decay"}``.
+        optim: ``{"name", **optimizer options}``, e.g. ``{"name": "adam", "lr", "weight_decay"}``
+            (``adam`` | ``adamw`` | ``sgd``, :mod:`rfmnet.lit.optim`).
         k: eigenpairs of the functional map (of the full shape, for partial pairs).
         partial: pairs are partial -> full; the partial side keeps ``k_M`` eigenpairs with
             ``λ^M_i <= λ^N_k`` (rectangular C).
@@ -219,12 +222,12 @@ class RFMNetModule(L.LightningModule):
         )
 
     def configure_optimizers(self):
+        """The ``optim`` config's optimizer (:data:`~rfmnet.lit.optim.OPTIMIZERS`), with the
+        options the non-finite guard needs."""
         cfg = dict(self.optim_cfg)
         name = cfg.pop("name", "adam")
-        if name != "adam":
-            raise ConfigError(f"optim.name={name!r}; only adam is available")
         cfg.update(self.guard.optimizer_options(self.device))
-        return torch.optim.Adam(self.parameters(), **cfg)
+        return build_optimizer(name, self.parameters(), **cfg)
 
     # ------------------------------------------------------------- prediction
     @torch.no_grad()
