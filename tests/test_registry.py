@@ -100,6 +100,7 @@ def test_a_registry_imports_the_modules_of_its_package_on_first_use(tmp_path, mo
 
 def test_the_builtin_choices_are_registered():
     assert FMAP_REGISTRY.names() == ["lstsq", "ot", "wavelet"]
+    assert [n for n in FMAP_REGISTRY if FMAP_REGISTRY[n].gives_soft_map] == ["ot", "wavelet"]
     assert LOSSES.names() == ["unsup", "fmap_sup", "fmnet_sup"]
     assert all(issubclass(LOSSES[name], FmapLoss) for name in LOSSES)
     assert {"adam", "adamw", "sgd"} <= set(OPTIMIZERS)

@@ -58,7 +58,13 @@ class FmapOutput:
 
 
 class FmapModule(nn.Module):
-    """Shared truncation to ``k`` eigenpairs; subclasses implement ``_compute``."""
+    """Shared truncation to ``k`` eigenpairs; subclasses implement ``_compute``.
+
+    Attributes:
+        gives_soft_map: the module's output carries a soft map ``P`` (``loss=unsup`` needs one).
+    """
+
+    gives_soft_map: bool = False
 
     def __init__(self, k: int | tuple[int, int] | None = None) -> None:
         super().__init__()
@@ -134,6 +140,8 @@ class OTFmap(FmapModule):
         k: eigenpairs to use, an int or ``(kx, ky)``; ``None`` uses all given.
         mode: how ``P`` is computed and stored: ``dense``, ``lean``, ``online`` or ``naive``.
     """
+
+    gives_soft_map = True
 
     def __init__(
         self,

@@ -38,7 +38,7 @@ import torch
 from torch import nn
 
 from rfmnet.errors import ConfigError
-from rfmnet.fmap.modules import FmapOutput
+from rfmnet.fmap.modules import FMAP_REGISTRY, FmapOutput
 from rfmnet.fmap.spectrum import Spectrum
 from rfmnet.losses._common import check_reduction
 from rfmnet.losses.structural import (
@@ -61,7 +61,6 @@ LOSSES = Registry("loss", package="rfmnet.losses")
 ``fmnet_sup``, in that order)."""
 LOSS_NAMES = LOSSES  # the older name: iterating the registry gives the names
 FMNET_SOFT = ("auto", "P", "C")
-FMAPS_WITH_P = ("ot", "wavelet")
 WEIGHTS = ("w_orth", "w_bij", "w_lap", "w_desc")
 REVERSE_MAP = "reverse_map"  # a need: the FmapOutput of the reversed pair (y, x)
 GEO_ROWS = "geo_rows"  # a need: batch["y"]["geo_rows"], geodesic rows on N
@@ -303,6 +302,11 @@ class FmapLoss(nn.Module):
         return f"name={self.name}, {weights}, reduction={self.reduction}"
 
 
+def _gives_soft_map(fmap: str) -> bool:
+    """Whether the ``fmap=`` choice outputs a soft map ``P`` (its class's ``gives_soft_map``)."""
+    return fmap in FMAP_REGISTRY and FMAP_REGISTRY[fmap].gives_soft_map
+
+
 def _no_p_message(fmap: str) -> str:
     return (
         f"loss=unsup (Eq. 7) needs the Sinkhorn soft map P, which fmap={fmap} does not "
@@ -319,7 +323,7 @@ class UnsupLoss(FmapLoss):
     default_reduction = "mean"
 
     def _check_main(self, fmap, has_corres, has_geo_rows):
-        if fmap is not None and fmap not in FMAPS_WITH_P:
+        if fmap is not None and not _gives_soft_map(fmap):
             raise ConfigError(_no_p_message(fmap))
 
     def _main(self, out, spec_x, spec_y, sx, sy):
@@ -383,7 +387,7 @@ class FmnetSupLoss(FmapLoss):
         return frozenset({GEO_ROWS})
 
     def _check_main(self, fmap, has_corres, has_geo_rows):
-        if fmap is not None and fmap not in FMAPS_WITH_P and self.fmnet_soft == "P":
+        if fmap is not None and not _gives_soft_map(fmap) and self.fmnet_soft == "P":
             raise ConfigError(
                 f"loss=fmnet_sup with fmnet_soft=P needs the Sinkhorn soft map, which "
                 f"fmap={fmap} does not produce; use fmap=ot|wavelet or fmnet_soft=auto"
