@@ -7,7 +7,7 @@ defaults:
   - backbone: diffusionnet
   - loss: unsup                 # before fmap: fmap=lstsq picks its loss (fmap_sup) unless loss= is given
   - fmap: wavelet
-  - optim: adam
+  - optim: adam                # adam | adamw | sgd
   - trainer: default
   - callbacks: default
   - logger: csv
