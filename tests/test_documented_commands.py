@@ -138,7 +138,7 @@ SUBPROCESS = {
 #: docs and configs use. Training sets: 6 shapes, train / val / test lists of 2 each; test-only
 #: sets (Table 2's re-discretizations): 4 shapes, train / test lists of 2.
 _TRAIN_SETS = ("HUMANS", "FAUST_r", "SCAPE_r", "SMAL_r", "TOSCA_r")
-_HUMAN_VARIANTS = ("iso2k", "iso8k", "dense", "qes", "mc", "cloud")
+_HUMAN_VARIANTS = ("iso2k", "iso8k", "dense", "qes", "mc", "cloud", "kids")
 PARTIAL = ("SHREC16_cuts", "SHREC16_holes")  # partial cuts of the two SHREC16_null shapes
 STANDINS = (
     *_TRAIN_SETS,

@@ -44,7 +44,11 @@ def test_adapt_fits_a_copy_and_leaves_the_model_untouched(tiny_ckpt, pair):
     model = load_model(tiny_ckpt)
     before = _state(model)
     x, y = pair
-    adapted = adapt(model, [(x, y)], TTAConfig(steps=8, lr=1e-3))
+    seen = []
+    adapted = adapt(
+        model, [(x, y)], TTAConfig(steps=8, lr=1e-3), on_step=lambda n, net: seen.append(n)
+    )
+    assert seen == list(range(1, 9))  # the callback sees every step
     assert len(adapted.losses) == 8 and all(torch.isfinite(torch.tensor(adapted.losses)))
     assert adapted.losses[-1] < adapted.losses[0]  # Eq. 7 goes down on the pair it adapts to
     assert adapted.n_skipped == 0 and adapted.seconds > 0

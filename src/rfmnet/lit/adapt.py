@@ -164,13 +164,10 @@ def adapt(
                 result.losses.append(math.nan)
                 break
         result.losses.append(value if done else math.nan)
-        log.log(
-            logging.INFO if log_steps else logging.DEBUG,
-            "tta %s step %d: loss %.6g",
-            label,
-            step,
-            value,
-        )
+        level = logging.INFO if log_steps else logging.DEBUG
+        log.log(level, "tta %s step %d: loss %.6g", label, step, value)
+        if on_step is not None:
+            on_step(step + 1, net)
     net.zero_grad(set_to_none=True)
     result.seconds = time.perf_counter() - start
     result.n_skipped = guard.n_skipped
