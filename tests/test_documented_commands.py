@@ -124,7 +124,7 @@ TINY["match.py"] = [
 RESUME = ["trainer.max_steps=4"]
 
 #: ``python -m`` modules this file runs (others, e.g. the humans generator, it refuses)
-MODULES = ("rfmnet.report", "rfmnet.geometry.geodesics")
+MODULES = ("rfmnet.report", "rfmnet.data.geodesics")
 
 #: Run as real ``python`` processes (documented text): the default run, the resume (a second
 #: process on the run's folder, as after a kill) and one evaluation; the rest run in-process.

@@ -1,4 +1,4 @@
-"""``python -m rfmnet.geometry.geodesics ROOT/NAME``: dist/*.mat files that evaluate exactly like
+"""``python -m rfmnet.data.geodesics ROOT/NAME``: dist/*.mat files that evaluate exactly like
 distances computed on the fly, resumable, checked, never clobbering a user's file."""
 
 import os
@@ -11,10 +11,10 @@ import pytest
 import scipy.io
 from synthdata import write_dataset
 
+from rfmnet.data.geodesics.__main__ import main
 from rfmnet.data.shapeset import ShapeSet
 from rfmnet.errors import ShapeReadError
 from rfmnet.geometry.geodesics import load_dist_mat
-from rfmnet.geometry.geodesics.__main__ import main
 from rfmnet.geometry.io import write_off
 from rfmnet.geometry.preprocess import PreprocessConfig
 from rfmnet.metrics.evaluate import evaluate_pairs
@@ -99,7 +99,7 @@ def test_a_matrix_at_the_wrong_scale_is_an_error_not_rescaled(tmp_path, factor):
         _errors(tmp_path, "D", None)
     with pytest.raises(ShapeReadError) as err:
         _errors(tmp_path, "D", None)
-    assert f"python -m rfmnet.geometry.geodesics {folder} --overwrite --shapes shape_001" in str(
+    assert f"python -m rfmnet.data.geodesics {folder} --overwrite --shapes shape_001" in str(
         err.value
     )
     assert main([str(folder), "--quiet", "--overwrite", "--shapes", "shape_001"]) == 0  # the fix
@@ -145,7 +145,7 @@ def test_shapes_the_loader_repairs_are_refused(tmp_path, capsys):
 
 def test_command_line_as_documented(tmp_path):
     folder = write_dataset(tmp_path, "MY_DATASET", n_shapes=2, subdivisions=1)
-    cmd = [sys.executable, "-m", "rfmnet.geometry.geodesics", str(folder)]
+    cmd = [sys.executable, "-m", "rfmnet.data.geodesics", str(folder)]
     res = subprocess.run(cmd, capture_output=True, text=True, check=False)
     assert res.returncode == 0, res.stderr
     assert "2 written" in res.stdout

@@ -1,10 +1,12 @@
-"""Geodesic distances: the batched heat method, intrinsic triangulations, the evaluation oracle
-and the ``dist/*.mat`` writer (``python -m rfmnet.geometry.geodesics ROOT/NAME``).
+"""Geodesic distances: the batched heat method, intrinsic triangulations and the evaluation
+oracle.
 
 * :mod:`.heat` -- the heat method, many sources per solve (``HeatSolver``).
 * :mod:`.intrinsic` -- tufted cover, mollification, intrinsic Delaunay flips.
 * :mod:`.oracle` -- ``GeodesicOracle``: rows on demand, cached; ``.mat`` reader and checks.
-* :mod:`.writer` -- full matrices of a dataset into ``dist/*.mat``.
+
+Writing a dataset's full matrices into ``dist/*.mat`` needs its layout, so it is
+:mod:`rfmnet.data.geodesics` (``python -m rfmnet.data.geodesics ROOT/NAME``).
 """
 
 from rfmnet.geometry.geodesics.oracle import (

@@ -259,7 +259,7 @@ def dist_mat_hint(path: str | os.PathLike) -> str:
     path = Path(path)
     if path.parent.name == "dist":
         return (
-            f"regenerate it with `python -m rfmnet.geometry.geodesics {path.parent.parent} "
+            f"regenerate it with `python -m rfmnet.data.geodesics {path.parent.parent} "
             f"--overwrite --shapes {path.stem}`, or delete it (distances are then computed on the "
             "fly)"
         )

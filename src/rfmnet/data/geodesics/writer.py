@@ -12,7 +12,7 @@ files only and a second run skips them (``resume``); an existing file that is no
 of the right size is reported and left alone unless ``overwrite`` is set. ``check`` compares the
 existing files with freshly computed distances and writes nothing.
 
-Command line: ``python -m rfmnet.geometry.geodesics ROOT/NAME`` (``--help`` for the options).
+Command line: ``python -m rfmnet.data.geodesics ROOT/NAME`` (``--help`` for the options).
 """
 
 from __future__ import annotations

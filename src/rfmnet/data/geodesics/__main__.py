@@ -1,4 +1,4 @@
-"""``python -m rfmnet.geometry.geodesics ROOT/NAME``: write or check a dataset's ``dist/*.mat``."""
+"""``python -m rfmnet.data.geodesics ROOT/NAME``: write or check a dataset's ``dist/*.mat``."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import sys
 import time
 from pathlib import Path
 
+from rfmnet.data.geodesics.writer import write_dataset
 from rfmnet.errors import ConfigError, DatasetError, DatasetNotFoundError
 from rfmnet.geometry.geodesics.oracle import METHODS
-from rfmnet.geometry.geodesics.writer import write_dataset
 
 #: statuses that make the command exit with 1
 FAILED = ("invalid", "repaired", "failed", "differs")
@@ -20,7 +20,7 @@ FAILED = ("invalid", "repaired", "failed", "differs")
 def build_parser() -> argparse.ArgumentParser:
     """The command-line interface."""
     p = argparse.ArgumentParser(
-        prog="python -m rfmnet.geometry.geodesics",
+        prog="python -m rfmnet.data.geodesics",
         description=(
             "Write the full geodesic matrix of every shape of a dataset folder to "
             "dist/<shape>.mat (key 'dist', float32, distances on the unit-area shape: the "
