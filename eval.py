@@ -29,7 +29,7 @@ log = logging.getLogger("eval")
 def main(cfg: DictConfig) -> dict:
     from hydra.core.hydra_config import HydraConfig
 
-    from rfmnet.evaluate_cli import run_evaluation
+    from rfmnet.cli.evaluate import run_evaluation
 
     hc = HydraConfig.get()
     from rfmnet.runtime import clean_shutdown

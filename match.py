@@ -25,7 +25,7 @@ from omegaconf import DictConfig
 def main(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
 
-    from rfmnet.match_cli import run_matching
+    from rfmnet.cli.match import run_matching
     from rfmnet.runtime import clean_shutdown
 
     hc = HydraConfig.get()
@@ -36,8 +36,8 @@ def main(cfg: DictConfig) -> None:
 if __name__ == "__main__":
     import sys
 
+    from rfmnet.cli.match import positional_argv
     from rfmnet.errors import ConfigError
-    from rfmnet.match_cli import positional_argv
 
     try:
         sys.argv = positional_argv(sys.argv)  # python match.py SRC TGT -> src=SRC tgt=TGT

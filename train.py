@@ -24,8 +24,8 @@ from omegaconf import DictConfig
 def main(cfg: DictConfig) -> float | None:
     from hydra.core.hydra_config import HydraConfig
 
+    from rfmnet.cli.train import run_training
     from rfmnet.runtime import clean_shutdown
-    from rfmnet.train_cli import run_training
 
     hc = HydraConfig.get()
     with clean_shutdown():  # SIGTERM / SIGINT end the preprocessing workers too
@@ -37,7 +37,7 @@ def main(cfg: DictConfig) -> float | None:
 if __name__ == "__main__":
     import sys
 
-    from rfmnet.train_cli import resume_argv
+    from rfmnet.cli.train import resume_argv
 
     sys.argv = resume_argv(sys.argv)  # a resume runs in its run dir, keeps its .hydra files
     main()

@@ -31,7 +31,7 @@ matmul_precision: highest # highest | high (TF32 on GPU) | medium (bf16); Sinkho
 hydra:
   callbacks:
     cli_logging:                # every Lightning log line once, no litlogger tip
-      _target_: rfmnet.cli_logging.CliLogging
+      _target_: rfmnet.cli.hydra_logging.CliLogging
   run:
     dir: ${paths.output_dir}/match/${now:%Y-%m-%d_%H-%M-%S}
   job:

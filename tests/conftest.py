@@ -32,7 +32,7 @@ def _isolated_cache(tmp_path, monkeypatch):
 def tiny_ckpt(tmp_path_factory) -> Path:
     """A checkpoint of the default model trained for 2 steps (``debug=tiny``, k=16) on 4 small
     shapes (642 vertices), on one thread."""
-    from rfmnet.train_cli import run_training
+    from rfmnet.cli.train import run_training
 
     root = tmp_path_factory.mktemp("tiny_ckpt_data")
     write_dataset(root, "TINY", n_shapes=4, subdivisions=3, split=(3, 1))

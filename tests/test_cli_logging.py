@@ -11,7 +11,7 @@ from pathlib import Path
 
 from synthdata import write_dataset
 
-from rfmnet.cli_logging import TIP_PREFIX, DropLightningTip
+from rfmnet.cli.hydra_logging import TIP_PREFIX, DropLightningTip
 
 REPO = Path(__file__).resolve().parents[1]
 HYDRA_LINE = re.compile(r"^\[[^\]]+\]\[(?P<name>[^\]]+)\]\[(?P<level>\w+)\] - (?P<msg>.*)$")

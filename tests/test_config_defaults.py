@@ -43,7 +43,7 @@ def test_fmap_lstsq_selects_the_supervised_loss_unless_one_is_given(overrides, e
 
 
 def test_lstsq_with_the_unsupervised_loss_is_one_config_error_naming_the_fix(tmp_path):
-    from rfmnet.train_cli import build_model
+    from rfmnet.cli.train import build_model
 
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         cfg = compose("train", overrides=["fmap=lstsq", "loss=unsup", "k=16"])

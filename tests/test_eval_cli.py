@@ -1,5 +1,5 @@
 """``eval.py``: configs composed with Hydra's compose API and run through
-``rfmnet.evaluate_cli.run_evaluation``, plus one real subprocess run of the entry point."""
+``rfmnet.cli.evaluate.run_evaluation``, plus one real subprocess run of the entry point."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 
+from rfmnet.cli.evaluate import run_evaluation
 from rfmnet.errors import ConfigError
-from rfmnet.evaluate_cli import run_evaluation
 
 REPO = Path(__file__).resolve().parents[1]
 CONF = REPO / "conf"

@@ -159,7 +159,7 @@ def sweep_jobs(name: str, cli: list[str] = ()) -> list[list[str]]:
 
 
 def _run(cfg: DictConfig, run_dir: Path) -> dict:
-    from rfmnet.train_cli import run_training
+    from rfmnet.cli.train import run_training
 
     result = run_training(task_config(cfg), run_dir)
     metrics = (run_dir / "csv" / "metrics.csv").read_text().splitlines()
@@ -230,7 +230,7 @@ def test_every_job_of_every_sweep_composes(name, tiny_root, cache_dir):
 
 def test_zoomout_start_reaches_the_model(tiny_root, cache_dir):
     """Table 6's "+ZoomOut 64...128" starts ZoomOut at k=64 and refines up to data.k=128."""
-    from rfmnet.train_cli import build_model
+    from rfmnet.cli.train import build_model
 
     # without debug=tiny: it comes last in the defaults and would set k=16
     tiny = [o for o in tiny_overrides(tiny_root, cache_dir) if o != "debug=tiny"]

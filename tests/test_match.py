@@ -208,7 +208,7 @@ def test_several_components_are_an_error_unless_the_command_keeps_the_largest(
     """The checkpoint's ``components=error`` holds (its message names the key of match.yaml);
     ``data.preprocess.components=largest`` keeps the shape, and the small copy's vertices
     (dropped) get the match of their nearest kept vertex."""
-    from rfmnet.match_cli import run_matching
+    from rfmnet.cli.match import run_matching
 
     path, verts, faces = shape
     n = len(verts)
@@ -255,7 +255,7 @@ def test_pretrained_without_the_file_is_one_config_error_saying_how_to_get_one(
     shape, tmp_path, monkeypatch
 ):
     import rfmnet.pretrained as pretrained
-    from rfmnet.evaluate_cli import run_evaluation
+    from rfmnet.cli.evaluate import run_evaluation
     from rfmnet.pretrained import resolve_checkpoint
 
     missing = tmp_path / "nowhere" / "humans_default.ckpt"
@@ -312,7 +312,7 @@ def test_bad_inputs_are_one_line_errors_naming_the_file(tiny_ckpt, shape, tmp_pa
 
 
 def test_match_yaml_runs_refinement_and_refuses_a_missing_shape(tiny_ckpt, shape, tmp_path):
-    from rfmnet.match_cli import run_matching
+    from rfmnet.cli.match import run_matching
 
     path, verts, _ = shape
     out = tmp_path / "zo"
@@ -328,7 +328,7 @@ def test_match_yaml_runs_refinement_and_refuses_a_missing_shape(tiny_ckpt, shape
 
 
 def test_match_refine_tta_adapts_a_copy_and_logs_its_losses(tiny_ckpt, shape, tmp_path, caplog):
-    from rfmnet.match_cli import run_matching
+    from rfmnet.cli.match import run_matching
 
     path, verts, faces = shape
     tgt = tmp_path / "in" / "b.off"
@@ -353,7 +353,7 @@ def test_match_refine_tta_adapts_a_copy_and_logs_its_losses(tiny_ckpt, shape, tm
 
 
 def test_positional_arguments_become_src_and_tgt():
-    from rfmnet.match_cli import positional_argv
+    from rfmnet.cli.match import positional_argv
 
     assert positional_argv(["match.py", "a.off", "b c.ply", "out=x"]) == [
         "match.py",

@@ -49,7 +49,7 @@ def test_notebook_is_stored_without_outputs(name):
 
 
 def test_quickstart_matches_two_shapes_of_a_tiny_checkpoint(tmp_path, monkeypatch, quiet_kernel):
-    from rfmnet.train_cli import run_training
+    from rfmnet.cli.train import run_training
 
     root = tmp_path / "data"
     write_dataset(root, "TINY", n_shapes=4, split=(2, 2))

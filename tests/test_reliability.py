@@ -107,7 +107,7 @@ def test_sigkill_mid_training_then_resume_continues_from_last_checkpoint(tmp_pat
 
 
 def test_resume_from_missing_last_checkpoint_says_how(tmp_path):
-    from rfmnet.checkpoints import find_checkpoint
+    from rfmnet.cli.checkpoints import find_checkpoint
     from rfmnet.errors import ConfigError
 
     with pytest.raises(ConfigError, match="hydra.run.dir"):

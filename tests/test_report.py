@@ -366,7 +366,7 @@ def test_cli_prints_the_table_and_fails_cleanly_without_runs(tmp_path, capsys):
 
 # ------------------------------------------------------------------ cross-dataset evaluation
 def test_evaluate_run_adds_a_cross_dataset_column_from_a_real_checkpoint(tmp_path):
-    from rfmnet.train_cli import run_training
+    from rfmnet.cli.train import run_training
 
     root = tmp_path / "data"
     write_dataset(root, "TINY", n_shapes=6, split=(2, 2, 2))

@@ -38,7 +38,7 @@ def root(tmp_path_factory):
 
 
 def _train(root, run, *overrides, cli: list[str] | None = None):
-    from rfmnet.train_cli import run_training
+    from rfmnet.cli.train import run_training
 
     return run_training(cfg_of(root, *overrides), run, overrides=cli)
 
@@ -95,7 +95,7 @@ def test_resume_restores_the_runs_config_and_refuses_changes(root, tmp_path):
 def test_corrupt_last_checkpoint_falls_back_before_any_data_work(
     root, tmp_path, monkeypatch, caplog
 ):
-    from rfmnet.checkpoints import find_checkpoint
+    from rfmnet.cli.checkpoints import find_checkpoint
 
     run = tmp_path / "run"
     _train(root, run, "trainer.max_steps=4")
@@ -107,7 +107,7 @@ def test_corrupt_last_checkpoint_falls_back_before_any_data_work(
     def no_data(*a, **k):
         raise AssertionError("data work started before the checkpoint was checked")
 
-    monkeypatch.setattr("rfmnet.train_cli.build_datamodule", no_data)
+    monkeypatch.setattr("rfmnet.cli.train.build_datamodule", no_data)
     with caplog.at_level(logging.WARNING, logger="rfmnet"):
         path, ckpt = find_checkpoint("last", run)
     assert path == best and "unreadable" in caplog.text and str(best) in caplog.text
@@ -129,7 +129,7 @@ def test_last_checkpoint_stays_the_newest_when_the_interval_changes(root, tmp_pa
 
 
 def test_resume_argv_runs_in_the_checkpoints_run_dir_and_keeps_its_hydra_files(tmp_path):
-    from rfmnet.train_cli import resume_argv
+    from rfmnet.cli.train import resume_argv
 
     (tmp_path / "run" / ".hydra").mkdir(parents=True)
     ckpt = tmp_path / "run" / "checkpoints" / "last.ckpt"
@@ -175,7 +175,7 @@ def test_holdout_none_and_explicit_validation_splits(tmp_path, caplog):
 
 
 def test_eval_of_a_checkpoint_without_data_uses_the_checkpoints_data(root, tmp_path):
-    from rfmnet.evaluate_cli import run_evaluation
+    from rfmnet.cli.evaluate import run_evaluation
 
     result = _train(root, tmp_path / "run", "trainer.max_steps=2")
     ckpt = result["best_ckpt"]
@@ -191,7 +191,7 @@ def test_eval_of_a_checkpoint_without_data_uses_the_checkpoints_data(root, tmp_p
 def test_a_safe_override_reaches_the_keys_that_interpolate_it():
     """``paths.cache_dir=X`` on a resume also moves ``data.cache_dir: ${paths.cache_dir}``;
     a key interpolating an unsafe one (``data.root: ${paths.data_dir}``) is refused with it."""
-    from rfmnet.checkpoints import resumed_config
+    from rfmnet.cli.checkpoints import resumed_config
 
     stored = {"paths": {"cache_dir": "a", "data_dir": "d"}, "data": {"cache_dir": "a", "root": "d"}}
     composed = {

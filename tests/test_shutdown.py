@@ -154,7 +154,7 @@ def test_clean_shutdown_around_run_evaluation_ends_the_workers(tmp_path, sig):
         f"""
         from pathlib import Path
         from hydra import compose, initialize_config_dir
-        from rfmnet.evaluate_cli import run_evaluation
+        from rfmnet.cli.evaluate import run_evaluation
         from rfmnet.runtime import clean_shutdown
 
         with initialize_config_dir(config_dir={str(REPO / "conf")!r}, version_base="1.3"):

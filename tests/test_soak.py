@@ -34,8 +34,8 @@ class RSSRecorder(L.Callback):
 
 @pytest.mark.slow
 def test_long_training_keeps_memory_flat(tmp_path):
-    from rfmnet.builders import build_datamodule
-    from rfmnet.train_cli import build_model
+    from rfmnet.cli.builders import build_datamodule
+    from rfmnet.cli.train import build_model
 
     steps = int(os.environ.get("RFMNET_SOAK_STEPS", "3000"))
     root = tmp_path / "data"

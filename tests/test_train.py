@@ -40,7 +40,7 @@ def tiny_root(tmp_path_factory):
 @pytest.fixture(scope="module")
 def trained(tiny_root, tmp_path_factory):
     """One default (diffusionnet + wavelet + unsup) training run."""
-    from rfmnet.train_cli import run_training
+    from rfmnet.cli.train import run_training
 
     run = tmp_path_factory.mktemp("run")
     cfg = train_cfg(tiny_root, "TINY", "test_after_fit=true")
@@ -64,7 +64,7 @@ def test_default_training_run_writes_checkpoint_logs_and_test_summary(trained):
 def test_checkpoint_evaluates_on_unseen_mesh_and_cloud_data_with_only_data_overrides(
     trained, tiny_root, tmp_path
 ):
-    from rfmnet.evaluate_cli import run_evaluation
+    from rfmnet.cli.evaluate import run_evaluation
 
     ckpt = trained[1]["best_ckpt"]
     for name in ("TINY", "TINY_cloud"):
@@ -79,7 +79,7 @@ def test_checkpoint_evaluates_on_unseen_mesh_and_cloud_data_with_only_data_overr
 
 
 def test_predictor_reuses_per_shape_features_with_the_same_maps(trained, tiny_root):
-    from rfmnet.builders import build_datamodule
+    from rfmnet.cli.builders import build_datamodule
     from rfmnet.data.pairs import shape_tensors
     from rfmnet.lit.predict import checkpoint_predictor, load_model
 
@@ -98,9 +98,9 @@ def test_predictor_reuses_per_shape_features_with_the_same_maps(trained, tiny_ro
 def test_untrained_baseline_is_the_training_runs_initialization(trained, tiny_root, tmp_path):
     import lightning as L
 
-    from rfmnet.evaluate_cli import run_evaluation
+    from rfmnet.cli.evaluate import run_evaluation
+    from rfmnet.cli.train import build_model
     from rfmnet.lit.predict import load_model, untrained_like
-    from rfmnet.train_cli import build_model
 
     ckpt = trained[1]["best_ckpt"]
     cfg = train_cfg(tiny_root, "TINY")
@@ -124,7 +124,7 @@ def test_untrained_baseline_is_the_training_runs_initialization(trained, tiny_ro
 def test_an_eager_checkpoint_resumes_with_the_deferred_check(trained, tiny_root, tmp_path):
     """A CPU (eager) run resumed where the check is deferred (as on a GPU): the restored Adam
     state carries non-fused flags, and the deferred step still gets the fused kernel."""
-    from rfmnet.train_cli import run_training
+    from rfmnet.cli.train import run_training
 
     ckpt = trained[1]["best_ckpt"]
     cfg = train_cfg(
@@ -165,7 +165,7 @@ def test_checkpoint_stores_the_resolved_config(trained):
     ],
 )
 def test_every_combination_trains_and_evaluates(tiny_root, tmp_path, overrides):
-    from rfmnet.train_cli import run_training
+    from rfmnet.cli.train import run_training
 
     cfg = train_cfg(tiny_root, "TINY", "test_after_fit=true", *overrides)
     result = run_training(cfg, tmp_path / "run")
@@ -173,7 +173,7 @@ def test_every_combination_trains_and_evaluates(tiny_root, tmp_path, overrides):
 
 
 def test_bad_configuration_fails_before_preprocessing(tiny_root, tmp_path, monkeypatch):
-    from rfmnet.train_cli import run_training
+    from rfmnet.cli.train import run_training
 
     def boom(*a, **k):
         raise AssertionError("preprocessing started before the config was checked")
@@ -197,8 +197,8 @@ def test_bad_configuration_fails_before_preprocessing(tiny_root, tmp_path, monke
 def test_nonfinite_loss_skips_the_step_and_leaves_weights_untouched(tiny_root, tmp_path, check):
     """Every step's loss is NaN: the steps are skipped with the weights untouched, and the run
     stops after ``max_skips_in_a_row`` of them (skipped steps never reach ``max_steps``)."""
+    from rfmnet.cli.train import build_model, run_training
     from rfmnet.lit.module import NonFiniteError
-    from rfmnet.train_cli import build_model, run_training
 
     cfg = train_cfg(
         tiny_root,
@@ -221,7 +221,7 @@ def test_nonfinite_loss_skips_the_step_and_leaves_weights_untouched(tiny_root, t
         return loss * float("nan"), parts
 
     model.loss_fn.forward = poisoned
-    import rfmnet.train_cli as tc
+    import rfmnet.cli.train as tc
 
     orig = tc.build_model
     tc.build_model = lambda c: model
@@ -245,8 +245,8 @@ def test_a_degenerate_pair_is_skipped_by_name_and_training_goes_on(tmp_path, cap
     the pair's names, the others train, and the weights stay finite. The deferred check (the GPU
     default) skips on the device and names the pair one step later; its skipped steps count."""
     import rfmnet.data.pairs as pairs_mod
+    from rfmnet.cli.train import build_model, run_training
     from rfmnet.runtime import denormals_flushed
-    from rfmnet.train_cli import build_model, run_training
 
     real = pairs_mod.shape_tensors
 
@@ -262,7 +262,7 @@ def test_a_degenerate_pair_is_skipped_by_name_and_training_goes_on(tmp_path, cap
         root, "DEGEN", "trainer.max_steps=6", "test_after_fit=false", f"nonfinite_check={check}"
     )
     model = build_model(cfg)
-    import rfmnet.train_cli as tc
+    import rfmnet.cli.train as tc
 
     orig, tc.build_model = tc.build_model, lambda c: model
     pairs_mod.shape_tensors = degenerate
@@ -290,8 +290,8 @@ def test_a_degenerate_pair_is_skipped_by_name_and_training_goes_on(tmp_path, cap
 
 
 def test_partial_shapes_train_with_shot_resmlp_and_gt_evaluates_to_zero(tmp_path):
-    from rfmnet.evaluate_cli import run_evaluation
-    from rfmnet.train_cli import run_training
+    from rfmnet.cli.evaluate import run_evaluation
+    from rfmnet.cli.train import run_training
 
     root = tmp_path / "data"
     write_partial_datasets(root, "PFULL", {"PCUTS": "cuts"})
@@ -345,7 +345,7 @@ def test_gpu_trainer_reads_values_every_25_steps_not_every_step(tiny_root):
     # refreshes the progress bar every 25 steps; the CPU default keeps every step.
     from lightning.pytorch.callbacks import TQDMProgressBar
 
-    from rfmnet.train_cli import _progress_bar
+    from rfmnet.cli.train import _progress_bar
 
     bar_on = "trainer.enable_progress_bar=true"  # debug=tiny turns it off
     gpu = train_cfg(tiny_root, "TINY", "trainer=gpu", bar_on).trainer
@@ -362,9 +362,9 @@ def test_gpu_trainer_reads_values_every_25_steps_not_every_step(tiny_root):
 def test_init_from_starts_a_new_run_from_a_checkpoints_weights(trained, tiny_root, tmp_path):
     """Fine-tuning: the weights come from the checkpoint, the run (steps, optimizer, config) is
     new; another architecture, or a resume as well, is an error before any data work."""
-    from rfmnet.checkpoints import CheckpointError
+    from rfmnet.cli.checkpoints import CheckpointError
+    from rfmnet.cli.train import build_model, run_training
     from rfmnet.lit.predict import load_model
-    from rfmnet.train_cli import build_model, run_training
 
     src = Path(trained[1]["best_ckpt"])
     cfg = train_cfg(tiny_root, "TINY", f"init_from={src}", "trainer.max_steps=1")

@@ -1,7 +1,7 @@
 """Evaluating a trained model or a baseline on the test pairs of a data module.
 
-The library layer under ``eval.py`` (:mod:`rfmnet.evaluate_cli`, which reads the Hydra config),
-the test after training (:mod:`rfmnet.train_cli`) and the evaluation of finished runs on other
+The library layer under ``eval.py`` (:mod:`rfmnet.cli.evaluate`, which reads the Hydra config),
+the test after training (:mod:`rfmnet.cli.train`) and the evaluation of finished runs on other
 test sets (:mod:`rfmnet.report.crosseval`). Every evaluation writes into ``out_dir``:
 ``pairs.csv`` (one row per pair), ``summary.json``, ``pck.png``, ``pck.csv`` (the pooled PCK
 curve), and optionally ``maps/*.txt`` and ``color_transfer/*.png``.
@@ -25,7 +25,7 @@ import numpy as np
 from omegaconf import DictConfig, open_dict
 
 from rfmnet.baselines import ground_truth_p2p, zoomout_baseline
-from rfmnet.builders import build_datamodule
+from rfmnet.cli.builders import build_datamodule
 from rfmnet.errors import ConfigError
 from rfmnet.metrics import pck_curve, write_pair_csv, write_summary
 from rfmnet.metrics.evaluate import Predictor, evaluate_pairs

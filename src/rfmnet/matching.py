@@ -1,6 +1,6 @@
 """Matching two shape files with a trained checkpoint, no dataset folder needed.
 
-The library layer under ``match.py`` (:mod:`rfmnet.match_cli` reads its Hydra config)::
+The library layer under ``match.py`` (:mod:`rfmnet.cli.match` reads its Hydra config)::
 
     from rfmnet.matching import match_shapes
 

@@ -287,7 +287,7 @@ def test_the_kids_data_config_is_the_documented_command(tmp_path, monkeypatch):
     from hydra import compose, initialize_config_dir
 
     import rfmnet.data.humans as humans_pkg
-    from rfmnet.builders import build_datamodule
+    from rfmnet.cli.builders import build_datamodule
     from rfmnet.data.humans.__main__ import build_parser, config_from_args
 
     seen = []
@@ -521,7 +521,7 @@ def test_data_config_forwards_the_generator_settings(tmp_path, monkeypatch):
     from hydra import compose, initialize_config_dir
 
     import rfmnet.data.humans as humans_pkg
-    from rfmnet.builders import build_datamodule
+    from rfmnet.cli.builders import build_datamodule
 
     seen = []
 

@@ -121,7 +121,7 @@ def _eval_cfg(ckpt, folder, *overrides):
 
 
 def test_eval_refine_tta_writes_losses_and_times(tiny_ckpt, make_dataset, tmp_path):
-    from rfmnet.evaluate_cli import run_evaluation
+    from rfmnet.cli.evaluate import run_evaluation
 
     folder = make_dataset("TTA", n_shapes=3, subdivisions=3)
     plain = run_evaluation(_eval_cfg(tiny_ckpt, folder), tmp_path / "plain", overrides=["data=x"])

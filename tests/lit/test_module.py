@@ -134,8 +134,8 @@ def test_fmnet_sup_trains_on_a_seeded_subset_of_the_ground_truth_rows(tmp_path, 
     from synthdata import write_dataset
 
     import rfmnet.data.datamodule as datamodule
+    from rfmnet.cli.train import run_training
     from rfmnet.data.pairs import add_geo_rows
-    from rfmnet.train_cli import run_training
 
     seen = []
 

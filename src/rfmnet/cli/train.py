@@ -15,9 +15,9 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from rfmnet.atomic import atomic_write_text
-from rfmnet.builders import build_datamodule
-from rfmnet.checkpoints import find_checkpoint, load_initial_weights, resumed_config
-from rfmnet.config_checks import check_run_config
+from rfmnet.cli.builders import build_datamodule
+from rfmnet.cli.checkpoints import find_checkpoint, load_initial_weights, resumed_config
+from rfmnet.cli.config_checks import check_run_config
 from rfmnet.lit.checkpoint_io import AtomicCheckpointIO
 from rfmnet.lit.module import RFMNetModule
 from rfmnet.lit.resume import ResumeState
@@ -50,7 +50,7 @@ def run_training(cfg: DictConfig, run_dir: Path, overrides: Iterable[str] | None
     """Train, then (``test_after_fit``) evaluate the best checkpoint on the test pairs.
 
     With ``ckpt_path`` the run resumes that checkpoint with the run's own config (see
-    ``rfmnet.checkpoints.resumed_config``; ``overrides``: the command line's, ``None`` counts
+    ``rfmnet.cli.checkpoints.resumed_config``; ``overrides``: the command line's, ``None`` counts
     every difference to the stored config as intended).
 
     Returns:

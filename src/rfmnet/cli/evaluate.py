@@ -11,7 +11,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from rfmnet.builders import build_datamodule
+from rfmnet.cli.builders import build_datamodule
 from rfmnet.errors import ConfigError
 from rfmnet.evaluation import (
     baseline_predictor,
