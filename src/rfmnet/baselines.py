@@ -1,14 +1,17 @@
 """Maps that need no trained model: the ground-truth map and the axiomatic HKS/WKS + ZoomOut
-baseline. Both return a pointwise map ``p2p [m]`` from shape X to shape Y.
+baseline. Both return a pointwise map ``p2p [m]`` from shape X to shape Y;
+:func:`baseline_predictor` makes either a predictor over two shape sets (``eval.py baseline=``).
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable, Mapping
 
 import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from rfmnet.errors import CorrespondenceError
+from rfmnet.errors import ConfigError, CorrespondenceError
 from rfmnet.fmap.functional import fmap_lstsq, zoomout
 from rfmnet.fmap.spectrum import Spectrum
 from rfmnet.geometry.shape import SpectralShape
@@ -92,3 +95,46 @@ def zoomout_baseline(
     )
     p2p, _ = zoomout(c0, spec_x, spec_y, step=step)
     return p2p.numpy().astype(np.int64)
+
+
+def baseline_predictor(
+    name: str, set_x, set_y, zoomout: Mapping | None = None
+) -> Callable[[int, int], np.ndarray]:
+    """The predictor of a baseline that needs no network.
+
+    Args:
+        name: ``gt`` (the ground-truth map, a sanity check) or ``zoomout`` (ZoomOut from a
+            descriptor-based initial map).
+        set_x: source shapes.
+        set_y: target shapes.
+        zoomout: ZoomOut's settings (``k_init``, ``k_end``, ``step``, ``descriptors``,
+            ``lambda_reg``, as in ``eval.yaml``'s ``zoomout``); needed for ``zoomout``.
+
+    Raises:
+        ConfigError: another name, or ``zoomout`` without its settings.
+    """
+    if name == "gt":
+
+        def predict(i, j):
+            cx, cy = set_x.pair_corres(i, set_y, j)
+            return ground_truth_p2p(set_x[i], set_y[j], cx, cy)
+
+        return predict
+    if name != "zoomout":
+        raise ConfigError(f"unknown baseline {name!r}; use gt or zoomout")
+    if zoomout is None:
+        raise ConfigError("the zoomout baseline needs its settings (eval.yaml's zoomout: group)")
+    z = zoomout
+
+    def predict(i, j):
+        return zoomout_baseline(
+            set_x[i],
+            set_y[j],
+            k_init=z["k_init"],
+            k_end=z["k_end"],
+            step=z["step"],
+            descriptors=tuple(z["descriptors"]),
+            lambda_reg=z["lambda_reg"],
+        )
+
+    return predict

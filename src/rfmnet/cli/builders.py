@@ -1,14 +1,22 @@
-"""From Hydra configs to objects. The only place (with the entry points) that reads configs."""
+"""From Hydra configs to objects. The only place (with the entry points) that reads configs.
+
+- :func:`build_datamodule`: the data module of a ``data:`` config (generating the embedded humans
+  dataset first when the config says so);
+- :func:`evaluate_model_on_data`: a loaded model evaluated on a ``data:`` config's test split
+  (``eval.py``, and the evaluation of finished runs in :mod:`rfmnet.report.crosseval`).
+"""
 
 from __future__ import annotations
 
 import logging
 import time
+from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
 from rfmnet.data.datamodule import ShapePairDataModule
 from rfmnet.errors import ConfigError
+from rfmnet.evaluation import data_for_model, evaluate_model
 
 log = logging.getLogger(__name__)
 
@@ -62,3 +70,18 @@ def ensure_embedded_humans(
     kwargs.update(fields)
     ensure_humans(root, HumansConfig(**kwargs))
     log.debug("humans dataset ready in %.1f s", time.perf_counter() - start)
+
+
+def evaluate_model_on_data(model, data_cfg: DictConfig, out_dir: Path, **kwargs) -> dict:
+    """Evaluate a loaded ``RFMNetModule`` on the test split of a data config.
+
+    The data module is built from ``data_cfg`` with the model's ``k`` and input descriptor (see
+    :func:`~rfmnet.evaluation.data_for_model`); ``kwargs`` are those of
+    :func:`~rfmnet.evaluation.evaluate_model`.
+
+    Returns:
+        The summary dict.
+    """
+    dm = build_datamodule(data_for_model(data_cfg, model))
+    dm.setup("test")
+    return evaluate_model(model, dm, out_dir, **kwargs)

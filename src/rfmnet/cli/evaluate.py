@@ -1,7 +1,8 @@
 """What ``eval.py`` does, callable from Python (and tests) with a composed config.
 
 This module reads the config (which baseline or checkpoint, which data, the command line's
-overrides, the torch settings); the evaluation itself is :mod:`rfmnet.evaluation`.
+overrides, the torch settings); the evaluation itself is :func:`rfmnet.evaluation.evaluate_model`
+(a checkpoint) or :func:`rfmnet.metrics.evaluate.evaluate_with` (a baseline's predictor).
 """
 
 from __future__ import annotations
@@ -11,14 +12,10 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from rfmnet.cli.builders import build_datamodule
+from rfmnet.baselines import baseline_predictor
+from rfmnet.cli.builders import build_datamodule, evaluate_model_on_data
 from rfmnet.errors import ConfigError
-from rfmnet.evaluation import (
-    baseline_predictor,
-    evaluate_model_on_data,
-    evaluate_with,
-    evaluation_pairs,
-)
+from rfmnet.metrics.evaluate import evaluate_with, evaluation_pairs
 from rfmnet.pretrained import resolve_checkpoint
 from rfmnet.runtime import torch_settings
 

@@ -1,19 +1,32 @@
-"""Evaluating a pointwise-map predictor over the test pairs of a dataset."""
+"""Evaluating a pointwise-map predictor over the test pairs of a dataset.
+
+:func:`evaluate_pairs` scores a predictor on index pairs of two shape sets; :func:`evaluate_with`
+runs it over a data module's test pairs and writes the result files into ``out_dir``:
+``pairs.csv`` (one row per pair), ``summary.json``, ``pck.png``, ``pck.csv`` (the pooled PCK
+curve), and optionally ``maps/*.txt`` and ``color_transfer/*.png``. Any predictor works: a
+trained model's (:func:`rfmnet.evaluation.evaluate_model`) or a baseline's
+(:func:`rfmnet.baselines.baseline_predictor`).
+"""
 
 from __future__ import annotations
 
 import logging
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
 from rfmnet.data.shapeset import ShapeSet
+from rfmnet.errors import ConfigError
 from rfmnet.metrics.geodesic_error import (
     GeodesicErrorAccumulator,
     normalization,
     pair_geodesic_errors,
 )
+from rfmnet.metrics.pck import pck_curve
+from rfmnet.metrics.report import write_pair_csv, write_summary
+from rfmnet.viz.plots import plot_pck
 
 log = logging.getLogger(__name__)
 
@@ -112,3 +125,114 @@ def evaluate_pairs(
         total - t_predict - t_geo,
     )
     return acc
+
+
+def evaluation_pairs(dm):
+    """``(set_x, set_y, pairs)`` of ``dm``'s test pairs (after ``dm.setup("test")``).
+
+    Raises:
+        ConfigError: no test pairs, or a test shape without ground truth.
+    """
+    pairs_ds = dm.test_pairs()
+    set_x, set_y, pairs = pairs_ds.set_x, pairs_ds.set_y, pairs_ds.pairs
+    if not pairs:
+        raise ConfigError(f"{dm.test_name}: no test pairs (is the test split a single shape?)")
+    if not (set_x.has_corres and set_y.has_corres):
+        raise ConfigError(
+            f"{dm.test_name}: evaluation needs ground truth (corres/*.vts) for every test shape"
+        )
+    return set_x, set_y, pairs
+
+
+def evaluate_with(
+    predict: Predictor,
+    dm,
+    out_dir: Path,
+    method: str,
+    norm: str = "sqrt_area",
+    progress: bool = True,
+    save_maps: bool = False,
+    n_color_pairs: int = 0,
+    rows: int | None = None,
+    rows_seed: int = 0,
+    extra=None,
+) -> dict:
+    """Run ``predict`` over the test pairs of ``dm`` and write the result files.
+
+    Args:
+        predict: ``predict(i, j) -> p2p [m]`` (a vertex of ``set_y[j]`` for each of ``set_x[i]``).
+        dm: a data module after ``setup("test")``.
+        out_dir: where the result files go.
+        method: the method's name in the summary, the plots and the log.
+        norm: ``sqrt_area`` or ``diameter`` (see :func:`evaluate_pairs`).
+        progress: progress bar.
+        save_maps: also write ``maps/<x>-<y>.txt`` (1-based target vertex per source vertex).
+        n_color_pairs: color-transfer PNGs of this many evenly spaced pairs.
+        rows: score a seeded subset of this many ground-truth rows per pair (``None``: all);
+            ``summary.json`` says which (``eval_rows``, ``eval_rows_seed``).
+        rows_seed: seed of that subset.
+        extra: ``extra() -> dict``, called after the predictions: more summary entries.
+
+    Returns:
+        The summary dict (also written to ``summary.json``).
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    set_x, set_y, pairs = evaluation_pairs(dm)
+    maps_dir = out_dir / "maps" if save_maps else None
+    color_pairs = set(pairs[:: max(1, len(pairs) // max(n_color_pairs, 1))][:n_color_pairs])
+
+    def on_pair(i, j, p2p, errors):
+        name = f"{set_x.names[i]}-{set_y.names[j]}"
+        if maps_dir is not None:
+            maps_dir.mkdir(exist_ok=True)
+            np.savetxt(maps_dir / f"{name}.txt", p2p + 1, fmt="%d")
+        if (i, j) in color_pairs:
+            from rfmnet.viz.color_transfer import plot_color_transfer
+
+            plot_color_transfer(
+                out_dir / "color_transfer" / f"{name}.png",
+                set_x[i],
+                set_y[j],
+                p2p,
+                title=f"{method}: {name} (error {100 * errors.mean():.2f})",
+            )
+
+    acc = evaluate_pairs(
+        set_x,
+        set_y,
+        pairs,
+        predict,
+        norm=norm,
+        progress=progress,
+        on_pair=on_pair,
+        rows=rows,
+        rows_seed=rows_seed,
+    )
+    setting = dm.test_name if dm.test_name == dm.name else f"{dm.name}-on-{dm.test_name}"
+    summary = acc.summary(dataset=dm.test_name, method=method)
+    summary.update({"train_dataset": dm.name, "setting": setting, "norm": norm})
+    summary.update({"eval_rows": "all" if rows is None else int(rows)})
+    if rows is not None:
+        summary["eval_rows_seed"] = int(rows_seed)
+    summary.update({k: round(v, 3) for k, v in acc.timing.items()})
+    if extra is not None:
+        summary.update(extra())
+    write_pair_csv(out_dir / "pairs.csv", acc.pair_rows())
+    write_summary(out_dir / "summary.json", summary)
+    thresholds, fractions = pck_curve(acc.pooled())
+    plot_pck(out_dir / "pck.png", {method: (thresholds, fractions)}, title=f"PCK on {setting}")
+    pck_rows = [
+        {"threshold": float(t), "fraction": float(f)}
+        for t, f in zip(thresholds, fractions, strict=True)
+    ]
+    write_pair_csv(out_dir / "pck.csv", pck_rows)  # the pooled PCK curve, for reports
+    log.info(
+        "%s on %s: mean geodesic error %.2f (x100, %s), %d pairs; results in %s",
+        method,
+        setting,
+        summary["geo_err_mean"],
+        norm,
+        summary["n_pairs"],
+        out_dir,
+    )
+    return summary

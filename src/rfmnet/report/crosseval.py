@@ -81,7 +81,7 @@ def evaluate_run(
     Returns:
         The folder written (``<run>/test_<test dataset>``).
     """
-    from rfmnet.evaluation import evaluate_model_on_data
+    from rfmnet.cli.builders import evaluate_model_on_data
     from rfmnet.lit.predict import load_model
 
     data = eval_data_config(run.path, overrides)
