@@ -1,4 +1,5 @@
-"""The modules of ``src/rfmnet`` import each other without a cycle, at module or function level.
+"""The modules of ``src/rfmnet`` import each other without a cycle and in layer order, at module
+or function level.
 
 A cycle is legal Python as long as one of its imports runs late (inside a function) or reads a
 name defined before the other module comes back, but it makes the import order matter and the
@@ -15,6 +16,23 @@ package's ``__init__`` that re-exports its own modules would otherwise be in a c
 them, and Python imports a submodule fine while its package's ``__init__`` is still running. So
 ``from rfmnet.x import y`` inside the package ``rfmnet.x``, with ``y`` a module, is no cycle (as
 in ``rfmnet.data.humans.generate`` and ``rfmnet.geometry.geodesics.oracle``).
+
+Layers (:data:`LAYERS`, lowest first). A module imports only from its own layer or a lower one:
+
+0. ``errors``, ``atomic``, ``registry``, ``runtime``, ``batching`` -- helpers with no domain;
+1. ``geometry`` -- one shape: I/O, operators, descriptors, geodesics (the ``.mat`` reader);
+2. ``viz`` -- plots and color transfer of arrays and shapes;
+3. ``data`` -- datasets on disk, shape sets, pairs, the data module, the ``dist/*.mat`` writer;
+4. ``backbones``, ``fmap``, ``losses``, ``baselines`` -- the networks, functional-map blocks,
+   losses and the maps that need no network;
+5. ``metrics`` -- geodesic errors, PCK, scoring any predictor on test pairs, result files;
+6. ``lit``, ``pretrained`` -- the Lightning module, prediction, test-time adaptation; the shipped
+   checkpoint;
+7. ``evaluation``, ``matching`` -- evaluating and matching with a trained model (no config);
+8. ``cli`` -- the Hydra edge: configs to objects, ``train.py`` / ``eval.py`` / ``match.py``;
+9. ``report`` -- ``python -m rfmnet.report``, over finished runs: an edge like ``cli``, which it
+   may use for the evaluation of a run on a data config (:mod:`rfmnet.cli.builders`), never the
+   entry modules ``rfmnet.cli.train`` / ``evaluate`` / ``match`` (nothing in ``src`` does).
 """
 
 from __future__ import annotations
@@ -27,6 +45,22 @@ ROOT = "rfmnet"
 
 #: cycles known to exist, each as the sorted list of its modules; remove an entry when it is fixed
 KNOWN_CYCLES: list[list[str]] = []  # none: add one only with a comment saying why
+
+#: the layers, lowest first: each the top-level modules and packages of ``rfmnet`` in it
+LAYERS: list[tuple[str, ...]] = [
+    ("errors", "atomic", "registry", "runtime", "batching"),
+    ("geometry",),
+    ("viz",),
+    ("data",),
+    ("backbones", "fmap", "losses", "baselines"),
+    ("metrics",),
+    ("lit", "pretrained"),
+    ("evaluation", "matching"),
+    ("cli",),
+    ("report",),
+]
+#: the modules behind the root scripts: only the scripts themselves import them
+ENTRY_MODULES = ("rfmnet.cli.train", "rfmnet.cli.evaluate", "rfmnet.cli.match")
 
 
 def _module_name(path: Path) -> str:
@@ -159,3 +193,50 @@ def test_no_import_cycle_in_src():
     assert not new, "import cycles in src/rfmnet:\n" + "\n".join(" -> ".join(c) for c in new)
     gone = [c for c in KNOWN_CYCLES if c not in found]
     assert not gone, f"known cycles no longer there, remove them from KNOWN_CYCLES: {gone}"
+
+
+def _layer(module: str) -> int:
+    """The index in :data:`LAYERS` of a module of ``rfmnet`` (``rfmnet`` itself: -1)."""
+    parts = module.split(".")
+    if len(parts) == 1:
+        return -1
+    for i, names in enumerate(LAYERS):
+        if parts[1] in names:
+            return i
+    raise AssertionError(f"{module}: rfmnet.{parts[1]} is in no layer; add it to LAYERS")
+
+
+def _upward(graph: dict[str, set[str]]) -> list[str]:
+    return [
+        f"{a} (layer {_layer(a)}) imports {b} (layer {_layer(b)})"
+        for a in sorted(graph)
+        for b in sorted(graph[a])
+        if _layer(b) > _layer(a)
+    ]
+
+
+def test_every_module_is_in_a_layer():
+    for name in _graph():
+        _layer(name)
+    listed = [n for names in LAYERS for n in names]
+    assert len(listed) == len(set(listed)), "a name is in two layers"
+    present = {n.split(".")[1] for n in _graph() if "." in n}
+    assert set(listed) == present, f"LAYERS names what src/rfmnet lacks: {set(listed) - present}"
+
+
+def test_layer_checker_finds_an_upward_import():
+    graph = {"rfmnet.geometry.io": {"rfmnet.data.layout"}, "rfmnet.data.layout": set()}
+    assert _upward(graph) == ["rfmnet.geometry.io (layer 1) imports rfmnet.data.layout (layer 3)"]
+    assert _upward({"rfmnet.cli.train": {"rfmnet.lit.module", "rfmnet.errors"}}) == []
+
+
+def test_imports_follow_the_layers():
+    bad = _upward(_graph())
+    assert not bad, "imports against the layer order (see LAYERS):\n" + "\n".join(bad)
+
+
+def test_the_cli_entry_modules_are_imported_by_no_module():
+    graph = _graph()
+    users = sorted(a for a, bs in graph.items() for b in bs if b in ENTRY_MODULES)
+    assert not users, f"modules importing {ENTRY_MODULES}: {users}"
+    assert all(m in graph for m in ENTRY_MODULES)
