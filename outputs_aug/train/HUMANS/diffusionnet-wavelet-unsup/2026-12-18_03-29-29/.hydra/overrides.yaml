@@ -1,4 +1,0 @@
-- data.cloud_augment=0.5
-- torch_threads=1
-- paths.data_dir=/work/main/data
-- paths.output_dir=/work/main/outputs_aug
