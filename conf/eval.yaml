@@ -18,6 +18,7 @@ tta:                    # refine=tta: fine-tune a copy of the model on each test
   scope: pair           # pair (a fresh copy per pair) | set (one copy adapted on all test pairs)
   then: null            # refinement after it: null | zoomout | mwp
   seed: 0               # order of the pairs with scope=set
+  loss: null            # e.g. {w_orth: 1.0, w_bij: 1.0}: structural penalties added to Eq. 7 while adapting
 method: null            # name in summary.json (default: baseline name or "rfmnet")
 norm: sqrt_area         # sqrt_area | diameter
 eval:

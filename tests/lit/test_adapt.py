@@ -93,9 +93,13 @@ def test_scope_set_visits_every_pair_and_settings_are_checked(tiny_ckpt, pair):
         ({"scope": "batch"}, "scope"),
         ({"then": "icp"}, "tta.then"),
         ({"step": 3}, "unknown settings"),
+        ({"loss": {"w_foo": 1.0}}, "w_foo"),
     ):
         with pytest.raises(ConfigError, match=match):
             TTAConfig.from_mapping(bad)
+    reg = adapt(model, [(x, y)], TTAConfig(steps=1, loss={"w_orth": 1.0, "w_bij": 0.5}))
+    assert (reg.model.loss_fn.w_orth, reg.model.loss_fn.w_bij) == (1.0, 0.5)
+    assert model.loss_fn.w_orth == 0.0  # the model's own loss is not changed
     lstsq = RFMNetModule(
         **{**dict(model.hparams), "fmap": {"name": "lstsq"}, "loss": {"name": "fmap_sup"}}
     )

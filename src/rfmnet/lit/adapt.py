@@ -54,6 +54,9 @@ class TTAConfig:
             on all the test pairs, then used for every pair).
         then: refinement of the adapted model's map: ``None`` | ``zoomout`` | ``mwp``.
         seed: order of the pairs (``scope="set"``).
+        loss: weights of the structural penalties added to Eq. 7 while adapting (``w_orth``,
+            ``w_bij``, ``w_lap``, ``w_desc`` of :class:`~rfmnet.losses.FmapLoss`); ``None``: the
+            checkpoint's own unsupervised loss (plain Eq. 7 for a supervised checkpoint).
     """
 
     steps: int = 10
@@ -61,6 +64,7 @@ class TTAConfig:
     scope: str = "pair"
     then: str | None = None
     seed: int = 0
+    loss: Mapping | None = None
 
     def __post_init__(self) -> None:
         if self.steps < 0:
@@ -73,6 +77,9 @@ class TTAConfig:
             check_refinement(self.then)
         except ConfigError as exc:
             raise ConfigError(f"tta.then: {exc}") from exc
+        if self.loss is not None:
+            object.__setattr__(self, "loss", dict(self.loss))
+            build_loss("unsup", **self.loss)  # unknown or negative weights: ConfigError now
 
     @classmethod
     def from_mapping(cls, values: Mapping | None) -> TTAConfig:
@@ -144,7 +151,9 @@ def adapt(
         raise ConfigError("test-time adaptation needs at least one pair")
     net = copy.deepcopy(model).eval()  # dropout off: the features the prediction will use
     net.refine = cfg.then
-    if net.loss_fn.name != "unsup":  # a supervised checkpoint adapts with the unsupervised loss
+    if cfg.loss is not None:
+        net.loss_fn = build_loss("unsup", **cfg.loss)
+    elif net.loss_fn.name != "unsup":  # a supervised checkpoint adapts with plain Eq. 7
         net.loss_fn = build_loss("unsup")
     params = [p for p in net.parameters() if p.requires_grad]
     opt = torch.optim.Adam(params, lr=cfg.lr)
