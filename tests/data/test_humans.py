@@ -259,7 +259,7 @@ def test_config_validation(overrides, match):
 
 
 def test_children_are_the_last_test_and_validation_subjects_and_old_folders_stay_valid():
-    from rfmnet.data.humans import generate as gen
+    from rfmnet.data.humans import poser as gen
 
     cfg = HumansConfig(children=2)  # 8 train, 4 test (8-11), 3 validation subjects (12-14)
     assert [i for i in range(cfg.n_subjects) if cfg.is_child(i)] == [10, 11, 13, 14]
@@ -275,7 +275,7 @@ def test_children_are_the_last_test_and_validation_subjects_and_old_folders_stay
             self.calls.append((index, min_age, max_age))
 
     model = Recorder()
-    gen._Poser(cfg, model)
+    gen.Poser(cfg, model)
     ranges = {i: (lo, hi) for i, lo, hi in model.calls}
     assert {i for i, r in ranges.items() if r == (4.0, 11.0)} == {10, 11, 13, 14}
     assert all(ranges[i] == (18.0, 70.0) for i in range(10))

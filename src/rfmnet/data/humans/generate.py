@@ -1,4 +1,6 @@
-"""Generating the dataset: subjects x poses, remeshing in worker processes, the manifest.
+"""Generating the dataset: subjects x poses, remeshing in worker processes, the manifest
+(posing: :mod:`rfmnet.data.humans.poser`; manifests and completeness:
+:mod:`rfmnet.data.humans.manifest`).
 
 Pipeline (``generate_humans``):
 
@@ -28,14 +30,9 @@ gives byte-identical files whatever the number of workers.
 from __future__ import annotations
 
 import concurrent.futures as cf
-import dataclasses
-import hashlib
-import importlib.metadata
-import json
 import logging
 import multiprocessing
 import os
-import re
 import time
 import zlib
 from dataclasses import dataclass, field
@@ -46,7 +43,18 @@ import numpy as np
 from rfmnet.atomic import atomic_write_text
 from rfmnet.data.humans import poses as P
 from rfmnet.data.humans import remesh as R
-from rfmnet.data.humans.config import GENERATOR_VERSION, HumansConfig, VariantConfig
+from rfmnet.data.humans.config import HumansConfig, VariantConfig
+from rfmnet.data.humans.manifest import (
+    check_owned,
+    claim_folder,
+    clear_generated,
+    dataset_names,
+    is_complete,
+    sha256_file,
+    split_of,
+    write_splits_and_manifests,
+)
+from rfmnet.data.humans.poser import Poser, seeded_rng, shape_name
 from rfmnet.errors import ConfigError, ShapeError
 from rfmnet.geometry.io import write_off
 from rfmnet.geometry.normalize import normalize
@@ -54,32 +62,18 @@ from rfmnet.runtime import terminate_executor
 
 logger = logging.getLogger(__name__)
 
-MANIFEST = "manifest.json"
-_SHAPE_FILE = re.compile(r"^s\d\d_p\d\d\.(off|vts)$")
-
-#: Per retry: degrees of extra limb spread, fraction of the way back to the neutral pose.
-_RETRY_SPREAD, _RETRY_RELAX = 5.0, 0.08
 
 #: Remeshings per shape (each slightly different) before the pose is re-drawn.
 _TRIES = 3
 
-# Seed streams: SeedSequence([seed, STREAM, ...indices]).
-_FAMILIES, _POSE, _RETRY, _VARIANT, _VAL_FAMILIES = 2, 3, 4, 5, 6
+# Seed stream of the variants: SeedSequence([seed, VARIANT, ...indices]) (the others: posing).
+_VARIANT = 5
 
 #: Rough CPU costs (seconds on one core; measured on 5k-vertex bodies) for the log line only.
 _SECONDS_PER_SHAPE = 0.35  # posing, ground truth, writing
 _SECONDS_PER_1K_ISO = 0.55  # isotropic remeshing, per 1,000 target vertices
 _SECONDS_PER_VARIANT = {"dense": 0.2, "qes": 1.6, "mc": 1.0, "cloud": 0.1}
 _SECONDS_MODEL_BUILD = 180.0
-
-
-def shape_name(subject: int, pose: int) -> str:
-    """``s03_p07``."""
-    return f"s{subject:02d}_p{pose:02d}"
-
-
-def _rng(seed: int, *indices: int) -> np.random.Generator:
-    return np.random.default_rng(np.random.SeedSequence([seed, *indices]))
 
 
 def split_names(config: HumansConfig) -> tuple[list[str], list[str]]:
@@ -101,13 +95,6 @@ def val_names(config: HumansConfig) -> list[str]:
     return [
         shape_name(s, p) for s in range(s0, config.n_subjects) for p in range(p0, config.n_poses)
     ]
-
-
-def _split_of(config: HumansConfig, subject: int) -> str:
-    """The split of a subject (and of every shape it wears a pose in)."""
-    if subject < config.n_train_subjects:
-        return "train"
-    return "test" if subject < config.n_train_subjects + config.n_test_subjects else "val"
 
 
 # ------------------------------------------------------------------------------------------
@@ -156,18 +143,14 @@ def _write_shape(
     write_off(off, vn, faces)
     atomic_write_text(vts, "\n".join(str(int(i) + 1) for i in corres) + "\n")
     root = folder.parent
-    return {str(p.relative_to(root)): _sha256(p) for p in (off, vts)}
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    return {str(p.relative_to(root)): sha256_file(p) for p in (off, vts)}
 
 
 def _variant_shape(
     job: ShapeJob, variant: VariantConfig, base: tuple[np.ndarray, np.ndarray], k: int
 ) -> tuple[np.ndarray, np.ndarray | None]:
     target = variant.target_vertices or job.target_vertices
-    rng = _rng(job.seed, _VARIANT, job.index, zlib.crc32(variant.suffix.encode()), k)
+    rng = seeded_rng(job.seed, _VARIANT, job.index, zlib.crc32(variant.suffix.encode()), k)
     if variant.kind == "iso":
         return _remesh(job, target, k)
     if variant.kind == "dense":
@@ -237,119 +220,6 @@ def _init_worker() -> None:
 
 
 # ------------------------------------------------------------------------------------------
-# Manifest and completeness.
-
-
-def _versions() -> dict[str, str]:
-    out = {}
-    for pkg in ("rfmnet", "anny", "pymeshlab", "numpy", "scipy", "torch", "trimesh"):
-        try:
-            out[pkg] = importlib.metadata.version(pkg)
-        except importlib.metadata.PackageNotFoundError:
-            out[pkg] = "unknown"
-    return out
-
-
-def _dataset_names(config: HumansConfig) -> list[str]:
-    return [config.name] + [config.variant_name(v) for v in config.variants]
-
-
-def read_manifest(folder: Path) -> dict | None:
-    """The manifest of a generated folder, or ``None`` when absent or unreadable."""
-    path = Path(folder) / MANIFEST
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-
-
-def is_complete(folder: Path, config: HumansConfig, verify_hashes: bool = False) -> bool:
-    """Whether ``folder`` (``root/<config.name>``) holds a finished generation of ``config``.
-
-    True when its manifest was written by this generator version for an equal config and every
-    file it lists (in the folder and in the variant folders beside it) exists.
-
-    Args:
-        folder: the dataset folder.
-        config: the requested config.
-        verify_hashes: also re-hash every file (slower) instead of only checking existence.
-    """
-    folder = Path(folder)
-    manifest = read_manifest(folder)
-    if manifest is None:
-        return False
-    if manifest.get("generator_version") != GENERATOR_VERSION:
-        return False
-    if manifest.get("config") != config.to_dict():
-        return False
-    root = folder.parent
-    files = manifest.get("files", {})
-    if not files:
-        return False
-    for rel, digest in files.items():
-        path = root / rel
-        if not path.is_file():
-            return False
-        if verify_hashes and _sha256(path) != digest:
-            return False
-    return True
-
-
-def check_owned(root: Path, config: HumansConfig) -> None:
-    """Refuse to write into a folder the generator did not create.
-
-    Every folder of ``config`` (the dataset and its variants under ``root``) must be absent,
-    empty, or carry a manifest written by this generator (complete or a placeholder of an
-    interrupted run). Checked before any file is written.
-
-    Raises:
-        ConfigError: a folder holds other files (e.g. a user's own dataset of that name).
-    """
-    for name in _dataset_names(config):
-        folder = Path(root) / name
-        if not folder.exists() or _owned(folder):
-            continue
-        if folder.is_dir() and not any(folder.iterdir()):
-            continue
-        raise ConfigError(
-            f"{folder} exists and was not written by the humans generator (no {MANIFEST} of "
-            "rfmnet.data.humans in it); nothing was changed. To use your own data there, pass "
-            f"data=generic data.root={Path(root)} data.name={config.name}; to generate the "
-            "embedded bodies, choose another data.name or data.root"
-        )
-
-
-def _owned(folder: Path) -> bool:
-    manifest = read_manifest(folder)
-    return isinstance(manifest, dict) and manifest.get("generator") == "rfmnet.data.humans"
-
-
-def _claim(folder: Path) -> None:
-    """Create ``folder`` and mark it as the generator's (a placeholder manifest, replaced by the
-    real one at the end: an interrupted run is never mistaken for a complete one)."""
-    folder.mkdir(parents=True, exist_ok=True)
-    placeholder = {"generator": "rfmnet.data.humans", "complete": False}
-    atomic_write_text(folder / MANIFEST, json.dumps(placeholder) + "\n")
-
-
-def _clear_generated(folder: Path) -> None:
-    """Remove what an earlier generation wrote in ``folder`` (an owned folder: see
-    ``check_owned``); other files are left alone."""
-    for sub in ("off", "corres"):
-        if (folder / sub).is_dir():
-            for path in (folder / sub).iterdir():
-                if _SHAPE_FILE.match(path.name):
-                    path.unlink()
-    for split in ("train.txt", "test.txt", "val.txt"):
-        (folder / split).unlink(missing_ok=True)
-
-
-def _pose_split(config: HumansConfig, pose: int) -> str:
-    if pose < config.n_train_poses:
-        return "train"
-    return "test" if pose < config.n_train_poses + config.n_test_poses else "val"
-
-
 def estimate_seconds(config: HumansConfig, n_workers: int, model_cached: bool) -> float:
     """Rough wall time of a generation on idle cores (for the log line only)."""
     train, test = split_names(config)
@@ -364,74 +234,6 @@ def estimate_seconds(config: HumansConfig, n_workers: int, model_cached: bool) -
     work = per_shape * (len(train) + len(test)) + per_test * len(test)
     seconds = work / max(n_workers, 1) + 15.0  # + model loading and worker start-up
     return seconds + (0.0 if model_cached else _SECONDS_MODEL_BUILD)
-
-
-# ------------------------------------------------------------------------------------------
-# Posing (parent process).
-
-
-class _Poser:
-    """Poses subjects in the parent, re-drawing self-intersecting poses."""
-
-    def __init__(self, config: HumansConfig, model) -> None:
-        self.config = config
-        self.model = model
-        self.subjects = [
-            model.sample_subject(i, config.seed, *config.age_range(i))
-            for i in range(config.n_subjects)
-        ]
-        families = P.pose_families(
-            config.n_train_poses, config.n_test_poses, _rng(config.seed, _FAMILIES)
-        )
-        # validation poses: their own stream (so the training and test poses stay those of
-        # generator version 1), families cycled in a shuffled order
-        order = _rng(config.seed, _VAL_FAMILIES).permutation(len(P.FAMILY_NAMES))
-        families += [P.FAMILY_NAMES[order[i % len(order)]] for i in range(config.n_val_poses)]
-        self.poses = [
-            P.sample_pose(fam, _rng(config.seed, _POSE, j)) for j, fam in enumerate(families)
-        ]
-        self._heads = {}
-        self.rejected = 0
-
-    def heads(self, subject: int) -> dict[str, np.ndarray]:
-        if subject not in self._heads:
-            self._heads[subject] = self.model.rest_heads(self.subjects[subject].phenotype)
-        return self._heads[subject]
-
-    def pose_for(self, subject: int, pose: int, attempt: int) -> P.Pose:
-        """The pose actually used: the shared pose first, then re-jittered ones, each softer
-        (closer to neutral) and with limbs further from the body than the last."""
-        if attempt == 0:
-            return self.poses[pose]
-        rng = _rng(self.config.seed, _RETRY, subject, pose, attempt)
-        return P.sample_pose(
-            self.poses[pose].family,
-            rng,
-            spread=_RETRY_SPREAD * attempt,
-            relax=min(_RETRY_RELAX * attempt, 0.9),
-        )
-
-    def posed(self, subject: int, pose: int, start: int) -> tuple[int, P.Pose, np.ndarray]:
-        """First attempt ``>= start`` whose pose does not self-intersect."""
-        for attempt in range(start, self.config.max_attempts):
-            chosen = self.pose_for(subject, pose, attempt)
-            rots = P.bone_rotations(chosen.angles, self.heads(subject))
-            verts = self.model.posed_vertices(self.subjects[subject].phenotype, rots)
-            hits = self.model.self_intersections(verts)
-            if hits == 0:
-                return attempt, chosen, verts
-            self.rejected += 1
-            logger.debug(
-                "%s attempt %d: %d self-intersecting faces",
-                shape_name(subject, pose),
-                attempt,
-                hits,
-            )
-        raise ShapeError(
-            f"{shape_name(subject, pose)}: no self-intersection-free pose in "
-            f"{self.config.max_attempts} attempts; raise HumansConfig.max_attempts or change "
-            "the seed"
-        )
 
 
 # ------------------------------------------------------------------------------------------
@@ -474,10 +276,10 @@ def generate_humans(
     from rfmnet.data.humans.model import load_body_model
 
     model = load_body_model(config.topology)
-    folders = {name: root / name for name in _dataset_names(config)}
+    folders = {name: root / name for name in dataset_names(config)}
     for f in folders.values():
-        _claim(f)
-        _clear_generated(f)
+        claim_folder(f)
+        clear_generated(f)
         (f / "off").mkdir(exist_ok=True)
         (f / "corres").mkdir(exist_ok=True)
 
@@ -485,13 +287,13 @@ def generate_humans(
     # the machine's core count) and leaves the cores to the remeshing workers.
     torch_threads = model.torch_threads(1)
     try:
-        poser = _Poser(config, model)
+        poser = Poser(config, model)
         train, test = split_names(config)
         val = val_names(config)
         used, results, failures = _run(config, model, poser, folders, n_workers, progress)
     finally:
         model.torch_threads(torch_threads)
-    _write_splits_and_manifests(config, root, folders, poser, used, results, train, test, val)
+    write_splits_and_manifests(config, root, folders, poser, used, results, train, test, val)
     logger.info(
         "generated %s: %d shapes (+%d variant datasets) in %.0f s with %d worker(s); "
         "%d self-intersecting poses and %d failed remeshings re-drawn",
@@ -509,7 +311,7 @@ def generate_humans(
 def _run(
     config: HumansConfig,
     model,
-    poser: _Poser,
+    poser: Poser,
     folders: dict[str, Path],
     n_workers: int,
     progress: bool,
@@ -530,7 +332,7 @@ def _run(
         s, p = int(name[1:3]), int(name[5:7])
         attempt, chosen, verts = poser.posed(s, p, start_attempt)
         used[name] = (attempt, chosen)
-        split = _split_of(config, s)
+        split = split_of(config, s)
         variants = config.variants if split != "train" else ()
         names = [config.name] + [config.variant_name(v) for v in variants]
         return ShapeJob(
@@ -625,88 +427,6 @@ def _progress(total: int, name: str, enabled: bool):
     from tqdm.auto import tqdm
 
     return tqdm(total=total, desc=f"generating {name}", unit="shape")
-
-
-def _write_splits_and_manifests(
-    config: HumansConfig,
-    root: Path,
-    folders: dict[str, Path],
-    poser: _Poser,
-    used: dict[str, tuple[int, P.Pose]],
-    results: dict[str, ShapeResult],
-    train: list[str],
-    test: list[str],
-    val: list[str],
-) -> None:
-    base = folders[config.name]
-    lists = {"train.txt": train, "test.txt": test, "val.txt": val}
-    lists = {k: v for k, v in lists.items() if v}
-    for split_file, names in lists.items():
-        atomic_write_text(base / split_file, "\n".join(names) + "\n")
-    files: dict[str, str] = {}
-    for name in train + test + val:
-        files.update(results[name].files)
-    for split_file in lists:
-        files[f"{config.name}/{split_file}"] = _sha256(base / split_file)
-    for variant in config.variants:
-        vname = config.variant_name(variant)
-        for split_file in ("test.txt", "val.txt"):
-            if split_file in lists:
-                atomic_write_text(folders[vname] / split_file, "\n".join(lists[split_file]) + "\n")
-                files[f"{vname}/{split_file}"] = _sha256(folders[vname] / split_file)
-        vfiles = {k: v for k, v in files.items() if k.startswith(f"{vname}/")}
-        vmanifest = {
-            "generator": "rfmnet.data.humans",
-            "generator_version": GENERATOR_VERSION,
-            "parent": config.name,
-            "variant": dataclasses.asdict(variant),
-            "config": config.to_dict(),
-            "files": dict(sorted(vfiles.items())),
-        }
-        atomic_write_text(folders[vname] / MANIFEST, json.dumps(vmanifest, indent=1) + "\n")
-    shapes = []
-    for name in train + test + val:
-        attempt, pose = used[name]
-        s, p = int(name[1:3]), int(name[5:7])
-        shapes.append(
-            {
-                "name": name,
-                "split": _split_of(config, s),
-                "subject": f"s{s:02d}",
-                "pose": f"p{p:02d}",
-                "family": pose.family,
-                "attempt": attempt,
-                "n_vertices": results[name].counts,
-                "angles": pose.as_dict(),
-            }
-        )
-    manifest = {
-        "generator": "rfmnet.data.humans",
-        "generator_version": GENERATOR_VERSION,
-        "config": config.to_dict(),
-        "versions": _versions(),
-        "template": {
-            "topology": config.topology,
-            "n_vertices": poser.model.n_vertices,
-            "n_faces": len(poser.model.faces),
-        },
-        "corres": "row r of every .vts is template vertex r (1-based index of the nearest "
-        "vertex / point of the shape to that template vertex's posed position)",
-        "datasets": _dataset_names(config),
-        "subjects": [{**s.as_dict(), "split": _split_of(config, s.index)} for s in poser.subjects],
-        "poses": [
-            {
-                "id": f"p{j:02d}",
-                "split": _pose_split(config, j),
-                "family": pose.family,
-                "angles": pose.as_dict(),
-            }
-            for j, pose in enumerate(poser.poses)
-        ],
-        "shapes": shapes,
-        "files": dict(sorted(files.items())),
-    }
-    atomic_write_text(base / MANIFEST, json.dumps(manifest, indent=1) + "\n")
 
 
 def ensure_humans(
