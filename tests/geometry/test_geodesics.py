@@ -8,7 +8,7 @@ import scipy.io
 import trimesh
 
 from rfmnet.errors import ConfigError, ShapeError, ShapeReadError
-from rfmnet.geometry.geodesics import GeodesicOracle, geodesic_rows, load_dist_mat
+from rfmnet.geometry.geodesics import GeodesicOracle, dist_mat_scale, geodesic_rows, load_dist_mat
 from rfmnet.geometry.geodesics import oracle as geodesics
 
 # Largest / mean absolute error against the great circle on the unit icosphere with 642 vertices
@@ -241,14 +241,14 @@ def test_dist_mat_scale_is_one_or_sqrt_area_never_anything_else():
     ours = rng.uniform(0.1, 1.0, (3, 50))
     ours[:, 0] = 0.0  # the sources' own entries: ignored
     area = 9.0
-    assert geodesics.dist_mat_scale(ours * 1.02, ours, area, "f.mat") == 1.0
-    assert geodesics.dist_mat_scale(ours * 3.05, ours, area, "f.mat") == 3.0  # sqrt(area)
+    assert dist_mat_scale(ours * 1.02, ours, area, "f.mat") == 1.0
+    assert dist_mat_scale(ours * 3.05, ours, area, "f.mat") == 3.0  # sqrt(area)
     # an area near 1: both factors are within the tolerance, the nearer one is taken
-    assert geodesics.dist_mat_scale(ours * 1.045, ours, 1.1, "f.mat") == np.sqrt(1.1)
-    assert geodesics.dist_mat_scale(ours * 1.01, ours, 1.1, "f.mat") == 1.0
+    assert dist_mat_scale(ours * 1.045, ours, 1.1, "f.mat") == np.sqrt(1.1)
+    assert dist_mat_scale(ours * 1.01, ours, 1.1, "f.mat") == 1.0
     for wrong in (2.0, 0.5, 1.2, 3.5):
         with pytest.raises(ShapeReadError, match=rf"f.mat: its distances are {wrong:g} times"):
-            geodesics.dist_mat_scale(ours * wrong, ours, area, "f.mat")
+            dist_mat_scale(ours * wrong, ours, area, "f.mat")
 
 
 def test_v73_mat_is_refused_with_advice(tmp_path):

@@ -28,12 +28,8 @@ import numpy as np
 
 from rfmnet.atomic import atomic_write_bytes
 from rfmnet.errors import ConfigError, ShapeError, ShapeReadError
-from rfmnet.geometry.geodesics.oracle import (
-    DIST_SCALE_RTOL,
-    load_dist_mat,
-    make_solver,
-    scale_ratio,
-)
+from rfmnet.geometry.geodesics.matfile import DIST_SCALE_RTOL, load_dist_mat, scale_ratio
+from rfmnet.geometry.geodesics.oracle import make_solver
 from rfmnet.geometry.io import read_shape
 
 log = logging.getLogger(__name__)
