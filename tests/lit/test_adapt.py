@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from configs import generic_config
 from hydra import compose, initialize_config_dir
 from synthdata import write_dataset
 
@@ -108,20 +109,8 @@ def test_scope_set_visits_every_pair_and_settings_are_checked(tiny_ckpt, pair):
 
 
 def _eval_cfg(ckpt, folder, *overrides):
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        return compose(
-            "eval",
-            overrides=[
-                "progress=false",
-                f"ckpt_path={ckpt}",
-                "data=generic",
-                f"data.root={folder.parent}",
-                f"data.name={folder.name}",
-                "data.n_workers=1",
-                "n_color_pairs=0",
-                *overrides,
-            ],
-        )
+    extra = ("progress=false", f"ckpt_path={ckpt}", "n_color_pairs=0", *overrides)
+    return generic_config("eval", folder.parent, folder.name, *extra)
 
 
 def test_eval_refine_tta_writes_losses_and_times(tiny_ckpt, make_dataset, tmp_path):
