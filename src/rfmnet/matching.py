@@ -198,19 +198,11 @@ def match_shapes(
 
 def _adapted(model, x, y, cfg) -> tuple:
     """``(adapted copy, per-step losses)`` of ``model`` on the pair, both directions in turn."""
-    import torch
-
-    from rfmnet.data.pairs import shape_tensors
     from rfmnet.lit.adapt import adapt
+    from rfmnet.lit.predict import model_tensors
 
-    device = next(model.parameters()).device
-
-    def tensors(shape) -> dict:
-        t = shape_tensors(shape, model.k, model.feature)
-        return {n: (v.to(device) if torch.is_tensor(v) else v) for n, v in t.items()}
-
-    tx = tensors(x)
-    ty = tx if y is x else tensors(y)
+    tx = model_tensors(model, x)
+    ty = tx if y is x else model_tensors(model, y)
     pairs = [(tx, ty)] if y is x else [(tx, ty), (ty, tx)]
     adapted = adapt(model, pairs, cfg, label="pair", log_steps=True)
     return adapted.model, [round(v, 6) for v in adapted.losses]

@@ -62,9 +62,9 @@ class _PendingFlag:
         return bool(self.host > 0)
 
 
-def _reduce(module: L.LightningModule, value: torch.Tensor, op: str) -> torch.Tensor:
-    """``value`` reduced over the DDP ranks (unchanged in a single process)."""
-    trainer = module._trainer
+def _reduce(module: L.LightningModule | None, value: torch.Tensor, op: str) -> torch.Tensor:
+    """``value`` reduced over the DDP ranks (unchanged in a single process or with no module)."""
+    trainer = getattr(module, "_trainer", None)
     if trainer is not None and trainer.world_size > 1:
         return trainer.strategy.reduce(value, reduce_op=op)
     return value
@@ -138,40 +138,33 @@ class NonFiniteGuard:
 
     def _eager_step(self, module: L.LightningModule, opt, loss: torch.Tensor, pair: str) -> bool:
         """Backward and Adam step unless the loss or a gradient is non-finite (host checks)."""
-        if not self._all_finite(module, loss):
-            self._skip(module, opt, "loss", pair)
-            return False
-        opt.zero_grad(set_to_none=True)
-        module.manual_backward(loss)
-        grads = [p.grad for p in module.parameters() if p.grad is not None]
-        if grads and not self._all_finite(
-            module, torch.stack([g.abs().amax() for g in grads]).amax()
-        ):
-            self._skip(module, opt, "gradient", pair)
-            return False
-        opt.step()
-        self._skips_in_a_row = 0
-        return True
+        params = list(module.parameters())
+        step = module.global_step
+        return self._checked_step(module, opt, loss, pair, step, module.manual_backward, params)
 
     def step_plain(
         self, loss: torch.Tensor, opt: torch.optim.Optimizer, params: list, pair: str, step: int
     ) -> bool:
-        """The eager step without a Trainer (test-time adaptation): backward of ``loss`` and a
-        step of the plain optimizer ``opt`` over ``params``, unless the loss or a gradient is
-        non-finite.
+        """The eager step without a Trainer (test-time adaptation): ``loss.backward()`` and a
+        step of the plain optimizer ``opt`` over ``params``, with the same checks.
 
         Returns:
             Whether the weights were updated.
         """
-        opt.zero_grad(set_to_none=True)
-        if not bool(torch.isfinite(loss.detach())):
-            self._report(None, "loss", pair, step)
+        return self._checked_step(None, opt, loss, pair, step, torch.Tensor.backward, params)
+
+    def _checked_step(self, module, opt, loss, pair: str, step: int, backward, params) -> bool:
+        """``backward(loss)`` and ``opt.step()`` unless the loss or a gradient is non-finite."""
+        if not self._all_finite(module, loss):
+            self._skip(module, opt, "loss", pair, step)
             return False
-        loss.backward()
+        opt.zero_grad(set_to_none=True)
+        backward(loss)
         grads = [p.grad for p in params if p.grad is not None]
-        if grads and not bool(torch.isfinite(torch.stack([g.abs().amax() for g in grads]).amax())):
-            opt.zero_grad(set_to_none=True)
-            self._report(None, "gradient", pair, step)
+        if grads and not self._all_finite(
+            module, torch.stack([g.abs().amax() for g in grads]).amax()
+        ):
+            self._skip(module, opt, "gradient", pair, step)
             return False
         opt.step()
         self._skips_in_a_row = 0
@@ -204,14 +197,14 @@ class NonFiniteGuard:
 
     # ------------------------------------------------------------------ reports
     @staticmethod
-    def _all_finite(module: L.LightningModule, value: torch.Tensor) -> bool:
+    def _all_finite(module: L.LightningModule | None, value: torch.Tensor) -> bool:
         """``value`` is finite on every process."""
         finite = torch.isfinite(value.detach()).float()
         return bool(_reduce(module, finite, "min"))
 
-    def _skip(self, module: L.LightningModule, opt, what: str, pair: str) -> None:
+    def _skip(self, module: L.LightningModule | None, opt, what: str, pair: str, step: int) -> None:
         opt.zero_grad(set_to_none=True)
-        self._report(module, what, pair, module.global_step)
+        self._report(module, what, pair, step)
 
     def _report(
         self,

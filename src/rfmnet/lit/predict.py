@@ -31,14 +31,19 @@ def untrained_like(model: RFMNetModule, seed: int = 0) -> RFMNetModule:
     return fresh.eval()
 
 
-def shape_inputs(model: RFMNetModule, shape: SpectralShape, k: int | None = None) -> dict:
+def model_tensors(model: RFMNetModule, shape: SpectralShape, k: int | None = None) -> dict:
     """One shape's tensors (:func:`~rfmnet.data.pairs.shape_tensors` with ``k`` eigenpairs,
-    default the model's ``k``) on the model's device, with its learned features ``learned``
-    ``[V, C]`` computed once (no grad; the model should be in eval mode, where they do not
-    depend on the pair). Half of a pair for ``model.predict_map({"x": ..., "y": ...})``."""
+    default the model's ``k``, and the model's input descriptor) on the model's device."""
     device = next(model.parameters()).device
     t = shape_tensors(shape, model.k if k is None else int(k), model.feature)
-    t = {name: (v.to(device) if torch.is_tensor(v) else v) for name, v in t.items()}
+    return {name: (v.to(device) if torch.is_tensor(v) else v) for name, v in t.items()}
+
+
+def shape_inputs(model: RFMNetModule, shape: SpectralShape, k: int | None = None) -> dict:
+    """:func:`model_tensors` with the shape's learned features ``learned`` ``[V, C]`` computed
+    once (no grad; the model should be in eval mode, where they do not depend on the pair).
+    Half of a pair for ``model.predict_map({"x": ..., "y": ...})``."""
+    t = model_tensors(model, shape, k)
     with torch.no_grad():
         t["learned"] = model.features(t)
     return t
@@ -88,14 +93,12 @@ def tta_predictor(model: RFMNetModule, dm, set_x: ShapeSet, set_y: ShapeSet, pai
     from rfmnet.lit.adapt import adapt, check_adaptable
 
     check_adaptable(model)
-    device = next(model.parameters()).device
     cache: dict = {}
 
     def tensors(shape_set: ShapeSet, i: int) -> dict:
         key = (id(shape_set), i)
         if key not in cache:
-            t = shape_tensors(shape_set[i], dm.k, model.feature)
-            cache[key] = {n: (v.to(device) if torch.is_tensor(v) else v) for n, v in t.items()}
+            cache[key] = model_tensors(model, shape_set[i], dm.k)
         return cache[key]
 
     records: list[dict] = []
