@@ -10,7 +10,7 @@ from rfmnet.report.families import main
 def _write(folder, errors):
     folder.mkdir(parents=True)
     lines = ["pair,geo_err,geo_err_median,n_rows"]
-    lines += [f"{a}-{b},{e},{e},10" for (a, b), e in errors.items()]
+    lines += [f"{a}->{b},{e},{e},10" for (a, b), e in errors.items()]
     (folder / "pairs.csv").write_text("\n".join(lines) + "\n")
     return folder
 

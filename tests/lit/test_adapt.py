@@ -19,7 +19,7 @@ from rfmnet.data.pairs import shape_tensors
 from rfmnet.data.shapeset import ShapeSet
 from rfmnet.errors import ConfigError
 from rfmnet.geometry.preprocess import PreprocessConfig
-from rfmnet.lit.adapt import MAX_SKIPS_IN_A_ROW, TTAConfig, adapt, check_adaptable
+from rfmnet.lit.adapt import MAX_SKIPS_IN_A_ROW, TTAConfig, _schedule, adapt, check_adaptable
 from rfmnet.lit.module import RFMNetModule
 from rfmnet.lit.predict import load_model
 
@@ -83,11 +83,12 @@ def test_a_non_finite_pair_leaves_the_weights_and_stops(tiny_ckpt, pair, caplog)
 def test_scope_set_visits_every_pair_and_settings_are_checked(tiny_ckpt, pair):
     model = load_model(tiny_ckpt)
     x, y = pair
-    seen = []
-    adapted = adapt(model, [(x, y), (y, x)], TTAConfig(steps=4, scope="set", seed=3))
+    cfg = TTAConfig(steps=4, scope="set", seed=3)
+    adapted = adapt(model, [(x, y), (y, x)], cfg)
     assert len(adapted.losses) == 4
-    seen = {round(v, 6) for v in adapted.losses}
-    assert len(seen) >= 2  # both directions were visited (their losses differ)
+    order = [src is x for src, _ in _schedule([(x, y), (y, x)], cfg)]
+    assert sorted(order) == [False, False, True, True]  # two passes, each pair once per pass
+    assert order == [src is x for src, _ in _schedule([(x, y), (y, x)], cfg)]  # seeded
     for bad, match in (
         ({"steps": -1}, "steps"),
         ({"lr": 0.0}, "lr"),

@@ -53,7 +53,14 @@ def read_pair_errors(path: str | Path) -> dict[tuple[str, str], float]:
     if not path.is_file():
         raise ConfigError(f"{path}: no pairs.csv (an eval.py run folder or its pairs.csv)")
     with path.open() as fh:
-        return {tuple(r["pair"].split("-", 1)): float(r["geo_err"]) for r in csv.DictReader(fh)}
+        rows = list(csv.DictReader(fh))
+    pairs = {}
+    for r in rows:  # "source->target", as rfmnet.metrics writes it
+        source, sep, target = r["pair"].partition("->")
+        if not sep:
+            raise ConfigError(f"{path}: pair {r['pair']!r} is not 'source->target'")
+        pairs[(source, target)] = float(r["geo_err"])
+    return pairs
 
 
 def family_table(
@@ -79,7 +86,7 @@ def age_table(
     """Markdown table per pair of age classes (``--by age``)."""
 
     def age(shape: str) -> str:
-        subject = shape.lstrip(">").split("_")[0]
+        subject = shape.split("_")[0]
         if subject not in ages:
             raise ConfigError(f"shape {shape!r}: subject {subject!r} is not in the manifest")
         return ages[subject]
