@@ -122,15 +122,7 @@ def match_shapes(
         ShapeError: an input is missing, unreadable or cannot be preprocessed (names the file).
         ConfigError: ``out_dir`` is a non-empty folder, a file, or the checkpoint is unusable.
     """
-    from rfmnet.fmap.refine import check_refinement
-    from rfmnet.lit.adapt import TTAConfig
-
-    tta_cfg = TTAConfig.from_mapping(tta) if refine == "tta" else None
-    if tta_cfg is None:
-        try:
-            check_refinement(refine)
-        except ConfigError as exc:
-            raise ConfigError(f"{exc} or tta") from exc
+    tta_cfg = _tta_config(refine, tta)
     out_dir = Path(out_dir)
     if not own_dir:
         check_out_dir(out_dir)
@@ -140,34 +132,12 @@ def match_shapes(
     start = time.perf_counter()
 
     ckpt = _resolve(ckpt_path)  # ckpt_path=pretrained without the file: before any work
-    with _stage(times, "read"):
-        raw_x = _read(src)
-        raw_y = raw_x if same else _read(tgt)
+    raw_x, raw_y = _read_pair(src, tgt, same, times)
     with _stage(times, "load_checkpoint", "load checkpoint"):
         model = load_checkpoint(ckpt)
         cfg = checkpoint_preprocessing(model, components=components)
-    cache = _cache(cache_dir)
-    with _stage(times, "preprocess_src", f"preprocess source {src.name}"):
-        x = _preprocess(src, raw_x, cfg, cache)
-    if same:
-        log.info("the target is the source file: its preprocessing and features are reused")
-        y = x
-    else:
-        with _stage(times, "preprocess_tgt", f"preprocess target {tgt.name}"):
-            y = _preprocess(tgt, raw_y, cfg, cache)
-
-    from rfmnet.lit.predict import shape_inputs
-
-    losses = None
-    if tta_cfg is not None:
-        with _stage(times, "tta", f"test-time adaptation ({tta_cfg.steps} steps)"):
-            model, losses = _adapted(model, x, y, tta_cfg)
-        refine = tta_cfg.then
-    with _stage(times, "features"):
-        tx = shape_inputs(model, x)
-        ty = tx if same else shape_inputs(model, y)
-    with _stage(times, "map"):
-        p2p, C = model.predict_map({"x": tx, "y": ty, "index": (0, 0)}, refine, dict(zoomout or {}))
+    x, y = _preprocess_pair(src, tgt, raw_x, raw_y, cfg, _cache(cache_dir), same, times)
+    model, p2p, C, losses = _predict(model, x, y, same, refine, zoomout, tta_cfg, times)
 
     # [V_src] target-file vertex of every source-file vertex
     p2p_files = input_order(y.vertex_map, len(raw_y[0]))[p2p[fill_vertex_map(raw_x, x)]]
@@ -187,13 +157,42 @@ def match_shapes(
     with _stage(times, "write"):
         out_dir.mkdir(parents=True, exist_ok=True)
         _write_outputs(out_dir, src, tgt, raw_x, raw_y, x, y, p2p, p2p_files, C)
-    total = time.perf_counter() - start
-    summary["times_s"] = {key: round(seconds, 4) for key, seconds in times.items()}
-    summary["total_s"] = round(total, 4)
-    summary["outputs"] = list(OUTPUT_FILES)
-    atomic_write_text(out_dir / "summary.json", json.dumps(summary, indent=1) + "\n")
-    log.info("%-32s %7.2f s; results in %s", "total", total, out_dir)
+    _write_summary(out_dir, summary, times, time.perf_counter() - start)
     return {**summary, "p2p": p2p_files, "C": C}
+
+
+def _tta_config(refine: str | None, tta: Mapping | None):
+    """The :class:`~rfmnet.lit.adapt.TTAConfig` of ``refine="tta"``, else ``None`` (``refine``
+    checked: a :class:`ConfigError` lists the refinements and ``tta``)."""
+    from rfmnet.fmap.refine import check_refinement
+    from rfmnet.lit.adapt import TTAConfig
+
+    tta_cfg = TTAConfig.from_mapping(tta) if refine == "tta" else None
+    if tta_cfg is None:
+        try:
+            check_refinement(refine)
+        except ConfigError as exc:
+            raise ConfigError(f"{exc} or tta") from exc
+    return tta_cfg
+
+
+def _predict(model, x, y, same: bool, refine, zoomout, tta_cfg, times: dict[str, float]):
+    """``(model, p2p [m], C [kx, ky], losses)`` of the pair: the model (adapted to the pair first
+    when ``tta_cfg`` is given, then refined with ``tta_cfg.then``; ``losses``: its per-step
+    losses, else ``None``), the features of the same file computed once."""
+    from rfmnet.lit.predict import shape_inputs
+
+    losses = None
+    if tta_cfg is not None:
+        with _stage(times, "tta", f"test-time adaptation ({tta_cfg.steps} steps)"):
+            model, losses = _adapted(model, x, y, tta_cfg)
+        refine = tta_cfg.then
+    with _stage(times, "features"):
+        tx = shape_inputs(model, x)
+        ty = tx if same else shape_inputs(model, y)
+    with _stage(times, "map"):
+        p2p, C = model.predict_map({"x": tx, "y": ty, "index": (0, 0)}, refine, dict(zoomout or {}))
+    return model, p2p, C, losses
 
 
 def _adapted(model, x, y, cfg) -> tuple:
@@ -279,6 +278,28 @@ def _read(path: Path) -> tuple[np.ndarray, np.ndarray]:
     kind = f"{len(faces)} faces" if len(faces) else "no faces: a point cloud"
     log.info("%s: %d vertices, %s", path, len(verts), kind)
     return verts, faces
+
+
+def _read_pair(src: Path, tgt: Path, same: bool, times: dict[str, float]) -> tuple:
+    """``(raw_x, raw_y)``: ``(verts [V, 3], faces [F, 3])`` of both files (the same file read
+    once)."""
+    with _stage(times, "read"):
+        raw_x = _read(src)
+        raw_y = raw_x if same else _read(tgt)
+    return raw_x, raw_y
+
+
+def _preprocess_pair(src: Path, tgt: Path, raw_x, raw_y, cfg, cache, same: bool, times) -> tuple:
+    """``(x, y)``: the preprocessed shapes of both files (the source's reused for the same
+    file)."""
+    with _stage(times, "preprocess_src", f"preprocess source {src.name}"):
+        x = _preprocess(src, raw_x, cfg, cache)
+    if same:
+        log.info("the target is the source file: its preprocessing and features are reused")
+        return x, x
+    with _stage(times, "preprocess_tgt", f"preprocess target {tgt.name}"):
+        y = _preprocess(tgt, raw_y, cfg, cache)
+    return x, y
 
 
 def _preprocess(path: Path, raw, cfg: PreprocessConfig, cache):
@@ -402,6 +423,16 @@ def _write_outputs(out_dir, src, tgt, raw_x, raw_y, x, y, p2p, p2p_files, C) -> 
     full_y = fill_vertex_map(raw_y, y)
     write_ply(out_dir / "tgt_colored.ply", raw_y[0], raw_y[1], colors_y[full_y])
     write_ply(out_dir / "src_colored.ply", raw_x[0], raw_x[1], colors_y[full_y[p2p_files]])
+
+
+def _write_summary(out_dir: Path, summary: dict, times: dict[str, float], total: float) -> None:
+    """Add the stage times, the total and the output list to ``summary`` (in place) and write it
+    as ``summary.json``."""
+    summary["times_s"] = {key: round(seconds, 4) for key, seconds in times.items()}
+    summary["total_s"] = round(total, 4)
+    summary["outputs"] = list(OUTPUT_FILES)
+    atomic_write_text(out_dir / "summary.json", json.dumps(summary, indent=1) + "\n")
+    log.info("%-32s %7.2f s; results in %s", "total", total, out_dir)
 
 
 def aligned_to(x, y, p2p: np.ndarray):
