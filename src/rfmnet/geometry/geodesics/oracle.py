@@ -110,15 +110,48 @@ def make_solver(
         ShapeError: the solver cannot be built on this shape (for example a non-manifold mesh
             with fast marching).
     """
+    verts, faces = _as_inputs(verts, faces)
+    _check_method(method, faces)
+    n = len(verts)
+    hint = " (try method='heat', which tolerates non-manifold meshes)" * (method == "exact")
+    raw = _raw_solver(verts, faces, method, hint)
+    labels = _component_labels(n, faces)
+
+    def solve(sources: np.ndarray, dtype: np.dtype = np.float64) -> np.ndarray:
+        sources = np.asarray(sources, dtype=np.int64)
+        try:
+            d = np.asarray(raw(sources, dtype), dtype=dtype).reshape(len(sources), n)
+        except RuntimeError as exc:  # e.g. fast marching on a non-manifold mesh
+            raise ShapeError(f"the {method!r} geodesic solver failed: {exc}{hint}") from exc
+        if labels is not None:
+            d[labels[sources][:, None] != labels[None, :]] = np.inf
+        bad = np.isnan(d).any(axis=1)
+        if bad.any():
+            raise ShapeError(
+                f"the {method!r} geodesic solver returned NaN distances from vertex "
+                f"{int(sources[np.argmax(bad)])}; the shape may have degenerate faces or "
+                "duplicate points -- clean it first"
+            )
+        return d
+
+    return solve
+
+
+def _raw_solver(
+    verts: np.ndarray, faces: np.ndarray, method: str, hint: str
+) -> Callable[[np.ndarray, np.dtype], np.ndarray]:
+    """The unchecked solver of a checked shape: ``raw(sources [S], dtype) -> [S, V]`` (no
+    component masking, no NaN check).
+
+    Raises:
+        ShapeError: the solver cannot be built on this shape (``hint`` appended).
+    """
     import potpourri3d as pp3d
 
     from rfmnet.geometry.geodesics import heat
     from rfmnet.geometry.topology import has_nonmanifold_edges
 
-    verts, faces = _as_inputs(verts, faces)
-    _check_method(method, faces)
     n = len(verts)
-    hint = " (try method='heat', which tolerates non-manifold meshes)" * (method == "exact")
     try:
         if method == "heat" and len(faces) and has_nonmanifold_edges(faces, n):
             # an edge with 3+ faces: potpourri3d's per-source solver (its tufted cover glues
@@ -148,39 +181,25 @@ def make_solver(
         raise ShapeError(
             f"cannot build the {method!r} geodesic solver on this shape: {exc}{hint}"
         ) from exc
+    return raw
 
-    labels = None
-    if len(faces):
-        labels = mesh_components(n, faces)
-        n_comp = int(labels.max()) + 1
-        if n_comp > 1:
-            log.warning(
-                "mesh has %d connected components (or unreferenced vertices); geodesic distances "
-                "between them are set to inf. Pass data.preprocess.components=largest to keep "
-                "the largest one.",
-                n_comp,
-            )
-        else:
-            labels = None
 
-    def solve(sources: np.ndarray, dtype: np.dtype = np.float64) -> np.ndarray:
-        sources = np.asarray(sources, dtype=np.int64)
-        try:
-            d = np.asarray(raw(sources, dtype), dtype=dtype).reshape(len(sources), n)
-        except RuntimeError as exc:  # e.g. fast marching on a non-manifold mesh
-            raise ShapeError(f"the {method!r} geodesic solver failed: {exc}{hint}") from exc
-        if labels is not None:
-            d[labels[sources][:, None] != labels[None, :]] = np.inf
-        bad = np.isnan(d).any(axis=1)
-        if bad.any():
-            raise ShapeError(
-                f"the {method!r} geodesic solver returned NaN distances from vertex "
-                f"{int(sources[np.argmax(bad)])}; the shape may have degenerate faces or "
-                "duplicate points -- clean it first"
-            )
-        return d
-
-    return solve
+def _component_labels(n: int, faces: np.ndarray) -> np.ndarray | None:
+    """``[V]`` connected-component label of every vertex of a mesh with several components
+    (a warning names the fix), ``None`` for one component or a point cloud."""
+    if not len(faces):
+        return None
+    labels = mesh_components(n, faces)
+    n_comp = int(labels.max()) + 1
+    if n_comp <= 1:
+        return None
+    log.warning(
+        "mesh has %d connected components (or unreferenced vertices); geodesic distances "
+        "between them are set to inf. Pass data.preprocess.components=largest to keep "
+        "the largest one.",
+        n_comp,
+    )
+    return labels
 
 
 def geodesic_rows(
