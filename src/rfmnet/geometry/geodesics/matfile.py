@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -94,9 +95,19 @@ def load_dist_mat(
         ShapeReadError: missing/unreadable file, v7.3 file, no ``dist`` key, wrong size, or
             values that are not geodesic distances; the message names the file and the fix.
     """
+    path = Path(path)
+    dist = _dist_variable(_loadmat(path), path)
+    _check_size(dist, path, n_verts)
+    labels = None if faces is None else _vertex_labels(len(dist), faces)
+    check_dist_matrix(dist, path, labels)
+    return dist
+
+
+def _loadmat(path: Path) -> dict:
+    """The variables of a ``.mat`` file (only ``dist`` read), or a :class:`ShapeReadError` for a
+    missing, v7.3 (HDF5) or unreadable file."""
     import scipy.io
 
-    path = Path(path)
     if not path.is_file():
         raise ShapeReadError(f"geodesic matrix file {path} does not exist")
     with open(path, "rb") as fh:
@@ -108,13 +119,17 @@ def load_dist_mat(
     if head.startswith(b"\x89HDF") or b"MATLAB 7.3" in head:
         raise ShapeReadError(v73)
     try:
-        data = scipy.io.loadmat(path, variable_names=["dist"])
+        return scipy.io.loadmat(path, variable_names=["dist"])
     except NotImplementedError as exc:  # scipy's message for v7.3 files
         raise ShapeReadError(v73) from exc
     except Exception as exc:  # scipy raises several types for truncated/corrupt files
         raise ShapeReadError(
             f"{path}: cannot read as a MATLAB .mat file ({exc}); {dist_mat_hint(path)}"
         ) from exc
+
+
+def _dist_variable(data: dict, path: Path) -> np.ndarray:
+    """The real-valued ``dist`` variable of a loaded ``.mat`` file (integers as float64)."""
     if "dist" not in data:
         raise ShapeReadError(
             f"{path}: no variable named 'dist' in the .mat file; the geodesic matrix must be "
@@ -125,6 +140,11 @@ def load_dist_mat(
         raise ShapeReadError(f"{path}: 'dist' has dtype {dist.dtype}; expected real numbers")
     if dist.dtype.kind != "f":
         dist = dist.astype(np.float64)
+    return dist
+
+
+def _check_size(dist: np.ndarray, path: Path, n_verts: int | None) -> None:
+    """Raise unless ``dist`` is square, ``[V, V]`` with ``V = n_verts`` when given."""
     if dist.ndim != 2 or dist.shape[0] != dist.shape[1]:
         raise ShapeReadError(f"{path}: 'dist' must be a square [V, V] matrix, got {dist.shape}")
     if n_verts is not None and dist.shape[0] != n_verts:
@@ -133,12 +153,12 @@ def load_dist_mat(
             f"{n_verts} vertices; the file belongs to a different mesh (e.g. the original instead "
             f"of the remeshed shape): {dist_mat_hint(path)}"
         )
-    labels = None
-    if faces is not None:
-        faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-        labels = mesh_components(len(dist), faces) if len(faces) else np.zeros(len(dist), np.int64)
-    check_dist_matrix(dist, path, labels)
-    return dist
+
+
+def _vertex_labels(n_verts: int, faces: np.ndarray) -> np.ndarray:
+    """``[V]`` connected-component label of every vertex; all ``0`` for a point cloud."""
+    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    return mesh_components(n_verts, faces) if len(faces) else np.zeros(n_verts, np.int64)
 
 
 def check_dist_matrix(
@@ -166,70 +186,117 @@ def check_dist_matrix(
     """
     n = len(dist)
     hint = dist_mat_hint(path)
-    d_max, asym, asym_at, diag, diag_at, gap_sum = 0.0, 0.0, (0, 0), 0.0, 0, 0.0
+    stats = _DistStats()
     for r0 in range(0, n, block):
         a = np.asarray(dist[r0 : r0 + block], dtype=np.float64)  # [b, V] rows
         at = np.asarray(dist[:, r0 : r0 + block], dtype=np.float64).T  # [b, V] columns
+        _check_entries(dist, a, at, r0, labels, path, hint)
+        stats.add(a, at, r0)
+    stats.check(n, path, hint)
+
+
+def _first(mask: np.ndarray, a: np.ndarray, r0: int) -> str:
+    """``(first: D[i, j] = value)`` of the first ``True`` of ``mask [b, V]`` in the block
+    ``a [b, V]`` of rows ``r0 ..``."""
+    i, j = np.argwhere(mask)[0]
+    return f"(first: D[{r0 + i}, {j}] = {a[i, j]:g})"
+
+
+def _check_entries(
+    dist: np.ndarray,
+    a: np.ndarray,
+    at: np.ndarray,
+    r0: int,
+    labels: np.ndarray | None,
+    path: str | os.PathLike,
+    hint: str,
+) -> None:
+    """Raise for a NaN, a negative entry, an ``inf`` without its mirror, or (with ``labels``)
+    an ``inf`` within one component, in the rows ``a [b, V]`` (from ``r0``) of ``dist [V, V]``
+    and the matching columns ``at [b, V]``."""
+    if np.isnan(a).any():
+        raise ShapeReadError(
+            f"{path}: {int(np.isnan(dist).sum())} NaN distances {_first(np.isnan(a), a, r0)}; "
+            f"not a valid geodesic matrix: {hint}"
+        )
+    if (a < 0).any():
+        raise ShapeReadError(
+            f"{path}: negative distances {_first(a < 0, a, r0)}; not a valid geodesic matrix: "
+            f"{hint}"
+        )
+    inf = np.isinf(a)
+    if (inf != np.isinf(at)).any():
+        raise ShapeReadError(
+            f"{path}: inf at D[i, j] but not at D[j, i] {_first(inf != np.isinf(at), a, r0)}; "
+            f"not a valid geodesic matrix: {hint}"
+        )
+    if labels is not None:
         rows = r0 + np.arange(len(a))
-
-        def first(mask: np.ndarray, a: np.ndarray = a, r0: int = r0) -> str:
-            i, j = np.argwhere(mask)[0]
-            return f"(first: D[{r0 + i}, {j}] = {a[i, j]:g})"
-
-        if np.isnan(a).any():
+        same = labels[rows][:, None] == labels[None, :]  # [b, V]
+        if (inf & same).any():
             raise ShapeReadError(
-                f"{path}: {int(np.isnan(dist).sum())} NaN distances {first(np.isnan(a))}; "
-                f"not a valid geodesic matrix: {hint}"
+                f"{path}: infinite distances between vertices of one connected component "
+                f"{_first(inf & same, a, r0)}; not a valid geodesic matrix: {hint}"
             )
-        if (a < 0).any():
-            raise ShapeReadError(
-                f"{path}: negative distances {first(a < 0)}; not a valid geodesic matrix: {hint}"
-            )
+
+
+@dataclass
+class _DistStats:
+    """Running statistics of a distance matrix read in blocks of rows: the largest finite
+    distance, the largest ``|D - D^T|`` (and where), the sum of ``|D - D^T|``, the largest
+    ``|D_ii|`` (and where)."""
+
+    d_max: float = 0.0
+    asym: float = 0.0
+    asym_at: tuple[int, int] = (0, 0)
+    diag: float = 0.0
+    diag_at: int = 0
+    gap_sum: float = 0.0
+
+    def add(self, a: np.ndarray, at: np.ndarray, r0: int) -> None:
+        """Take in the rows ``a [b, V]`` (from ``r0``) and the matching columns ``at [b, V]``."""
+        rows = r0 + np.arange(len(a))
         inf = np.isinf(a)
-        if (inf != np.isinf(at)).any():
-            raise ShapeReadError(
-                f"{path}: inf at D[i, j] but not at D[j, i] {first(inf != np.isinf(at))}; "
-                f"not a valid geodesic matrix: {hint}"
-            )
-        if labels is not None:
-            same = labels[rows][:, None] == labels[None, :]  # [b, V]
-            if (inf & same).any():
-                raise ShapeReadError(
-                    f"{path}: infinite distances between vertices of one connected component "
-                    f"{first(inf & same)}; not a valid geodesic matrix: {hint}"
-                )
         if (~inf).any():
-            d_max = max(d_max, float(a[~inf].max()))
+            self.d_max = max(self.d_max, float(a[~inf].max()))
         with np.errstate(invalid="ignore"):  # inf - inf where both are inf
             gap = np.where(inf, 0.0, np.abs(a - at))
-        gap_sum += float(gap.sum())
+        self.gap_sum += float(gap.sum())
         k = np.unravel_index(np.argmax(gap), gap.shape)
-        if gap[k] > asym:
-            asym, asym_at = float(gap[k]), (int(r0 + k[0]), int(k[1]))
+        if gap[k] > self.asym:
+            self.asym, self.asym_at = float(gap[k]), (int(r0 + k[0]), int(k[1]))
         on_diag = np.abs(a[np.arange(len(a)), rows])  # [b]
-        if on_diag.size and on_diag.max() > diag:
-            diag, diag_at = float(on_diag.max()), int(rows[np.argmax(on_diag)])
-    if n > 1 and d_max == 0:
-        raise ShapeReadError(f"{path}: every distance is 0; not a valid geodesic matrix: {hint}")
-    if asym > DIST_SYM_RTOL * d_max + DIST_ATOL:
-        i, j = asym_at
-        raise ShapeReadError(
-            f"{path}: not symmetric: |D[{i}, {j}] - D[{j}, {i}]| = {asym:.4g} is "
-            f"{asym / d_max:.2%} of the largest distance {d_max:.4g} (at most "
-            f"{DIST_SYM_RTOL:.0%} allowed): {hint}"
-        )
-    gap_mean = gap_sum / max(n * n, 1)
-    if gap_mean > DIST_SYM_MEAN_RTOL * d_max + DIST_ATOL:
-        raise ShapeReadError(
-            f"{path}: not symmetric: mean |D - D^T| = {gap_mean:.4g} is {gap_mean / d_max:.2%} of "
-            f"the largest distance {d_max:.4g} (at most {DIST_SYM_MEAN_RTOL:.0%} allowed): {hint}"
-        )
-    if diag > DIST_DIAG_RTOL * d_max + DIST_ATOL:
-        raise ShapeReadError(
-            f"{path}: nonzero diagonal: D[{diag_at}, {diag_at}] = {diag:.4g} "
-            f"({diag / d_max:.2%} of the largest distance {d_max:.4g}); the distance of a vertex "
-            f"to itself must be 0: {hint}"
-        )
+        if on_diag.size and on_diag.max() > self.diag:
+            self.diag, self.diag_at = float(on_diag.max()), int(rows[np.argmax(on_diag)])
+
+    def check(self, n: int, path: str | os.PathLike, hint: str) -> None:
+        """Raise for an all-zero matrix (``n > 1`` vertices), too large an asymmetry (largest or
+        mean) or a nonzero diagonal."""
+        d_max = self.d_max
+        if n > 1 and d_max == 0:
+            raise ShapeReadError(
+                f"{path}: every distance is 0; not a valid geodesic matrix: {hint}"
+            )
+        if self.asym > DIST_SYM_RTOL * d_max + DIST_ATOL:
+            i, j = self.asym_at
+            raise ShapeReadError(
+                f"{path}: not symmetric: |D[{i}, {j}] - D[{j}, {i}]| = {self.asym:.4g} is "
+                f"{self.asym / d_max:.2%} of the largest distance {d_max:.4g} (at most "
+                f"{DIST_SYM_RTOL:.0%} allowed): {hint}"
+            )
+        gap_mean = self.gap_sum / max(n * n, 1)
+        if gap_mean > DIST_SYM_MEAN_RTOL * d_max + DIST_ATOL:
+            raise ShapeReadError(
+                f"{path}: not symmetric: mean |D - D^T| = {gap_mean:.4g} is "
+                f"{gap_mean / d_max:.2%} of the largest distance {d_max:.4g} (at most "
+                f"{DIST_SYM_MEAN_RTOL:.0%} allowed): {hint}"
+            )
+        if self.diag > DIST_DIAG_RTOL * d_max + DIST_ATOL:
+            raise ShapeReadError(
+                f"{path}: nonzero diagonal: D[{self.diag_at}, {self.diag_at}] = {self.diag:.4g} "
+                f"({self.diag / d_max:.2%} of the largest distance {d_max:.4g}); the distance of "
+                f"a vertex to itself must be 0: {hint}"
+            )
 
 
 def scale_ratio(given: np.ndarray, ours: np.ndarray) -> float:
