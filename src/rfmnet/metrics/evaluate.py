@@ -91,40 +91,61 @@ def evaluate_pairs(
         p2p = np.asarray(predict(i, j), dtype=np.int64)
         t_predict += time.perf_counter() - t
         t = time.perf_counter()
-        cx, cy = set_x.pair_corres(i, set_y, j)
-        if len(cx) not in subsets:  # the same rows for every pair of a row count
-            subsets[len(cx)] = row_subset(len(cx), rows, rows_seed)
-        sel = subsets[len(cx)]
-        if sel is not None:
-            cx, cy = cx[sel], cy[sel]
-        oracle = set_y.oracle(j)
-        scale = getattr(oracle, "scale", 1.0)
-        div = normalization(norm, area=1.0, oracle=oracle) if norm == "diameter" else scale
-        errors = pair_geodesic_errors(p2p, cx, cy, oracle, norm=div)
+        errors = _pair_errors(set_x, set_y, i, j, p2p, norm, subsets, rows, rows_seed)
         t_geo += time.perf_counter() - t
         acc.add(f"{set_x.names[i]}->{set_y.names[j]}", errors)
         if on_pair is not None:
             on_pair(i, j, p2p, errors)
-    total = time.perf_counter() - t0
-    n = max(len(pairs), 1)
-    acc.timing = {
-        "eval_s": total,
-        "eval_s_per_pair": total / n,
-        "predict_s": t_predict,
-        "geodesics_s": t_geo,
-        "other_s": total - t_predict - t_geo,
-    }
+    acc.timing = _timing(len(pairs), time.perf_counter() - t0, t_predict, t_geo)
+    return acc
+
+
+def _pair_errors(
+    set_x: ShapeSet,
+    set_y: ShapeSet,
+    i: int,
+    j: int,
+    p2p: np.ndarray,
+    norm: str,
+    subsets: dict[int, np.ndarray | None],
+    rows: int | None,
+    rows_seed: int,
+) -> np.ndarray:
+    """``[r]`` normalized geodesic errors of the map ``p2p [m]`` of pair ``(i, j)`` on its
+    ground-truth rows (their seeded subset, drawn once per row count into ``subsets``)."""
+    cx, cy = set_x.pair_corres(i, set_y, j)
+    if len(cx) not in subsets:  # the same rows for every pair of a row count
+        subsets[len(cx)] = row_subset(len(cx), rows, rows_seed)
+    sel = subsets[len(cx)]
+    if sel is not None:
+        cx, cy = cx[sel], cy[sel]
+    oracle = set_y.oracle(j)
+    scale = getattr(oracle, "scale", 1.0)
+    div = normalization(norm, area=1.0, oracle=oracle) if norm == "diameter" else scale
+    return pair_geodesic_errors(p2p, cx, cy, oracle, norm=div)
+
+
+def _timing(n_pairs: int, total: float, t_predict: float, t_geo: float) -> dict[str, float]:
+    """The seconds of an evaluation (in all, per pair, predicting, geodesics, the rest), logged
+    in one line."""
+    n = max(n_pairs, 1)
     log.info(
         "%d pairs in %.1f s (%.3f s per pair): predictions %.1f s, geodesic errors %.1f s "
         "(rows computed or loaded once per target shape), the rest %.1f s",
-        len(pairs),
+        n_pairs,
         total,
         total / n,
         t_predict,
         t_geo,
         total - t_predict - t_geo,
     )
-    return acc
+    return {
+        "eval_s": total,
+        "eval_s_per_pair": total / n,
+        "predict_s": t_predict,
+        "geodesics_s": t_geo,
+        "other_s": total - t_predict - t_geo,
+    }
 
 
 def evaluation_pairs(dm):
@@ -178,6 +199,45 @@ def evaluate_with(
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     set_x, set_y, pairs = evaluation_pairs(dm)
+    on_pair = _pair_writer(out_dir, set_x, set_y, pairs, method, save_maps, n_color_pairs)
+    acc = evaluate_pairs(
+        set_x,
+        set_y,
+        pairs,
+        predict,
+        norm=norm,
+        progress=progress,
+        on_pair=on_pair,
+        rows=rows,
+        rows_seed=rows_seed,
+    )
+    setting = dm.test_name if dm.test_name == dm.name else f"{dm.name}-on-{dm.test_name}"
+    summary = _summary(acc, dm, method, setting, norm, rows, rows_seed, extra)
+    _write_results(out_dir, acc, summary, method, setting)
+    log.info(
+        "%s on %s: mean geodesic error %.2f (x100, %s), %d pairs; results in %s",
+        method,
+        setting,
+        summary["geo_err_mean"],
+        norm,
+        summary["n_pairs"],
+        out_dir,
+    )
+    return summary
+
+
+def _pair_writer(
+    out_dir: Path,
+    set_x: ShapeSet,
+    set_y: ShapeSet,
+    pairs: list[tuple[int, int]],
+    method: str,
+    save_maps: bool,
+    n_color_pairs: int,
+) -> Callable[[int, int, np.ndarray, np.ndarray], None]:
+    """The ``on_pair(i, j, p2p, errors)`` of :func:`evaluate_pairs` that writes
+    ``maps/<x>-<y>.txt`` (with ``save_maps``) and the color-transfer PNGs of ``n_color_pairs``
+    evenly spaced pairs."""
     maps_dir = out_dir / "maps" if save_maps else None
     color_pairs = set(pairs[:: max(1, len(pairs) // max(n_color_pairs, 1))][:n_color_pairs])
 
@@ -197,18 +257,21 @@ def evaluate_with(
                 title=f"{method}: {name} (error {100 * errors.mean():.2f})",
             )
 
-    acc = evaluate_pairs(
-        set_x,
-        set_y,
-        pairs,
-        predict,
-        norm=norm,
-        progress=progress,
-        on_pair=on_pair,
-        rows=rows,
-        rows_seed=rows_seed,
-    )
-    setting = dm.test_name if dm.test_name == dm.name else f"{dm.name}-on-{dm.test_name}"
+    return on_pair
+
+
+def _summary(
+    acc: GeodesicErrorAccumulator,
+    dm,
+    method: str,
+    setting: str,
+    norm: str,
+    rows: int | None,
+    rows_seed: int,
+    extra,
+) -> dict:
+    """The summary of an evaluation: the accumulator's numbers, the datasets and setting, the
+    scored rows, the rounded timings, then the ``extra()`` entries."""
     summary = acc.summary(dataset=dm.test_name, method=method)
     summary.update({"train_dataset": dm.name, "setting": setting, "norm": norm})
     summary.update({"eval_rows": "all" if rows is None else int(rows)})
@@ -217,6 +280,13 @@ def evaluate_with(
     summary.update({k: round(v, 3) for k, v in acc.timing.items()})
     if extra is not None:
         summary.update(extra())
+    return summary
+
+
+def _write_results(
+    out_dir: Path, acc: GeodesicErrorAccumulator, summary: dict, method: str, setting: str
+) -> None:
+    """``pairs.csv``, ``summary.json``, ``pck.png`` and ``pck.csv`` (the pooled PCK curve)."""
     write_pair_csv(out_dir / "pairs.csv", acc.pair_rows())
     write_summary(out_dir / "summary.json", summary)
     thresholds, fractions = pck_curve(acc.pooled())
@@ -226,13 +296,3 @@ def evaluate_with(
         for t, f in zip(thresholds, fractions, strict=True)
     ]
     write_pair_csv(out_dir / "pck.csv", pck_rows)  # the pooled PCK curve, for reports
-    log.info(
-        "%s on %s: mean geodesic error %.2f (x100, %s), %d pairs; results in %s",
-        method,
-        setting,
-        summary["geo_err_mean"],
-        norm,
-        summary["n_pairs"],
-        out_dir,
-    )
-    return summary
