@@ -94,6 +94,30 @@ def clean_shape(
             f"components={components!r} (data.preprocess.components); use one of "
             f"{COMPONENT_POLICIES}"
         )
+    verts, faces = _checked_arrays(verts, faces, name)
+    notes: list[str] = []
+    vertex_map = np.arange(len(verts), dtype=np.int64)
+
+    if merge_duplicates:
+        verts, faces, vertex_map = _merge_duplicates(verts, faces, vertex_map, notes)
+    if len(faces):
+        verts, faces, vertex_map = _repair_faces(name, verts, faces, vertex_map, notes)
+
+    nonmanifold, n_comp = False, 1
+    if len(faces) == 0:
+        _check_cloud_spans_surface(name, verts)
+    else:
+        verts, faces, vertex_map, nonmanifold, n_comp = _mesh_topology(
+            name, verts, faces, vertex_map, components, notes
+        )
+    for note in notes:
+        log.warning("%s: %s", name, note)
+    return CleanShape(verts, faces, vertex_map, nonmanifold, n_comp, notes)
+
+
+def _checked_arrays(verts, faces, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(verts [V, 3] float64, faces [F, 3] int64)`` of the input; a :class:`ShapeError` for
+    a wrong array shape, NaN/Inf coordinates, face indices out of range or an extreme extent."""
     verts = np.asarray(verts, dtype=np.float64)
     faces = np.zeros((0, 3), np.int64) if faces is None else np.asarray(faces, np.int64)
     faces = faces.reshape(-1, 3)
@@ -111,6 +135,13 @@ def clean_shape(
         raise ShapeError(
             f"{name}: face indices range over [{faces.min()}, {faces.max()}] with {n_in} vertices"
         )
+    _check_extent(name, verts)
+    return verts, faces
+
+
+def _check_extent(name: str, verts: np.ndarray) -> None:
+    """Raise unless the bounding-box diagonal of ``verts [V, 3]`` is within
+    ``[MIN_DIAGONAL, MAX_DIAGONAL]``."""
     with np.errstate(over="ignore", invalid="ignore"):  # huge coordinates: diag = inf
         diag = float(np.linalg.norm(verts.max(0) - verts.min(0)))
     if not MIN_DIAGONAL <= diag <= MAX_DIAGONAL:
@@ -119,38 +150,34 @@ def clean_shape(
             f"in [{MIN_DIAGONAL:g}, {MAX_DIAGONAL:g}] (all vertices at one point, or coordinates "
             "in extreme units): fix or rescale the shape"
         )
-    notes: list[str] = []
-    vertex_map = np.arange(n_in, dtype=np.int64)
 
-    if merge_duplicates:
-        verts, faces, vertex_map = _merge_duplicates(verts, faces, vertex_map, notes)
 
-    if len(faces):
-        faces = _drop_bad_faces(verts, faces, notes)
-        if len(faces) == 0:
-            raise ShapeError(
-                f"{name}: every face is degenerate (zero area or repeated vertex); "
-                "if this is a point cloud, write it without faces"
-            )
-        verts, faces, vertex_map = _drop_unreferenced(verts, faces, vertex_map, notes)
-        faces = _orient(verts, faces, notes)
-
+def _repair_faces(name: str, verts, faces, vertex_map, notes):
+    """``(verts, faces, vertex_map)`` of a mesh without degenerate or duplicate faces, without
+    unreferenced vertices, consistently and outward oriented; a :class:`ShapeError` if no face
+    is left."""
+    faces = _drop_bad_faces(verts, faces, notes)
     if len(faces) == 0:
-        _check_cloud_spans_surface(name, verts)
-    nonmanifold = False
-    n_comp = 1
-    if len(faces):
-        nonmanifold = _is_nonmanifold(faces, len(verts))
-        if nonmanifold:
-            notes.append("non-manifold edges/vertices: using the robust (tufted) Laplacian")
-        n_comp, labels = connected_components(_vertex_adjacency(faces, len(verts)), directed=False)
-        if n_comp > 1:
-            verts, faces, vertex_map, n_comp = _handle_components(
-                name, verts, faces, vertex_map, labels, n_comp, components, notes
-            )
-    for note in notes:
-        log.warning("%s: %s", name, note)
-    return CleanShape(verts, faces, vertex_map, nonmanifold, n_comp, notes)
+        raise ShapeError(
+            f"{name}: every face is degenerate (zero area or repeated vertex); "
+            "if this is a point cloud, write it without faces"
+        )
+    verts, faces, vertex_map = _drop_unreferenced(verts, faces, vertex_map, notes)
+    return verts, _orient(verts, faces, notes), vertex_map
+
+
+def _mesh_topology(name: str, verts, faces, vertex_map, components: str, notes):
+    """``(verts, faces, vertex_map, nonmanifold, n_components)`` of a repaired mesh: whether it
+    is non-manifold (noted), and its connected components under the ``components`` policy."""
+    nonmanifold = _is_nonmanifold(faces, len(verts))
+    if nonmanifold:
+        notes.append("non-manifold edges/vertices: using the robust (tufted) Laplacian")
+    n_comp, labels = connected_components(_vertex_adjacency(faces, len(verts)), directed=False)
+    if n_comp > 1:
+        verts, faces, vertex_map, n_comp = _handle_components(
+            name, verts, faces, vertex_map, labels, n_comp, components, notes
+        )
+    return verts, faces, vertex_map, nonmanifold, n_comp
 
 
 def _merge_duplicates(verts, faces, vertex_map, notes):
