@@ -100,6 +100,32 @@ def preprocess_arrays(
     """
     clean = clean_shape(verts, faces, name=name, components=cfg.components)
     v, f = clean.verts, clean.faces
+    _check_vertex_count(name, v, f, cfg)
+    v, area = _placed(name, v, f, cfg)
+    if cfg.as_cloud:
+        f = np.zeros((0, 3), np.int64)
+    L, mass = laplacian_and_mass(v, f, robust=clean.nonmanifold, n_neighbors=cfg.cloud_neighbors)
+    evals, evecs = eigendecomposition(L, mass, cfg.k, name=name)
+    grad_x, grad_y = _gradients(v, f, cfg)
+    features = _features(v, f, cfg)
+    return SpectralShape(
+        name=name,
+        verts=v.astype(np.float32),
+        faces=f.astype(np.int64),
+        mass=mass.astype(np.float32),
+        evals=evals.astype(np.float32),
+        evecs=evecs.astype(np.float32),
+        gradX=grad_x,
+        gradY=grad_y,
+        area=float(area),
+        vertex_map=clean.vertex_map,
+        features=features,
+    )
+
+
+def _check_vertex_count(name: str, v: np.ndarray, f: np.ndarray, cfg: PreprocessConfig) -> None:
+    """Raise unless the validated ``v [V, 3]`` are enough: a point cloud (no faces ``f``, or
+    ``cfg.as_cloud``) needs ``MIN_CLOUD_POINTS``, and any shape more than ``cfg.k``."""
     if (len(f) == 0 or cfg.as_cloud) and len(v) < MIN_CLOUD_POINTS:
         need = max(MIN_CLOUD_POINTS, cfg.k + 1)
         raise ShapeError(
@@ -116,6 +142,14 @@ def preprocess_arrays(
             f"requested; use k <= {len(v) - 1} (k=N, which sets data.preprocess.k) or a finer "
             "mesh"
         )
+
+
+def _placed(
+    name: str, v: np.ndarray, f: np.ndarray, cfg: PreprocessConfig
+) -> tuple[np.ndarray, float]:
+    """``(verts [V, 3], area)``: the vertices centred and scaled to unit area (with
+    ``cfg.normalize``; ``area``: the area before, else 1), then with the seeded noise of
+    ``cfg.noise``."""
     area = 1.0
     if cfg.normalize:
         v, area, _ = normalize(v, f, n_neighbors=cfg.cloud_neighbors)
@@ -125,39 +159,34 @@ def preprocess_arrays(
         rng = np.random.default_rng([zlib.crc32(name.encode()), int(cfg.noise_seed)])
         scale = 1.0 if cfg.normalize else np.sqrt(surface_area(v, f))
         v = v + cfg.noise * scale * rng.standard_normal(v.shape)
-    if cfg.as_cloud:
-        f = np.zeros((0, 3), np.int64)
-    L, mass = laplacian_and_mass(v, f, robust=clean.nonmanifold, n_neighbors=cfg.cloud_neighbors)
-    evals, evecs = eigendecomposition(L, mass, cfg.k, name=name)
-    grad_x = grad_y = None
-    if cfg.gradients:
-        from rfmnet.geometry.gradients import frames_and_gradients
+    return v, area
 
-        _, grad_x, grad_y = frames_and_gradients(
-            v,
-            f,
-            k_neighbors=cfg.cloud_neighbors,
-            cloud_edges=cfg.cloud_gradient,
-            normal_weighting=cfg.mesh_normals,
-        )
+
+def _gradients(v: np.ndarray, f: np.ndarray, cfg: PreprocessConfig) -> tuple:
+    """``(gradX, gradY)``: the sparse ``[V, V]`` gradient operators (``cfg.gradients``), else
+    ``(None, None)``."""
+    if not cfg.gradients:
+        return None, None
+    from rfmnet.geometry.gradients import frames_and_gradients
+
+    _, grad_x, grad_y = frames_and_gradients(
+        v,
+        f,
+        k_neighbors=cfg.cloud_neighbors,
+        cloud_edges=cfg.cloud_gradient,
+        normal_weighting=cfg.mesh_normals,
+    )
+    return grad_x, grad_y
+
+
+def _features(v: np.ndarray, f: np.ndarray, cfg: PreprocessConfig) -> dict:
+    """The optional per-vertex features: ``{"shot": [V, D] float32}`` with ``cfg.shot``."""
     features = {}
     if cfg.shot:
         from rfmnet.geometry.shot import shot_descriptors
 
         features["shot"] = shot_descriptors(v, f, radius=cfg.shot_radius).astype(np.float32)
-    return SpectralShape(
-        name=name,
-        verts=v.astype(np.float32),
-        faces=f.astype(np.int64),
-        mass=mass.astype(np.float32),
-        evals=evals.astype(np.float32),
-        evecs=evecs.astype(np.float32),
-        gradX=grad_x,
-        gradY=grad_y,
-        area=float(area),
-        vertex_map=clean.vertex_map,
-        features=features,
-    )
+    return features
 
 
 #: options added after cache format 2, with the value that reproduces the operators made before
