@@ -375,20 +375,43 @@ def gradient_operators(
         raise ShapeError(f"frames must have shape [{n}, 3, 3], got {frames.shape}")
     if eps_reg < 0:
         raise ShapeError(f"eps_reg must be >= 0, got {eps_reg}")
-    if len(faces):
-        edges = mesh_edges(faces, n)
-    elif cloud_edges == "ring" and n >= 4:
-        edges = cloud_ring_edges(verts)
-    elif cloud_edges not in ("knn", "ring"):
-        raise ShapeError(f"cloud_edges must be 'knn' or 'ring', got {cloud_edges!r}")
-    elif n >= 2:
-        edges = knn_edges(verts, k_neighbors)
-    else:
-        edges = np.zeros((2, 0), dtype=np.int64)
+    edges = _gradient_edges(verts, faces, k_neighbors, cloud_edges)
     src, dst = edges
     e = edge_tangent_vectors(verts, frames, edges)  # [E, 2]
-    ex, ey = e[:, 0], e[:, 1]
+    inv = _normal_matrix_inverses(src, e, n, eps_reg)  # [V, 2, 2]
+    w = np.einsum("eij,ej->ei", inv[src], e)  # [E, 2] weight of f_j in g_i
+    return _assemble_gradients(src, dst, w, n)
 
+
+def _gradient_edges(
+    verts: np.ndarray, faces: np.ndarray, k_neighbors: int, cloud_edges: str
+) -> np.ndarray:
+    """``[2, E]`` ``(source, target)`` edges of the gradients: a mesh's 1-rings, a cloud's local
+    Delaunay rings (``cloud_edges="ring"``, ``V >= 4``) or ``k_neighbors`` nearest neighbours
+    (none for a single point)."""
+    n = len(verts)
+    if len(faces):
+        return mesh_edges(faces, n)
+    if cloud_edges == "ring" and n >= 4:
+        return cloud_ring_edges(verts)
+    if cloud_edges not in ("knn", "ring"):
+        raise ShapeError(f"cloud_edges must be 'knn' or 'ring', got {cloud_edges!r}")
+    if n >= 2:
+        return knn_edges(verts, k_neighbors)
+    return np.zeros((2, 0), dtype=np.int64)
+
+
+def _normal_matrix_inverses(src: np.ndarray, e: np.ndarray, n: int, eps_reg: float) -> np.ndarray:
+    """``[V, 2, 2]`` inverses of the per-vertex normal matrices ``E_iᵀ E_i + eps_reg I``, in
+    closed form (pseudo-inverses where the edges do not span the plane).
+
+    Args:
+        src: ``[E]`` source vertex of every edge.
+        e: ``[E, 2]`` edge vectors in the source's frame.
+        n: ``V``.
+        eps_reg: Tikhonov term.
+    """
+    ex, ey = e[:, 0], e[:, 1]
     # per-vertex normal matrix [[a, b], [b, d]] = E_iᵀ E_i + eps I
     a = np.bincount(src, weights=ex * ex, minlength=n) + eps_reg
     b = np.bincount(src, weights=ex * ey, minlength=n)
@@ -402,8 +425,14 @@ def gradient_operators(
     if not ok.all():  # edges do not span the plane (only possible with eps_reg = 0)
         mats = np.stack([np.stack([a, b], -1), np.stack([b, d], -1)], -2)[~ok]
         inv[~ok] = np.linalg.pinv(mats, hermitian=True)
+    return inv
 
-    w = np.einsum("eij,ej->ei", inv[src], e)  # [E, 2] weight of f_j in g_i
+
+def _assemble_gradients(
+    src: np.ndarray, dst: np.ndarray, w: np.ndarray, n: int
+) -> tuple[scipy.sparse.csr_matrix, scipy.sparse.csr_matrix]:
+    """``(gradX, gradY)`` CSR ``[V, V]`` from the edge weights ``w [E, 2]`` of ``f_dst`` in
+    ``g_src``, with the diagonals that make every row sum to zero."""
     diag = -np.stack([np.bincount(src, weights=w[:, c], minlength=n) for c in range(2)], 1)
     rows = np.concatenate([src, np.arange(n)])
     cols = np.concatenate([dst, np.arange(n)])
