@@ -216,22 +216,30 @@ class FmapLoss(nn.Module):
             ConfigError: a required input is missing (the message names the loss and the input).
         """
         sx, sy = self._sides(batch)
-        C = out.C
-        kx, ky = C.shape[-2:]
         terms: list[tuple[str, float, torch.Tensor]] = []
-
         if self.w_main > 0:
             terms.append((self.name, self.w_main, self._main(out, spec_x, spec_y, sx, sy)))
+        terms += self._structural_terms(out.C, spec_x, spec_y, out_yx, feat_x, feat_y)
+        loss = sum(w * v for _, w, v in terms)
+        parts = {key: v.detach() for key, _, v in terms}
+        return loss, parts
+
+    def _structural_terms(
+        self,
+        C: torch.Tensor,
+        spec_x: Spectrum,
+        spec_y: Spectrum,
+        out_yx: FmapOutput | None,
+        feat_x: torch.Tensor | None,
+        feat_y: torch.Tensor | None,
+    ) -> list[tuple[str, float, torch.Tensor]]:
+        """``(key, weight, value)`` of every active structural term on ``C [B, k_M, k_N]``, in
+        the order orth, bij, lap, desc (arguments of :meth:`forward`)."""
+        terms: list[tuple[str, float, torch.Tensor]] = []
         if self.w_orth > 0:
             terms.append(("orth", self.w_orth, orthogonality_penalty(C, self.penalty_reduction)))
         if self.w_bij > 0:
-            if out_yx is None:
-                raise ConfigError(
-                    "w_bij > 0 needs the functional map of the reversed pair: pass out_yx (the "
-                    "FmapOutput of (y, x)) to the loss, or set w_bij = 0"
-                )
-            value = bijectivity_penalty(C, out_yx.C, self.bij_symmetric, self.penalty_reduction)
-            terms.append(("bij", self.w_bij, value))
+            terms.append(("bij", self.w_bij, self._bijectivity(C, out_yx)))
         if self.w_lap > 0:
             lx, ly = spec_x.evals, spec_y.evals
             value = laplacian_penalty(
@@ -239,19 +247,38 @@ class FmapLoss(nn.Module):
             )
             terms.append(("lap", self.w_lap, value))
         if self.w_desc > 0:
-            if feat_x is None or feat_y is None:
-                raise ConfigError(
-                    "w_desc > 0 needs the learned features of both shapes: pass feat_x and "
-                    "feat_y to the loss, or set w_desc = 0"
-                )
-            coef_x = spec_x.truncate(kx).project(feat_x)  # [B, kx, q]
-            coef_y = spec_y.truncate(ky).project(feat_y)  # [B, ky, q]
-            value = descriptor_penalty(C, coef_x, coef_y, self.penalty_reduction)
-            terms.append(("desc", self.w_desc, value))
+            terms.append(("desc", self.w_desc, self._descriptor(C, spec_x, spec_y, feat_x, feat_y)))
+        return terms
 
-        loss = sum(w * v for _, w, v in terms)
-        parts = {key: v.detach() for key, _, v in terms}
-        return loss, parts
+    def _bijectivity(self, C: torch.Tensor, out_yx: FmapOutput | None) -> torch.Tensor:
+        """The bijectivity penalty of ``C`` and the reversed pair's map ``out_yx.C``."""
+        if out_yx is None:
+            raise ConfigError(
+                "w_bij > 0 needs the functional map of the reversed pair: pass out_yx (the "
+                "FmapOutput of (y, x)) to the loss, or set w_bij = 0"
+            )
+        return bijectivity_penalty(C, out_yx.C, self.bij_symmetric, self.penalty_reduction)
+
+    def _descriptor(
+        self,
+        C: torch.Tensor,
+        spec_x: Spectrum,
+        spec_y: Spectrum,
+        feat_x: torch.Tensor | None,
+        feat_y: torch.Tensor | None,
+    ) -> torch.Tensor:
+        """The descriptor-preservation penalty of ``C [B, kx, ky]`` on the learned features
+        ``feat_x [B, m, q]`` / ``feat_y [B, n, q]``, projected on the first ``kx`` / ``ky``
+        eigenvectors."""
+        if feat_x is None or feat_y is None:
+            raise ConfigError(
+                "w_desc > 0 needs the learned features of both shapes: pass feat_x and "
+                "feat_y to the loss, or set w_desc = 0"
+            )
+        kx, ky = C.shape[-2:]
+        coef_x = spec_x.truncate(kx).project(feat_x)  # [B, kx, q]
+        coef_y = spec_y.truncate(ky).project(feat_y)  # [B, ky, q]
+        return descriptor_penalty(C, coef_x, coef_y, self.penalty_reduction)
 
     def _sides(self, batch: dict | None) -> tuple[dict, dict]:
         """The ground-truth dicts of x and y (empty without a batch)."""
