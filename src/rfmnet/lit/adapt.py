@@ -149,37 +149,61 @@ def adapt(
     check_adaptable(model)
     if not pairs:
         raise ConfigError("test-time adaptation needs at least one pair")
-    net = copy.deepcopy(model).eval()  # dropout off: the features the prediction will use
-    net.refine = cfg.then
-    if cfg.loss is not None:
-        net.loss_fn = build_loss("unsup", **cfg.loss)
-    elif net.loss_fn.name != "unsup":  # a supervised checkpoint adapts with plain Eq. 7
-        net.loss_fn = build_loss("unsup")
+    net = _adaptable_copy(model, cfg)
     params = [p for p in net.parameters() if p.requires_grad]
     opt = torch.optim.Adam(params, lr=cfg.lr)
     guard = NonFiniteGuard("skip", "eager", MAX_SKIPS_IN_A_ROW)
     result = Adapted(model=net)
+    level = logging.INFO if log_steps else logging.DEBUG
     start = time.perf_counter()
     for step, (x, y) in enumerate(_schedule(pairs, cfg)):
-        with torch.enable_grad():
-            batch = {"x": x, "y": y}
-            out, feat_x, feat_y, spec_x, spec_y = net(batch)
-            loss, _ = net.compute_loss(batch, out, feat_x, feat_y, spec_x, spec_y)
-            value = float(loss.detach())
-            try:
-                done = guard.step_plain(loss, opt, params, f"{x['name']} -> {y['name']}", step)
-            except NonFiniteError as exc:
-                log.warning("tta %s: %s; stopping the adaptation at step %d", label, exc, step)
-                result.losses.append(math.nan)
-                break
+        try:
+            value, done = _step(net, opt, params, guard, x, y, step)
+        except NonFiniteError as exc:
+            log.warning("tta %s: %s; stopping the adaptation at step %d", label, exc, step)
+            result.losses.append(math.nan)
+            break
         result.losses.append(value if done else math.nan)
-        level = logging.INFO if log_steps else logging.DEBUG
         log.log(level, "tta %s step %d: loss %.6g", label, step, value)
         if on_step is not None:
             on_step(step + 1, net)
     net.zero_grad(set_to_none=True)
     result.seconds = time.perf_counter() - start
     result.n_skipped = guard.n_skipped
+    _log_result(label, result)
+    return result
+
+
+def _adaptable_copy(model, cfg: TTAConfig):
+    """A deep copy of ``model`` in eval mode (dropout off: the features the prediction will
+    use), refining with ``cfg.then``, with the unsupervised loss it adapts with."""
+    net = copy.deepcopy(model).eval()
+    net.refine = cfg.then
+    if cfg.loss is not None:
+        net.loss_fn = build_loss("unsup", **cfg.loss)
+    elif net.loss_fn.name != "unsup":  # a supervised checkpoint adapts with plain Eq. 7
+        net.loss_fn = build_loss("unsup")
+    return net
+
+
+def _step(net, opt, params, guard: NonFiniteGuard, x: dict, y: dict, step: int):
+    """``(loss, done)`` of one guarded Adam step of ``net`` on the pair ``(x, y)``: the loss
+    before the update, and whether the step was taken (not skipped as non-finite).
+
+    Raises:
+        NonFiniteError: too many non-finite steps in a row.
+    """
+    with torch.enable_grad():
+        batch = {"x": x, "y": y}
+        out, feat_x, feat_y, spec_x, spec_y = net(batch)
+        loss, _ = net.compute_loss(batch, out, feat_x, feat_y, spec_x, spec_y)
+        value = float(loss.detach())
+        done = guard.step_plain(loss, opt, params, f"{x['name']} -> {y['name']}", step)
+    return value, done
+
+
+def _log_result(label: str, result: Adapted) -> None:
+    """One INFO line: the steps, the time, the first and last loss, the skipped steps."""
     if result.losses:
         log.info(
             "tta %s: %d steps in %.1f s, loss %.4g -> %.4g%s",
@@ -190,7 +214,6 @@ def adapt(
             result.losses[-1],
             f", {result.n_skipped} non-finite steps skipped" if result.n_skipped else "",
         )
-    return result
 
 
 def _schedule(pairs: Sequence[tuple[dict, dict]], cfg: TTAConfig):
