@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 from rfmnet.atomic import atomic_write_text
 from rfmnet.data.humans import poses as P
-from rfmnet.data.humans.config import GENERATOR_VERSION, HumansConfig
+from rfmnet.data.humans.config import GENERATOR_VERSION, HumansConfig, VariantConfig
 from rfmnet.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -159,6 +159,8 @@ def write_splits_and_manifests(
     test: list[str],
     val: list[str],
 ) -> None:
+    """Write the split lists of the dataset and its variants, then the variants' manifests and
+    last the dataset's (its manifest marks the generation complete)."""
     base = folders[config.name]
     lists = {"train.txt": train, "test.txt": test, "val.txt": val}
     lists = {k: v for k, v in lists.items() if v}
@@ -170,23 +172,48 @@ def write_splits_and_manifests(
     for split_file in lists:
         files[f"{config.name}/{split_file}"] = sha256_file(base / split_file)
     for variant in config.variants:
-        vname = config.variant_name(variant)
-        for split_file in ("test.txt", "val.txt"):
-            if split_file in lists:
-                atomic_write_text(folders[vname] / split_file, "\n".join(lists[split_file]) + "\n")
-                files[f"{vname}/{split_file}"] = sha256_file(folders[vname] / split_file)
-        vfiles = {k: v for k, v in files.items() if k.startswith(f"{vname}/")}
-        vmanifest = {
-            "generator": "rfmnet.data.humans",
-            "generator_version": GENERATOR_VERSION,
-            "parent": config.name,
-            "variant": dataclasses.asdict(variant),
-            "config": config.to_dict(),
-            "files": dict(sorted(vfiles.items())),
-        }
-        atomic_write_text(folders[vname] / MANIFEST, json.dumps(vmanifest, indent=1) + "\n")
+        _write_variant(config, variant, folders[config.variant_name(variant)], lists, files)
+    shapes = _shape_entries(config, used, results, train + test + val)
+    manifest = _dataset_manifest(config, poser, shapes, files)
+    atomic_write_text(base / MANIFEST, json.dumps(manifest, indent=1) + "\n")
+
+
+def _write_variant(
+    config: HumansConfig,
+    variant: VariantConfig,
+    folder: Path,
+    lists: dict[str, list[str]],
+    files: dict[str, str],
+) -> None:
+    """Write a variant's ``test.txt`` / ``val.txt`` (those of ``lists``; their hashes are added
+    to ``files``) and its manifest (the files of ``files`` in its folder)."""
+    vname = config.variant_name(variant)
+    for split_file in ("test.txt", "val.txt"):
+        if split_file in lists:
+            atomic_write_text(folder / split_file, "\n".join(lists[split_file]) + "\n")
+            files[f"{vname}/{split_file}"] = sha256_file(folder / split_file)
+    vfiles = {k: v for k, v in files.items() if k.startswith(f"{vname}/")}
+    vmanifest = {
+        "generator": "rfmnet.data.humans",
+        "generator_version": GENERATOR_VERSION,
+        "parent": config.name,
+        "variant": dataclasses.asdict(variant),
+        "config": config.to_dict(),
+        "files": dict(sorted(vfiles.items())),
+    }
+    atomic_write_text(folder / MANIFEST, json.dumps(vmanifest, indent=1) + "\n")
+
+
+def _shape_entries(
+    config: HumansConfig,
+    used: dict[str, tuple[int, P.Pose]],
+    results: dict[str, ShapeResult],
+    names: list[str],
+) -> list[dict]:
+    """The manifest entry of every shape ``sNN_pNN`` of ``names``: split, subject, pose and its
+    family, attempt, vertex counts, joint angles."""
     shapes = []
-    for name in train + test + val:
+    for name in names:
         attempt, pose = used[name]
         s, p = int(name[1:3]), int(name[5:7])
         shapes.append(
@@ -201,7 +228,15 @@ def write_splits_and_manifests(
                 "angles": pose.as_dict(),
             }
         )
-    manifest = {
+    return shapes
+
+
+def _dataset_manifest(
+    config: HumansConfig, poser: Poser, shapes: list[dict], files: dict[str, str]
+) -> dict:
+    """The dataset's manifest: generator, config, package versions, template, subjects, poses,
+    ``shapes`` and the hashes of all ``files``."""
+    return {
         "generator": "rfmnet.data.humans",
         "generator_version": GENERATOR_VERSION,
         "config": config.to_dict(),
@@ -227,4 +262,3 @@ def write_splits_and_manifests(
         "shapes": shapes,
         "files": dict(sorted(files.items())),
     }
-    atomic_write_text(base / MANIFEST, json.dumps(manifest, indent=1) + "\n")
