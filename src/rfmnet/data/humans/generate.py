@@ -329,41 +329,16 @@ def _run(
     failures = 0
 
     def make_job(name: str, start_attempt: int) -> ShapeJob:
-        s, p = int(name[1:3]), int(name[5:7])
-        attempt, chosen, verts = poser.posed(s, p, start_attempt)
-        used[name] = (attempt, chosen)
-        split = split_of(config, s)
-        variants = config.variants if split != "train" else ()
-        names = [config.name] + [config.variant_name(v) for v in variants]
-        return ShapeJob(
-            name=name,
-            split=split,
-            attempt=attempt,
-            verts=verts,
-            faces=model.faces,
-            seed=config.seed,
-            index=index_of[name],
-            target_vertices=config.target_vertices,
-            iterations=config.remesh_iterations,
-            max_surface_distance=config.max_surface_distance,
-            folders={n: str(folders[n]) for n in names},
-            base_name=config.name,
-            variants=variants,
-        )
+        job, pose = _shape_job(config, model, poser, folders, name, index_of[name], start_attempt)
+        used[name] = (job.attempt, pose)
+        return job
 
     bar = _progress(len(order), config.name, progress)
     executor = _executor(n_workers)
     pending: dict = {}
-
-    def submit(job: ShapeJob) -> None:
-        if executor is None:
-            pending[job.name] = process_shape(job)
-        else:
-            pending[job.name] = executor.submit(process_shape, job)
-
     try:
         for name in order:
-            submit(make_job(name, 0))
+            _submit(executor, pending, make_job(name, 0))
         while pending:
             name, result = _next_done(pending)
             if result.ok:
@@ -371,13 +346,8 @@ def _run(
                 bar.update(1)
                 continue
             failures += 1
-            logger.info("%s attempt %d rejected: %s", name, result.attempt, result.reason)
-            if result.attempt + 1 >= config.max_attempts:
-                raise ShapeError(
-                    f"{name}: every attempt failed (last: {result.reason}); raise "
-                    "HumansConfig.max_attempts or change the seed"
-                )
-            submit(make_job(name, result.attempt + 1))
+            _check_retry(config, name, result)
+            _submit(executor, pending, make_job(name, result.attempt + 1))
     except BaseException:  # an error, Ctrl-C or SIGTERM: do not wait for running remeshings
         if executor is not None:
             terminate_executor(executor)
@@ -387,6 +357,59 @@ def _run(
         if executor is not None:
             executor.shutdown(wait=True, cancel_futures=True)
     return used, results, failures
+
+
+def _shape_job(
+    config: HumansConfig,
+    model,
+    poser: Poser,
+    folders: dict[str, Path],
+    name: str,
+    index: int,
+    start_attempt: int,
+) -> tuple[ShapeJob, P.Pose]:
+    """The job of shape ``name`` (``index``: its seed index) posed from ``start_attempt`` on
+    (the attempt it got is ``job.attempt``), and the pose it wears; test and validation shapes
+    carry the variants."""
+    s, p = int(name[1:3]), int(name[5:7])
+    attempt, chosen, verts = poser.posed(s, p, start_attempt)
+    split = split_of(config, s)
+    variants = config.variants if split != "train" else ()
+    names = [config.name] + [config.variant_name(v) for v in variants]
+    job = ShapeJob(
+        name=name,
+        split=split,
+        attempt=attempt,
+        verts=verts,
+        faces=model.faces,
+        seed=config.seed,
+        index=index,
+        target_vertices=config.target_vertices,
+        iterations=config.remesh_iterations,
+        max_surface_distance=config.max_surface_distance,
+        folders={n: str(folders[n]) for n in names},
+        base_name=config.name,
+        variants=variants,
+    )
+    return job, chosen
+
+
+def _submit(executor: cf.ProcessPoolExecutor | None, pending: dict, job: ShapeJob) -> None:
+    """Queue ``job`` in the pool as ``pending[job.name]`` (without a pool: run it now)."""
+    if executor is None:
+        pending[job.name] = process_shape(job)
+    else:
+        pending[job.name] = executor.submit(process_shape, job)
+
+
+def _check_retry(config: HumansConfig, name: str, result: ShapeResult) -> None:
+    """Log a rejected remeshing; raise :class:`ShapeError` when it was the last attempt."""
+    logger.info("%s attempt %d rejected: %s", name, result.attempt, result.reason)
+    if result.attempt + 1 >= config.max_attempts:
+        raise ShapeError(
+            f"{name}: every attempt failed (last: {result.reason}); raise "
+            "HumansConfig.max_attempts or change the seed"
+        )
 
 
 def _executor(n_workers: int) -> cf.ProcessPoolExecutor | None:
