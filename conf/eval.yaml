@@ -12,6 +12,7 @@ baseline: null          # gt | zoomout | untrained (with ckpt_path); null with c
 ckpt_path: null
 seed: 0                 # initialization of baseline=untrained (the training seed: its start)
 refine: checkpoint      # checkpoint (the model's own) | null | zoomout | mwp | tta (test-time adaptation)
+marginals: checkpoint   # Sinkhorn marginals: checkpoint (the model's own) | uniform | area (vertex areas)
 tta:                    # refine=tta: fine-tune a copy of the model on each test pair with Eq. 7
   steps: 10             # Adam steps per pair (scope=pair) or in all (scope=set)
   lr: 1.0e-3

@@ -11,6 +11,7 @@ out: null               # results folder (new or empty); null: the run dir (hydr
                         # which keeps Hydra's match.log and .hydra/ either way
 refine: null            # null | zoomout | mwp: refinement of the pointwise map;
                         # tta: adapt a copy of the model to the pair first (then: tta.then)
+marginals: checkpoint   # Sinkhorn marginals: checkpoint (the model's own) | uniform | area (vertex areas)
 tta:                    # refine=tta: Adam steps on the pair with Eq. 7 (the checkpoint stays)
   steps: 10
   lr: 1.0e-3

@@ -327,6 +327,31 @@ def test_match_yaml_runs_refinement_and_refuses_a_missing_shape(tiny_ckpt, shape
         run_matching(no_tgt, tmp_path / "run")
 
 
+def test_marginals_area_is_used_and_recorded_and_bad_values_fail_first(tiny_ckpt, shape, tmp_path):
+    from rfmnet.cli.match import run_matching
+    from rfmnet.fmap.modules import LstsqFmap
+    from rfmnet.lit.predict import set_marginals
+
+    path, verts, _ = shape
+    uniform = run_matching(_match_cfg(path, path, tiny_ckpt, tmp_path / "u"), tmp_path / "x")
+    area = run_matching(
+        _match_cfg(path, path, tiny_ckpt, tmp_path / "a", "marginals=area"), tmp_path / "x"
+    )
+    assert uniform["model"]["marginals"] == "uniform" and area["model"]["marginals"] == "area"
+    assert not np.array_equal(uniform["C"], area["C"])  # the option reaches the Sinkhorn
+    fixed, _ = _quality(verts, _p2p(tmp_path / "a", len(verts), len(verts)))
+    assert fixed > 0.5
+    with pytest.raises(ConfigError, match="unknown Sinkhorn marginals 'mass'"):
+        match_shapes(path, tmp_path / "missing.off", tiny_ckpt, tmp_path / "b", marginals="mass")
+
+    class Lstsq:  # a model whose fmap has no Sinkhorn
+        fmap, fmap_name = LstsqFmap(), "lstsq"
+
+    assert set_marginals(Lstsq(), "checkpoint") is None
+    with pytest.raises(ConfigError, match="fmap=lstsq has no Sinkhorn"):
+        set_marginals(Lstsq(), "area")
+
+
 def test_match_refine_tta_adapts_a_copy_and_logs_its_losses(tiny_ckpt, shape, tmp_path, caplog):
     from rfmnet.cli.match import run_matching
 

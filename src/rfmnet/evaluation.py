@@ -64,14 +64,17 @@ def evaluate_model(
     from rfmnet.lit.predict import checkpoint_predictor, tta_predictor
 
     set_x, set_y, pairs = evaluation_pairs(dm)
+    own = {"marginals": getattr(model.fmap, "marginals", None)}  # the Sinkhorn's, if any
     if tta is None:
         predict = checkpoint_predictor(None, dm, set_x, set_y, model=model)
-        extra = None
+
+        def extra() -> dict:
+            return own
     else:
         predict = tta_predictor(model, dm, set_x, set_y, pairs, tta)
 
         def extra() -> dict:
-            return _tta_summary(predict.records, tta, out_dir, len(pairs))
+            return {**own, **_tta_summary(predict.records, tta, out_dir, len(pairs))}
 
     return evaluate_with(
         predict,

@@ -85,6 +85,7 @@ def match_shapes(
     out_dir: str | os.PathLike,
     *,
     refine: str | None = None,
+    marginals: str | None = None,
     zoomout: Mapping | None = None,
     tta: Mapping | None = None,
     components: str | None = None,
@@ -103,6 +104,8 @@ def match_shapes(
             ``"tta"``: adapt a copy of the model to the pair first
             (:mod:`rfmnet.lit.adapt`; the checkpoint is not modified), then refine with
             ``tta["then"]``.
+        marginals: the Sinkhorn marginals, ``uniform`` | ``area``; ``None`` or
+            ``"checkpoint"``: the checkpoint's own (:func:`rfmnet.lit.predict.set_marginals`).
         zoomout: ``{"k_start", "step"}`` of ``refine="zoomout"``; ``None`` values: the
             checkpoint's.
         tta: :class:`~rfmnet.lit.adapt.TTAConfig` fields of ``refine="tta"`` (``None``: the
@@ -122,7 +125,12 @@ def match_shapes(
         ShapeError: an input is missing, unreadable or cannot be preprocessed (names the file).
         ConfigError: ``out_dir`` is a non-empty folder, a file, or the checkpoint is unusable.
     """
+    from rfmnet.fmap.sinkhorn import check_marginals
+    from rfmnet.lit.predict import set_marginals
+
     tta_cfg = _tta_config(refine, tta)
+    if marginals not in (None, "checkpoint"):
+        check_marginals(marginals)  # before any work
     out_dir = Path(out_dir)
     if not own_dir:
         check_out_dir(out_dir)
@@ -135,6 +143,7 @@ def match_shapes(
     raw_x, raw_y = _read_pair(src, tgt, same, times)
     with _stage(times, "load_checkpoint", "load checkpoint"):
         model = load_checkpoint(ckpt)
+        marginals = set_marginals(model, marginals)
         cfg = checkpoint_preprocessing(model, components=components)
     x, y = _preprocess_pair(src, tgt, raw_x, raw_y, cfg, _cache(cache_dir), same, times)
     model, p2p, C, losses = _predict(model, x, y, same, refine, zoomout, tta_cfg, times)
@@ -147,7 +156,12 @@ def match_shapes(
         "same_file": same,
         "ckpt_path": str(ckpt_path),
         "checkpoint": str(Path(ckpt).resolve()),
-        "model": {"k": model.k, "feature": model.feature, "fmap": model.fmap_name},
+        "model": {
+            "k": model.k,
+            "feature": model.feature,
+            "fmap": model.fmap_name,
+            "marginals": marginals,
+        },
         "preprocess": asdict(cfg),
         "refine": "tta" if tta_cfg is not None else refine,
         "C_shape": list(C.shape),

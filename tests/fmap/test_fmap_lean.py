@@ -7,6 +7,7 @@ import torch
 from fused_chain import soft_fmap_chain
 from hostreads import HostReadError, host_read_guard
 
+import rfmnet.fmap.sinkhorn.defaults as defaults
 import rfmnet.fmap.sinkhorn.kernel as kernel
 import rfmnet.fmap.sinkhorn.numerics as numerics
 from rfmnet.errors import ConfigError, ShapeError
@@ -123,6 +124,85 @@ def test_every_internal_path_is_exact(monkeypatch, outliers, limit, path):
     got = _value_and_grads(lambda a, b: soft_map(a, b, block_elems=100), x, y, Z, W)
     for a, b in zip(got, ref, strict=True):
         assert _rel(a, b) < 1e-9
+
+
+def _weights(m: int, seed: int) -> torch.Tensor:
+    """Positive vertex weights (as the areas of an unevenly meshed shape) spanning ~10x."""
+    return torch.rand(m, generator=_gen(seed), dtype=F64) + 0.1
+
+
+@pytest.mark.parametrize(
+    ("outliers", "limit", "path"),
+    [(0.0, kernel.RANGE_LIMIT, "rowmax"), (20.0, 30.0, "B1"), (0.0, -1.0, "log")],
+)
+@pytest.mark.parametrize("mode", list(MODES))
+def test_weighted_marginals_exact_on_every_path(monkeypatch, outliers, limit, path, mode):
+    # fmap.marginals=area: the lean kernel's potentials and its reverse sweep with the marginals
+    # give the values and gradients of plain autograd through the weighted reference. (The
+    # weighted cost mean keeps these outliers in the default range: a lower limit forces B1.)
+    monkeypatch.setattr(kernel, "RANGE_LIMIT", limit)
+    x, y = _pair(40, 30, 16, 7, outliers=outliers)
+    a, b = _weights(40, 11), _weights(30, 12)
+    Z = torch.randn(30, 4, generator=_gen(8), dtype=F64)
+    W = torch.randn(40, 30, generator=_gen(9), dtype=F64)
+    ref = _value_and_grads(lambda u, v: sinkhorn_naive(u, v, mass_x=a, mass_y=b), x, y, Z, W)
+    fn = MODES[mode]
+    if mode != "online":
+        assert soft_map(x, y, block_elems=100, mass_x=a, mass_y=b)._kernels[0].path == path
+    got = _value_and_grads(lambda u, v: fn(u, v, block_elems=100, mass_x=a, mass_y=b), x, y, Z, W)
+    for g, r in zip(got, ref, strict=True):
+        assert _rel(g, r) < 1e-9
+    plain = _value_and_grads(sinkhorn_naive, x, y, Z, W)
+    assert _rel(got[0], plain[0]) > 1e-3  # the weights do change the map
+
+
+@pytest.mark.parametrize("mode", ["naive", "dense", "online"])
+def test_area_marginals_do_not_see_a_split_vertex(mode):
+    # The property that makes area marginals robust to refinement: splitting a vertex of N into
+    # three coincident copies that share its weight leaves the map unchanged (the three columns
+    # sum to the old one), and so does splitting a vertex of M (its copies get its row).
+    x, y = _pair(20, 15, 6, 3)
+    a, b = _weights(20, 1), _weights(15, 2)
+    iy, ix = torch.tensor([*range(15), 4, 4]), torch.tensor([*range(20), 7, 7])
+    b2, a2 = b[iy].clone(), a[ix].clone()
+    b2[[4, 15, 16]], a2[[7, 20, 21]] = b[4] / 3, a[7] / 3
+
+    def soft(u, v, wu, wv):
+        P = sinkhorn(u, v, sigma=0.3, mode=mode, block_elems=60, mass_x=wu, mass_y=wv)
+        return (P if isinstance(P, torch.Tensor) else P.dense()).detach()
+
+    P = soft(x, y, a, b)
+    Py = soft(x, y.detach()[iy], a, b2)
+    merged = Py[:, :15].clone()
+    merged[:, 4] += Py[:, 15] + Py[:, 16]
+    assert _rel(merged, P) < 1e-12
+    Px = soft(x.detach()[ix], y, a2, b)
+    assert _rel(Px[:20], P) < 1e-12 and _rel(Px[[20, 21]], P[[7, 7]]) < 1e-12
+    # uniform marginals (the authors') are not invariant: the split vertex draws more mass
+    U, Uy = soft(x, y, None, None), soft(x, y.detach()[iy], None, None)
+    assert float((Uy[:, [4, 15, 16]].sum(1) - U[:, 4]).mean()) > 0.05
+
+
+def test_weighted_marginals_converge_to_the_weights():
+    # Enough rounds: the weighted column sums of P are the column weights (both as distributions)
+    x, y = _pair(25, 18, 4, 5)
+    a, b = _weights(25, 3), _weights(18, 4)
+    P = sinkhorn(x, y, sigma=0.6, n_iter=400, mass_x=a, mass_y=b).detach()
+    torch.testing.assert_close(P.sum(1), torch.ones(25, dtype=F64))
+    torch.testing.assert_close((a / a.sum()) @ P, b / b.sum(), atol=1e-9, rtol=0)
+    # constant weights are the uniform marginals exactly
+    c = sinkhorn(x, y, mass_x=torch.full_like(a, 3.0), mass_y=torch.full_like(b, 0.2))
+    assert _rel(c, sinkhorn(x, y)) < 1e-14
+
+
+def test_marginal_errors():
+    x, y = _pair(6, 5, 3, 1)
+    with pytest.raises(ShapeError, match="one weight per vertex"):
+        sinkhorn(x, y, mass_x=torch.ones(5, dtype=F64))
+    with pytest.raises(ShapeError, match="finite and > 0"):
+        sinkhorn(x, y, mass_y=torch.tensor([1.0, 0.0, 1.0, 1.0, 1.0], dtype=F64))
+    with pytest.raises(ConfigError, match="unknown Sinkhorn marginals 'areas'"):
+        WaveletFmap(marginals="areas")
 
 
 def test_products_dense_and_batching():
@@ -387,21 +467,26 @@ def no_host_reads(monkeypatch):
 
 
 @pytest.mark.parametrize("mode", ["dense", "lean", "online"])
-def test_sync_free_path_reads_nothing_on_the_host_and_is_exact(no_host_reads, mode):
+@pytest.mark.parametrize("weighted", [False, True], ids=["uniform", "area"])
+def test_sync_free_path_reads_nothing_on_the_host_and_is_exact(
+    monkeypatch, no_host_reads, mode, weighted
+):
     # The GPU path, run on CPU: log domain from the start, no range checks, no host reads; the
     # same values and gradients as plain autograd. Remote outliers: the CPU fast path would
-    # have to fall back here.
+    # have to fall back here. Weighted marginals: their value check is skipped off the CPU.
     x, y = _pair(40, 30, 16, 7, outliers=20.0)
     Z = torch.randn(30, 4, generator=_gen(8), dtype=F64)
     W = torch.randn(40, 30, generator=_gen(9), dtype=F64)
-    ref = _value_and_grads(sinkhorn_naive, x, y, Z, W)
+    w = {"mass_x": _weights(40, 11), "mass_y": _weights(30, 12)} if weighted else {}
+    ref = _value_and_grads(lambda u, v: sinkhorn_naive(u, v, **w), x, y, Z, W)
     fn = {**MODES, "dense": sinkhorn_lean}[mode]
+    monkeypatch.setattr(defaults, "_checks_values", lambda device: False)  # as on a GPU
     no_host_reads["on"] = True
-    P = fn(x, y, block_elems=100)
+    P = fn(x, y, block_elems=100, **w)
     dense = P if isinstance(P, torch.Tensor) else P.dense()
     gx, gy = torch.autograd.grad(_probe(P, Z, W), (x, y))
     no_host_reads["on"] = False
-    kern = (P._kernels if isinstance(P, SoftMap) else soft_map(x, y, block_elems=100)._kernels)[0]
+    kern = P._kernels[0] if isinstance(P, SoftMap) else soft_map(x, y, block_elems=100)._kernels[0]
     assert kern.path == ("online" if mode == "online" else "log")
     assert kern.contract_ref is None
     for a, b in zip((dense.detach(), gx, gy), ref, strict=True):

@@ -69,11 +69,12 @@ def _run_evaluation(cfg: DictConfig, out_dir: Path, overrides: list[str] | None 
             f"refine={refine} refines a model's maps: pass ckpt_path=PATH (baselines take none)"
         )
     if cfg.ckpt_path is not None:
-        from rfmnet.lit.predict import load_model, untrained_like
+        from rfmnet.lit.predict import load_model, set_marginals, untrained_like
 
         model = load_model(resolve_checkpoint(cfg.ckpt_path))
         if cfg.baseline == "untrained":
             model = untrained_like(model, seed=int(cfg.get("seed", 0)))
+        set_marginals(model, cfg.get("marginals"))
         tta, suffix = _refinement(cfg, model, refine)
         return evaluate_model_on_data(
             model,

@@ -50,6 +50,7 @@ def run_matching(cfg: DictConfig, run_dir: Path) -> dict:
             str(cfg.ckpt_path),
             Path(out) if out else run_dir,
             refine=cfg.get("refine"),
+            marginals=cfg.get("marginals"),
             zoomout=None if zoomout is None else OmegaConf.to_container(zoomout, resolve=True),
             tta=None if tta is None else OmegaConf.to_container(tta, resolve=True),
             components=components,

@@ -26,7 +26,14 @@ from torch import nn
 from rfmnet.errors import ConfigError
 from rfmnet.fmap.lstsq import fmap_lstsq
 from rfmnet.fmap.meyer import DEFAULT_N_SCALES
-from rfmnet.fmap.sinkhorn import DEFAULT_N_ITER, DEFAULT_SIGMA, SoftMap, check_args, sinkhorn
+from rfmnet.fmap.sinkhorn import (
+    DEFAULT_N_ITER,
+    DEFAULT_SIGMA,
+    SoftMap,
+    check_args,
+    check_marginals,
+    sinkhorn,
+)
 from rfmnet.fmap.spectral import pull_back
 from rfmnet.fmap.spectrum import Spectrum
 from rfmnet.fmap.wavelet import wavelet_filter
@@ -139,6 +146,10 @@ class OTFmap(FmapModule):
         n_iter: Sinkhorn rounds.
         k: eigenpairs to use, an int or ``(kx, ky)``; ``None`` uses all given.
         mode: how ``P`` is computed and stored: ``dense``, ``lean``, ``online`` or ``naive``.
+        marginals: the Sinkhorn marginals: ``uniform`` (every vertex weighs the same: the
+            authors' code) or ``area`` (the lumped vertex areas ``spec.mass``: the plan moves
+            surface measure, so a locally refined mesh or an uneven sampling does not pull the
+            map towards its dense regions).
     """
 
     gives_soft_map = True
@@ -149,15 +160,26 @@ class OTFmap(FmapModule):
         n_iter: int = DEFAULT_N_ITER,
         k: int | tuple[int, int] | None = None,
         mode: str = "dense",
+        marginals: str = "uniform",
     ) -> None:
         super().__init__(k)
         check_args(sigma, n_iter, mode=mode)
         self.sigma = float(sigma)
         self.n_iter = int(n_iter)
         self.mode = mode
+        self.marginals = check_marginals(marginals)
 
     def _soft(self, feat_x, feat_y, spec_x, spec_y):
-        P = sinkhorn(feat_x, feat_y, sigma=self.sigma, n_iter=self.n_iter, mode=self.mode)
+        area = self.marginals == "area"
+        P = sinkhorn(
+            feat_x,
+            feat_y,
+            sigma=self.sigma,
+            n_iter=self.n_iter,
+            mode=self.mode,
+            mass_x=spec_x.mass if area else None,
+            mass_y=spec_y.mass if area else None,
+        )
         pulled = pull_back(P, spec_y.evecs)  # [B, m, ky]: P Phi_N
         return P, pulled, spec_x.project(pulled)  # Eq. (4): Phi_M^T A_M P Phi_N
 
@@ -166,7 +188,10 @@ class OTFmap(FmapModule):
         return FmapOutput(C=C, C_raw=C, P=P, P_evecs_y=pulled)
 
     def extra_repr(self) -> str:
-        return f"sigma={self.sigma}, n_iter={self.n_iter}, k={self.k}, mode={self.mode}"
+        return (
+            f"sigma={self.sigma}, n_iter={self.n_iter}, k={self.k}, mode={self.mode}, "
+            f"marginals={self.marginals}"
+        )
 
 
 @FMAP_REGISTRY.register("wavelet")
@@ -180,6 +205,8 @@ class WaveletFmap(OTFmap):
         include_scaling: include the scaling function (SPEC) or only the wavelets (paper Eq. 6).
         k: eigenpairs to use, an int or ``(kx, ky)``; ``None`` uses all given.
         mode: how ``P`` is computed and stored: ``dense``, ``lean``, ``online`` or ``naive``.
+        marginals: the Sinkhorn marginals, ``uniform`` (the authors') or ``area`` (see
+            :class:`OTFmap`).
     """
 
     def __init__(
@@ -190,8 +217,9 @@ class WaveletFmap(OTFmap):
         include_scaling: bool = True,
         k: int | tuple[int, int] | None = None,
         mode: str = "dense",
+        marginals: str = "uniform",
     ) -> None:
-        super().__init__(sigma=sigma, n_iter=n_iter, k=k, mode=mode)
+        super().__init__(sigma=sigma, n_iter=n_iter, k=k, mode=mode, marginals=marginals)
         if n_scales < 1:
             raise ConfigError(f"wavelet n_scales must be >= 1, got {n_scales}; the paper uses 5")
         self.n_scales = int(n_scales)

@@ -31,6 +31,30 @@ def untrained_like(model: RFMNetModule, seed: int = 0) -> RFMNetModule:
     return fresh.eval()
 
 
+def set_marginals(model: RFMNetModule, marginals: str | None) -> str | None:
+    """Make ``model``'s Sinkhorn use ``marginals`` (``uniform`` | ``area``) at test time;
+    ``None`` or ``"checkpoint"`` keep the checkpoint's own. Returns the marginals in use
+    (``None`` for an fmap without a Sinkhorn, e.g. ``lstsq``).
+
+    Raises:
+        ConfigError: unknown marginals, or marginals given for an fmap without a Sinkhorn.
+    """
+    from rfmnet.errors import ConfigError
+    from rfmnet.fmap.sinkhorn import check_marginals
+
+    own = getattr(model.fmap, "marginals", None)
+    if marginals in (None, "checkpoint"):
+        return own
+    check_marginals(marginals)
+    if own is None:
+        raise ConfigError(
+            f"marginals={marginals}: the checkpoint's fmap={model.fmap_name} has no Sinkhorn "
+            "soft map; leave marginals=checkpoint"
+        )
+    model.fmap.marginals = marginals
+    return marginals
+
+
 def model_tensors(model: RFMNetModule, shape: SpectralShape, k: int | None = None) -> dict:
     """One shape's tensors (:func:`~rfmnet.data.pairs.shape_tensors` with ``k`` eigenpairs,
     default the model's ``k``, and the model's input descriptor) on the model's device."""

@@ -31,10 +31,12 @@ from rfmnet.fmap.sinkhorn.defaults import (
     DEFAULT_N_ITER,
     DEFAULT_SIGMA,
     FMAP_MODES,
+    MARGINALS,
     RANGE_LIMIT,
     STORAGES,
     TILE_ELEMS,
     check_args,
+    check_marginals,
 )
 from rfmnet.fmap.sinkhorn.reference import (
     log_sinkhorn,
@@ -50,11 +52,13 @@ __all__ = [
     "DEFAULT_N_ITER",
     "DEFAULT_SIGMA",
     "FMAP_MODES",
+    "MARGINALS",
     "RANGE_LIMIT",
     "STORAGES",
     "TILE_ELEMS",
     "SoftMap",
     "check_args",
+    "check_marginals",
     "log_sinkhorn",
     "normalized_cost",
     "pairwise_sq_dist",
@@ -73,6 +77,8 @@ def sinkhorn(
     eps: float = DEFAULT_COLLAPSE_EPS,
     mode: str = "dense",
     block_elems: int = DEFAULT_BLOCK_ELEMS,
+    mass_x: torch.Tensor | None = None,
+    mass_y: torch.Tensor | None = None,
 ) -> torch.Tensor | SoftMap:
     """Soft pointwise map ``P`` from M to N (Eq. 3), as in the authors' code.
 
@@ -91,6 +97,10 @@ def sinkhorn(
             - ``"lean"``: one ``[m, n]`` buffer per pair, ``P`` a :class:`SoftMap` operator;
             - ``"online"``: nothing ``[m, n]`` is allocated, ``P`` a :class:`SoftMap`.
         block_elems: entries of each temporary block (memory/speed trade-off; not ``naive``).
+        mass_x: ``[B, m]`` or ``[m]`` positive weights of the rows' marginal, e.g. the lumped
+            vertex areas of M (``fmap.marginals=area``); ``None``: uniform (the authors' code).
+            Normalized to mean 1; no gradient flows into them.
+        mass_y: ``[B, n]`` or ``[n]`` the same for the columns (N).
 
     Returns:
         ``P`` ``[B, m, n]`` (or ``[m, n]``), every row sums to 1: a tensor for ``naive`` and
@@ -99,7 +109,9 @@ def sinkhorn(
     """
     check_args(sigma, n_iter, mode=mode, feat_x=feat_x, feat_y=feat_y)
     if mode == "naive":
-        return sinkhorn_naive(feat_x, feat_y, sigma, n_iter, eps)
+        return sinkhorn_naive(feat_x, feat_y, sigma, n_iter, eps, mass_x, mass_y)
     if mode == "dense":
-        return sinkhorn_lean(feat_x, feat_y, sigma, n_iter, eps, block_elems)
-    return soft_map(feat_x, feat_y, sigma, n_iter, eps, storage=mode, block_elems=block_elems)
+        return sinkhorn_lean(feat_x, feat_y, sigma, n_iter, eps, block_elems, mass_x, mass_y)
+    return soft_map(
+        feat_x, feat_y, sigma, n_iter, eps, mode, block_elems, mass_x=mass_x, mass_y=mass_y
+    )

@@ -28,18 +28,27 @@ def _stamp(kernels: list[StabilizedKernel]) -> None:
 
 
 class PotentialsFn(torch.autograd.Function):
-    """``(xc, yc, scale) -> (f_*, g_T)``; the kernels are handed out through ``sink``."""
+    """``(xc, yc, scale) -> (f_*, g_T)``; the kernels are handed out through ``sink``.
+
+    ``log_a [B, m]`` / ``log_b [B, n]``: log marginals (constants, ``None``: uniform).
+    """
 
     @staticmethod
     @kernel_mode
-    def forward(ctx, xc, yc, scale, n_iter, storage, block_elems, sink):
+    def forward(ctx, xc, yc, scale, n_iter, storage, block_elems, sink, log_a=None, log_b=None):
         bsz, m, n = xc.shape[0], xc.shape[1], yc.shape[1]
         lean = storage == "lean"
         bufs = torch.empty(bsz, m, n, dtype=xc.dtype, device=xc.device) if lean else None
         kernels = []
         for b in range(bsz):
             kern = StabilizedKernel(
-                xc[b], yc[b], scale[b], None if bufs is None else bufs[b], block_elems
+                xc[b],
+                yc[b],
+                scale[b],
+                None if bufs is None else bufs[b],
+                block_elems,
+                None if log_a is None else log_a[b],
+                None if log_b is None else log_b[b],
             )
             kern.forward(n_iter)
             kernels.append(kern)
@@ -58,7 +67,7 @@ class PotentialsFn(torch.autograd.Function):
         gx = torch.stack([gr[0] for gr in grads])
         gy = torch.stack([gr[1] for gr in grads])
         gs = torch.stack([gr[2] for gr in grads])
-        return gx, gy, gs, None, None, None, None
+        return gx, gy, gs, None, None, None, None, None, None
 
 
 class ApplyFn(torch.autograd.Function):

@@ -17,6 +17,16 @@ matrices times rank-one factors, contracted with the features in one blocked pas
 This is the exact gradient of the unrolled iteration (no implicit differentiation, no
 convergence assumption), equal to plain autograd through ``sinkhorn_naive``.
 
+Weighted marginals (``log_a [m]``, ``log_b [n]``, mean-1 weights in the log): the iteration
+starts from ``g_0 = log_b`` (the kernel of the weighted measure, ``K diag(b)``), and the
+normalizations become ``f_t = log_a - LSE_j(L0 + g_{t-1})`` and
+``g_t = log_b - LSE_i(L0 + f_t)`` (the final ``f_*`` has no ``log_a``: rows of ``P`` sum to 1).
+The marginals are constants, so the Jacobian of each normalization is still its row- (or
+column-) *normalized* stage matrix; the kernel keeps those stages' potentials,
+``fh_t = f_t - log_a`` and ``gh_t = g_t - log_b``, beside the iterates: stage
+``A_t = exp(L0 + fh_t + g_{t-1})``, ``B_t = exp(L0 + f_t + gh_t)``. Without marginals the two
+lists hold the same tensors and nothing changes.
+
 Stabilized kernel. Stage matrices differ only by diagonal scalings,
 ``exp(L0 + f + g) = diag(a) Kr diag(b)`` with ``Kr = exp(L0 + f_r + g_r)`` for a reference stage
 ``(f_r, g_r)``, ``a = exp(f - f_r)``, ``b = exp(g - g_r)``. With ``Kr`` stored (its entries are
@@ -81,6 +91,11 @@ def _sync_free(device: torch.device) -> bool:
     return device.type != "cpu"
 
 
+def _plus(v: torch.Tensor, log_w: torch.Tensor | None) -> torch.Tensor:
+    """``v + log_w``, or ``v`` itself (the same tensor) for a uniform marginal."""
+    return v if log_w is None else v + log_w
+
+
 class _OutOfRange(Exception):
     """Raised internally when a stage's scalings leave the stabilized kernel's exact range."""
 
@@ -135,12 +150,22 @@ class StabilizedKernel:
         scale: ``1 / (2 sigma^2 mean(d))``, a 0-dim tensor (no host read on a GPU).
         buf: ``[m, n]`` storage (``storage="lean"``) or ``None`` (``"online"``).
         block_elems: entries per temporary block (at least a third of the matrix with a buffer).
+        log_a: ``[m]`` log row marginal (mean-1 weights), ``None`` for uniform.
+        log_b: ``[n]`` log column marginal, ``None`` for uniform.
     """
 
     def __init__(
-        self, xc: torch.Tensor, yc: torch.Tensor, scale: torch.Tensor, buf, block_elems: int
+        self,
+        xc: torch.Tensor,
+        yc: torch.Tensor,
+        scale: torch.Tensor,
+        buf,
+        block_elems: int,
+        log_a: torch.Tensor | None = None,
+        log_b: torch.Tensor | None = None,
     ) -> None:
         self.m, self.n = xc.shape[0], yc.shape[0]
+        self.log_a, self.log_b = log_a, log_b
         self.device = xc.device
         self.sync_free = _sync_free(xc.device)
         self.xc, self.yc, self.scale = xc, yc, scale
@@ -166,8 +191,10 @@ class StabilizedKernel:
         self._scal: dict[int, torch.Tensor] = {}  # id(potential) -> exp(potential - reference)
         self.pending: list[tuple] = []  # gradient terms deposited by products with P
         self.version = -1  # the buffer's version after the forward pass (set by _stamp)
-        self.fs: list[torch.Tensor] = []
-        self.gs: list[torch.Tensor] = []
+        self.fs: list[torch.Tensor] = []  # f_1..f_T
+        self.gs: list[torch.Tensor] = []  # g_0..g_T
+        self.fhs: list[torch.Tensor] = []  # fh_t: potentials of the stages A_t (fs w/o marginals)
+        self.ghs: list[torch.Tensor] = []  # gh_t: potentials of the stages B_t (gs w/o marginals)
         self.f_star = self.g_last = None
         self.path = ""  # which forward path ran: rowmax | B1 | log | online
         self.alpha: torch.Tensor | None = None  # [m] row maxima of L0 (a gauge, see the class)
@@ -382,45 +409,58 @@ class StabilizedKernel:
         mode on ``B_1`` (built in the log domain); if that fails too: log mode. Sync-free
         kernels (GPU) run in log mode from the start: no range check, no host read.
         """
-        zeros = torch.zeros(self.n, dtype=self.xc.dtype, device=self.device)
-        f1 = self.build(shift=True)
+        g0 = torch.zeros(self.n, dtype=self.xc.dtype, device=self.device)
+        fh1 = self.build(shift=True)
         self.path = "online" if self.buf is None else "log" if self.sync_free else "rowmax"
+        if self.log_b is not None:  # the first row normalization is that of K diag(b)
+            g0 = self.log_b
+            try:
+                fh1 = -self.row_lse(g0)
+            except _OutOfRange:  # weights beyond the exact range: log mode throughout
+                self.build(shift=False)
+                self.path = "log"
+                fh1 = -self.row_lse(g0)
+        f1 = _plus(fh1, self.log_a)
         if n_iter == 0:
-            self.fs, self.gs, self.f_star = [], [zeros], f1
+            self.fs, self.gs, self.fhs, self.ghs, self.f_star = [], [g0], [], [g0], fh1
         else:
             try:
-                self._iterate(f1, -self.col_lse(f1), zeros, n_iter)
+                self._iterate(fh1, f1, -self.col_lse(f1), g0, n_iter)
             except _OutOfRange:  # only with a buffer: the online kernel is in log mode
                 self.build(shift=False)
-                g1 = self.absorb_columns(f1)
+                gh1 = self.absorb_columns(f1)
                 self.path = "B1"
                 try:
-                    self._iterate(f1, g1, zeros, n_iter)
+                    self._iterate(fh1, f1, gh1, g0, n_iter)
                 except _OutOfRange:
                     self.build(shift=False)
                     self.path = "log"
-                    self._iterate(f1, g1, zeros, n_iter)
+                    self._iterate(fh1, f1, gh1, g0, n_iter)
         self.g_last = self.gs[-1]
         self._choose_reference()
 
-    def _iterate(self, f1, g1, g0, n_iter: int) -> None:
-        fs, gs = [f1], [g0, g1]
-        self.check(f1, g0)
-        self.check(f1, g1)
+    def _iterate(self, fh1, f1, gh1, g0, n_iter: int) -> None:
+        """Iterations 2..T and the final row normalization from the first one's potentials
+        (``fh1``/``f1``: before/after the row marginal, ``gh1``: before the column marginal)."""
+        fhs, fs, ghs, gs = [fh1], [f1], [g0, gh1], [g0, _plus(gh1, self.log_b)]
+        self.check(fh1, g0)
+        self.check(f1, gh1)
         for _ in range(2, n_iter + 1):
-            fs.append(-self.row_lse(gs[-1]))
-            self.check(fs[-1], gs[-1])
-            gs.append(-self.col_lse(fs[-1]))
-            self.check(fs[-1], gs[-1])
+            fhs.append(-self.row_lse(gs[-1]))
+            self.check(fhs[-1], gs[-1])
+            fs.append(_plus(fhs[-1], self.log_a))
+            ghs.append(-self.col_lse(fs[-1]))
+            self.check(fs[-1], ghs[-1])
+            gs.append(_plus(ghs[-1], self.log_b))
         f_star = -self.row_lse(gs[-1])
         self.check(f_star, gs[-1])
-        self.fs, self.gs, self.f_star = fs, gs, f_star
+        self.fhs, self.fs, self.ghs, self.gs, self.f_star = fhs, fs, ghs, gs, f_star
 
     def stages(self) -> list[tuple[torch.Tensor, torch.Tensor]]:
         """Potentials of every stage matrix: ``A_1, B_1, ..., A_T, B_T, P``."""
         out = []
         for t, f in enumerate(self.fs, start=1):
-            out += [(f, self.gs[t - 1]), (f, self.gs[t])]
+            out += [(self.fhs[t - 1], self.gs[t - 1]), (f, self.ghs[t])]
         return [*out, (self.f_star, self.g_last)]
 
     def _choose_reference(self) -> None:
@@ -431,7 +471,7 @@ class StabilizedKernel:
             self.contract_ref = None
         else:
             stages = self.stages()
-            cands = [(self.f_star, self.g_last)] + ([(self.fs[0], self.gs[1])] if self.fs else [])
+            cands = [(self.f_star, self.g_last)] + ([(self.fs[0], self.ghs[1])] if self.fs else [])
             for cand in cands:
                 if all(_fits(f, g, cand) for f, g in stages):
                     self.contract_ref = cand
@@ -467,13 +507,13 @@ class StabilizedKernel:
         terms.append((self.f_star, self.g_last, -fbar[:, None], ones_n, None))
         if self.fs:
             gbar = gbar - self.rmv(self.f_star, self.g_last, fbar)
-            for t in range(len(self.fs), 0, -1):
-                f, g, g_prev = self.fs[t - 1], self.gs[t], self.gs[t - 1]
-                fbar_t = -self.mv(f, g, gbar)
-                terms.append((f, g, ones_m, -gbar[:, None], None))
-                terms.append((f, g_prev, -fbar_t[:, None], ones_n, None))
+            for t in range(len(self.fs), 0, -1):  # through B_t, then A_t (normalized stages)
+                f, gh, fh, g_prev = self.fs[t - 1], self.ghs[t], self.fhs[t - 1], self.gs[t - 1]
+                fbar_t = -self.mv(f, gh, gbar)
+                terms.append((f, gh, ones_m, -gbar[:, None], None))
+                terms.append((fh, g_prev, -fbar_t[:, None], ones_n, None))
                 if t > 1:
-                    gbar = -self.rmv(f, g_prev, fbar_t)
+                    gbar = -self.rmv(fh, g_prev, fbar_t)
         return self._contract(terms)
 
     def _contract(self, terms):

@@ -25,6 +25,7 @@ from rfmnet.fmap.sinkhorn.defaults import (
     DEFAULT_N_ITER,
     DEFAULT_SIGMA,
     check_args,
+    log_marginals,
 )
 
 
@@ -115,6 +116,8 @@ def soft_map(
     eps: float = DEFAULT_COLLAPSE_EPS,
     storage: str = "lean",
     block_elems: int = DEFAULT_BLOCK_ELEMS,
+    mass_x: torch.Tensor | None = None,
+    mass_y: torch.Tensor | None = None,
 ) -> SoftMap:
     """Sinkhorn soft map (Eq. 3) as a lazy :class:`SoftMap`, with exact unrolled gradients.
 
@@ -126,6 +129,8 @@ def soft_map(
         eps: collapse guard (see :mod:`rfmnet.fmap.sinkhorn.reference`).
         storage: ``"lean"`` (one ``[m, n]`` buffer per pair) or ``"online"`` (none).
         block_elems: entries of each temporary block (memory/speed trade-off).
+        mass_x: ``[B, m]`` or ``[m]`` row marginal weights (``None``: uniform, the authors').
+        mass_y: ``[B, n]`` or ``[n]`` column marginal weights (``None``: uniform).
 
     Returns:
         ``P`` as an operator of shape ``[B, m, n]`` (or ``[m, n]``).
@@ -136,20 +141,50 @@ def soft_map(
         raise ShapeError(f"batch sizes differ: feat_x {tuple(fx.shape)}, feat_y {tuple(fy.shape)}")
     mu = torch.cat([fx, fy], dim=1).mean(dim=1, keepdim=True).detach()  # [B, 1, q]
     xc, yc = fx - mu, fy - mu
-    xm, ym = xc.mean(dim=1), yc.mean(dim=1)  # [B, q]
-    mean_d = (  # mean over all m * n pairs of |x_i - y_j|^2, without the matrix
-        (xc - xm[:, None]).square().sum(-1).mean(-1)
-        + (yc - ym[:, None]).square().sum(-1).mean(-1)
-        + (xm - ym).square().sum(-1)
-    )  # [B]
+    log_a = log_marginals(mass_x, fx, "mass_x")
+    log_b = log_marginals(mass_y, fy, "mass_y")
+    mean_d = _mean_cost(xc, yc, log_a, log_b)  # [B]
     safe = torch.where(mean_d > eps, mean_d, torch.ones_like(mean_d))
     scale = 1.0 / (2.0 * sigma**2 * safe)  # [B]
     sink: list = []
     f, g = PotentialsFn.apply(
-        xc.contiguous(), yc.contiguous(), scale, int(n_iter), storage, int(block_elems), sink
+        xc.contiguous(),
+        yc.contiguous(),
+        scale,
+        int(n_iter),
+        storage,
+        int(block_elems),
+        sink,
+        log_a,
+        log_b,
     )
     kernels, bufs = sink[0]
     return SoftMap(f, g, kernels, bufs, batched)
+
+
+def _mean_cost(
+    xc: torch.Tensor, yc: torch.Tensor, log_a: torch.Tensor | None, log_b: torch.Tensor | None
+) -> torch.Tensor:
+    """``E |x_i - y_j|^2`` over all pairs (weighted by the marginals), without the matrix:
+    ``var(x) + var(y) + |mean(x) - mean(y)|^2``.
+
+    Args:
+        xc: ``[B, m, q]``; yc: ``[B, n, q]``; log_a: ``[B, m]`` or ``None``; log_b: ``[B, n]``
+            or ``None`` (mean-1 weights in the log).
+
+    Returns:
+        ``[B]``.
+    """
+
+    def moments(z, log_w):
+        w = None if log_w is None else torch.exp(log_w) / z.shape[1]  # [B, V], sums to 1
+        zm = z.mean(dim=1) if w is None else (w[..., None] * z).sum(dim=1)  # [B, q]
+        sq = (z - zm[:, None]).square().sum(-1)  # [B, V]
+        return zm, sq.mean(-1) if w is None else (w * sq).sum(-1)
+
+    xm, var_x = moments(xc, log_a)
+    ym, var_y = moments(yc, log_b)
+    return var_x + var_y + (xm - ym).square().sum(-1)
 
 
 def sinkhorn_lean(
@@ -159,6 +194,8 @@ def sinkhorn_lean(
     n_iter: int = DEFAULT_N_ITER,
     eps: float = DEFAULT_COLLAPSE_EPS,
     block_elems: int = DEFAULT_BLOCK_ELEMS,
+    mass_x: torch.Tensor | None = None,
+    mass_y: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Dense ``P`` with the memory-lean forward/backward: ``sinkhorn(mode="dense")``, the default.
 
@@ -171,8 +208,10 @@ def sinkhorn_lean(
         n_iter: Sinkhorn rounds.
         eps: collapse guard.
         block_elems: entries of each temporary block.
+        mass_x: ``[B, m]`` or ``[m]`` row marginal weights (``None``: uniform).
+        mass_y: ``[B, n]`` or ``[n]`` column marginal weights (``None``: uniform).
 
     Returns:
         ``P`` ``[B, m, n]`` (or ``[m, n]``), every row sums to 1.
     """
-    return soft_map(feat_x, feat_y, sigma, n_iter, eps, "lean", block_elems).dense()
+    return soft_map(feat_x, feat_y, sigma, n_iter, eps, "lean", block_elems, mass_x, mass_y).dense()
