@@ -1,4 +1,5 @@
-"""Shared fixtures: small datasets (see ``synthdata``) and an isolated operator cache."""
+"""Shared fixtures: small datasets (see ``synthdata``), an isolated operator cache, and the
+``device`` a device-dependent test runs on."""
 
 from __future__ import annotations
 
@@ -6,8 +7,31 @@ import logging
 from pathlib import Path
 
 import pytest
+import torch
 from configs import tiny_train_config
 from synthdata import write_dataset
+
+#: Every device a test that takes ``device`` runs on: the CPU and a CUDA GPU. The CUDA case is
+#: marked ``gpu`` (``pytest -m gpu`` selects exactly the CUDA cases); without a GPU it is skipped,
+#: with the reason.
+DEVICES = [
+    "cpu",
+    pytest.param(
+        "cuda",
+        marks=[
+            pytest.mark.gpu,
+            pytest.mark.skipif(
+                not torch.cuda.is_available(), reason="needs a CUDA GPU (none available here)"
+            ),
+        ],
+    ),
+]
+
+
+@pytest.fixture(params=DEVICES)
+def device(request) -> torch.device:
+    """The device of this case of the test: ``cpu`` (test id ``[cpu]``) or ``cuda`` (``[cuda]``)."""
+    return torch.device(request.param)
 
 
 @pytest.fixture

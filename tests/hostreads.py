@@ -1,11 +1,15 @@
-"""A guard that fails on every read of a tensor's value on the host (shared by the tests).
+"""Host reads and host syncs, checked (shared by the tests).
 
-``float(t)``, ``bool(t)``, ``t.item()`` and the like make a CUDA stream wait for the device. Armed
-on CPU, the guard shows that code meant for a GPU would not wait, without a GPU. (A module of its
-own, not ``conftest``: see ``synthdata``.)
+``float(t)``, ``bool(t)``, ``t.item()`` and the like make a CUDA stream wait for the device.
+:func:`host_read_guard` fails on every such read; armed on CPU, it shows that code meant for a GPU
+would not wait, without a GPU. :func:`no_host_syncs` fails on every host sync of a real GPU.
+(A module of its own, not ``conftest``: see ``synthdata``.)
 """
 
 from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
 
 import torch
 
@@ -34,3 +38,24 @@ def host_read_guard(monkeypatch, reads=READS) -> dict:
     for name in reads:
         patch(name)
     return armed
+
+
+@contextlib.contextmanager
+def no_host_syncs(device: torch.device) -> Iterator[None]:
+    """Inside the block, fail on any host sync with a CUDA ``device``: the work queued before is
+    waited for first, then ``torch.cuda.set_sync_debug_mode("error")`` until the block ends.
+
+    On the CPU it checks nothing (CPU ops run as they are called, there is no stream to wait
+    for); the CPU stand-in for the GPU path is :func:`host_read_guard` with the Sinkhorn kernels'
+    sync-free path on (``rfmnet.fmap.sinkhorn.kernel._sync_free``).
+    """
+    if device.type != "cuda":
+        yield
+        return
+    torch.cuda.synchronize(device)
+    before = torch.cuda.get_sync_debug_mode()
+    torch.cuda.set_sync_debug_mode("error")
+    try:
+        yield
+    finally:
+        torch.cuda.set_sync_debug_mode(before)
