@@ -1,11 +1,12 @@
-"""Memory-lean Sinkhorn: same values and gradients as plain autograd, on every internal path."""
+"""Memory-lean Sinkhorn: same values and gradients as plain autograd, on every internal path;
+on every device (CPU, a CUDA GPU) the same as on the CPU, with no host sync on a GPU."""
 
 from __future__ import annotations
 
 import pytest
 import torch
 from fused_chain import soft_fmap_chain
-from hostreads import HostReadError, host_read_guard
+from hostreads import HostReadError, host_read_guard, no_host_syncs
 
 import rfmnet.fmap.sinkhorn.defaults as defaults
 import rfmnet.fmap.sinkhorn.kernel as kernel
@@ -569,3 +570,83 @@ def test_matmul_precision_setting():
     assert torch.get_float32_matmul_precision() == before
     with pytest.raises(ConfigError, match="matmul_precision"), torch_settings(precision="tf32"):
         pass
+
+
+# ------------------------------------------------------------ on every device (``device``)
+
+
+def _f32_pair(m: int, n: int, q: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """float32 features of a pair (one generator for both), on the CPU."""
+    g = _gen(seed)
+    return torch.randn(m, q, generator=g), 1.3 * torch.randn(n, q, generator=g) + 0.4
+
+
+def _run_on(fn, x, y, W, Z):
+    """``P``'s entries and the gradients of a probe through them and ``P @ Z``, left on the
+    inputs' device (copying them to the host would sync)."""
+    x, y = x.clone().requires_grad_(), y.clone().requires_grad_()
+    P = fn(x, y)
+    dense = P if isinstance(P, torch.Tensor) else P.dense()
+    out = (dense * W).sum() + (dense * W).square().sum() + (P @ Z).square().sum()
+    gx, gy = torch.autograd.grad(out, (x, y))
+    return dense.detach(), gx, gy
+
+
+def _host(ts):
+    return [t.double().cpu() for t in ts]
+
+
+STORAGES = {
+    "dense": sinkhorn_lean,
+    "lean": lambda a, b: soft_map(a, b, storage="lean"),
+    "online": lambda a, b: soft_map(a, b, storage="online"),
+}
+
+#: Bound on lean vs naive Sinkhorn in float32 on one device. CPU: that of
+#: ``test_float32_matches_naive_values_and_gradients`` (float32 rounding; 1.3e-5 here, online
+#: storage, grad y). CUDA: the bound of the CUDA test this one replaced (tests/fmap/
+#: test_fmap_cuda.py), kept as it was; it has not run on a GPU yet.
+NAIVE_BOUND = {"cpu": 3e-5, "cuda": 1e-5}
+
+
+@pytest.mark.parametrize("storage", list(STORAGES))
+def test_lean_sinkhorn_on_device_matches_cpu_without_host_syncs(device, storage):
+    x, y = _f32_pair(700, 600, 32, 0)
+    W = torch.randn(700, 600, generator=_gen(1))
+    Z = torch.randn(600, 8, generator=_gen(2))
+    ref = _host(_run_on(STORAGES[storage], x, y, W, Z))  # CPU
+    args = [t.to(device) for t in (x, y, W, Z)]
+    with no_host_syncs(device):
+        got = _run_on(STORAGES[storage], *args)
+    got = _host(got)
+    errors = [_rel(g, r) for g, r in zip(got, ref, strict=True)]
+    assert max(errors) < 1e-5, errors
+    naive = _host(_run_on(sinkhorn_naive, *args))
+    assert max(_rel(g, r) for g, r in zip(got, naive, strict=True)) < NAIVE_BOUND[device.type]
+
+
+def test_kernels_on_device_stay_exact_with_tf32(device):
+    # matmul_precision=high: TF32 products on a GPU; the kernels keep theirs at full float32
+    x, y = _f32_pair(500, 400, 64, 3)
+    W = torch.randn(500, 400, generator=_gen(4))
+    Z = torch.randn(400, 8, generator=_gen(5))
+    args = [t.to(device) for t in (x, y, W, Z)]
+    lean = STORAGES["lean"]  # P @ Z inside the kernels
+    ref = _host(_run_on(lean, *args))
+    with matmul_precision("high"):
+        got = _host(_run_on(lean, *args))
+    assert max(_rel(g, r) for g, r in zip(got, ref, strict=True)) < 1e-6
+
+
+def test_fused_chain_on_device_runs_without_host_syncs(device):
+    x, y = (t.to(device).requires_grad_() for t in _f32_pair(300, 280, 16, 6))
+    ex = torch.randn(300, 20, generator=_gen(7)).to(device)
+    ey = torch.randn(280, 20, generator=_gen(8)).to(device)
+    mass = (torch.rand(300, generator=_gen(9)) + 0.5).to(device)
+    lx = torch.sort(torch.rand(20, generator=_gen(10)) * 50).values.to(device)
+    ly = torch.sort(torch.rand(20, generator=_gen(11)) * 50).values.to(device)
+    sp_x, sp_y = Spectrum(ex, lx, mass), Spectrum(ey, ly, torch.ones(280, device=device))
+    with no_host_syncs(device):
+        out = soft_fmap_chain(x, y, sp_x, sp_y, mode="lean")
+        out.loss.backward()
+    assert torch.isfinite(x.grad).all() and torch.isfinite(y.grad).all()
