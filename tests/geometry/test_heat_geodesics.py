@@ -4,7 +4,6 @@ solvers (the same algorithm), great circles, and the invariants of the construct
 import numpy as np
 import potpourri3d as pp3d
 import pytest
-import torch
 import trimesh
 
 from rfmnet.geometry.geodesics import geodesic_rows, heat, intrinsic
@@ -181,12 +180,11 @@ def test_nonmanifold_mesh_uses_the_per_source_solver():
     assert d[-1] == pytest.approx(straight, rel=0.05)  # along the fin
 
 
-@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA GPU")
-def test_cuda_rows_equal_cpu(bumpy):
+def test_rows_on_device_equal_cpu(bumpy, device):
     v, f = bumpy
     src = np.arange(0, len(v), 3)
     for solver in (heat.mesh_solver, heat.cloud_solver):
         args = (v, f) if solver is heat.mesh_solver else (v,)
         cpu = solver(*args).rows(src)
-        gpu = solver(*args, device="cuda").rows(src)
-        np.testing.assert_allclose(gpu, cpu, atol=1e-9)
+        got = solver(*args, device=device).rows(src)
+        np.testing.assert_allclose(got, cpu, atol=1e-9)
