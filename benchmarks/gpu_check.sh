@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The GPU checks of rfmnet in one go (about 8 minutes on one H100-class GPU):
-#   1. the CUDA tests: the Sinkhorn layer and a whole training step, same values as on CPU, no
-#      host syncs (tests/fmap/test_fmap_cuda.py, tests/test_gpu_step.py); the batched heat-method
-#      geodesics on the GPU equal the CPU's (tests/geometry/test_heat_geodesics.py -k cuda);
+#   1. the CUDA tests (`pytest -m gpu tests`: the cuda cases of the tests that take `device`):
+#      the Sinkhorn layer and a whole training step, same values as on CPU, no host syncs
+#      (tests/fmap/test_fmap_lean.py, tests/lit/test_pinned_step.py); the batched heat-method
+#      geodesics on the GPU equal the CPU's (tests/geometry/test_heat_geodesics.py);
 #   2. the bench on the GPU: Sinkhorn op and training step at 5K and 20K vertices;
 #   3. a short `python train.py trainer=gpu` run on the embedded humans, if data/HUMANS is there.
 #
@@ -59,9 +60,21 @@ export PYTHONPATH=$PWD/src${PYTHONPATH:+:$PYTHONPATH}
 cat "$out/env.txt"
 
 echo "== 1. CUDA tests"
-timeout 240 "$PY" -m pytest -q -p no:cacheprovider tests/fmap/test_fmap_cuda.py \
-  tests/test_gpu_step.py "tests/geometry/test_heat_geodesics.py::test_cuda_rows_equal_cpu" \
-  2>&1 | tee "$out/cuda_tests.log"
+# `-m gpu tests`: the cuda case of every test that takes `device` (tests/conftest.py). Collecting
+# imports every test module: those importing a dev-only package this Python lacks are left out,
+# by name (none holds a gpu test; put gpu tests elsewhere).
+log=$out/cuda_tests.log
+: >"$log"
+leave_out=()
+for mod in hypothesis nbformat nbclient; do
+  "$PY" -c "import $mod" 2>/dev/null && continue
+  for f in $(grep -rlE "^(import|from) $mod( |\.|$)" --include='*.py' tests); do
+    echo "leaving out $f (no $mod here)" | tee -a "$log"
+    leave_out+=("--ignore=$f")
+  done
+done
+timeout 240 "$PY" -m pytest -q -p no:cacheprovider -rs -m gpu ${leave_out[@]+"${leave_out[@]}"} \
+  tests 2>&1 | tee -a "$log"
 status=${PIPESTATUS[0]}
 
 echo "== 2. bench on the GPU"
