@@ -604,8 +604,8 @@ STORAGES = {
 
 #: Bound on lean vs naive Sinkhorn in float32 on one device. CPU: that of
 #: ``test_float32_matches_naive_values_and_gradients`` (float32 rounding; 1.3e-5 here, online
-#: storage, grad y). CUDA: the bound of the CUDA test this one replaced (tests/fmap/
-#: test_fmap_cuda.py), kept as it was; it has not run on a GPU yet.
+#: storage, grad y). CUDA: the bound this test had as a CUDA-only test, kept as it was; not run on
+#: a GPU yet, and maybe too tight there (the sync-free path, run on CPU, is 1.4e-5 off naive here).
 NAIVE_BOUND = {"cpu": 3e-5, "cuda": 1e-5}
 
 
