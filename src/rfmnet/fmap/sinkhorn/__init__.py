@@ -14,7 +14,9 @@ Where things are:
   :func:`sinkhorn_naive`.
 - :mod:`.kernel`: :class:`~.kernel.StabilizedKernel`, one pair's log kernel and its Sinkhorn
   stages kept as potentials (forward iterations, exact reverse sweep, range checks, fallbacks,
-  the GPU path); its docstring explains the method. :mod:`.numerics`: its small vector helpers.
+  the GPU path); its docstring explains the method. :mod:`.sweep`: its backward pass (the
+  reverse sweep and the contraction with the features). :mod:`.numerics`: its small vector
+  helpers.
 - :mod:`.autograd`: the three ``torch.autograd.Function`` nodes (potentials, ``P @ Z``, dense
   ``P``).
 - :mod:`.softmap`: :class:`SoftMap`, ``P`` as a lazy operator; :func:`soft_map` builds one

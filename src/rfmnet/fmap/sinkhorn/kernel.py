@@ -15,7 +15,8 @@ this vector recursion: the Jacobian of an LSE is the normalized matrix of that s
 normalization costs one matrix-vector product, and the gradient w.r.t. ``L0`` is a sum of stage
 matrices times rank-one factors, contracted with the features in one blocked pass at the end.
 This is the exact gradient of the unrolled iteration (no implicit differentiation, no
-convergence assumption), equal to plain autograd through ``sinkhorn_naive``.
+convergence assumption), equal to plain autograd through ``sinkhorn_naive``; it lives in
+:mod:`rfmnet.fmap.sinkhorn.sweep`.
 
 Weighted marginals (``log_a [m]``, ``log_b [n]``, mean-1 weights in the log): the iteration
 starts from ``g_0 = log_b`` (the kernel of the weighted measure, ``K diag(b)``), and the
@@ -79,6 +80,7 @@ import torch
 
 from rfmnet.fmap.sinkhorn.defaults import RANGE_LIMIT, TILE_ELEMS
 from rfmnet.fmap.sinkhorn.numerics import exp_, lse_rows_, spans, vexp, vlog
+from rfmnet.fmap.sinkhorn.sweep import reverse_sweep
 from rfmnet.runtime import denormals_flushed_to_zero, exact_matmul
 
 
@@ -494,80 +496,6 @@ class StabilizedKernel:
 
     # ---------------------------------------------------------------------------- backward
     def backward(self, fbar: torch.Tensor, gbar: torch.Tensor):
-        """Gradients w.r.t. ``(xc, yc, scale)`` from those of ``(f_*, g_T)`` and the deposits."""
-        if self.buf is not None and self.buf._version != self.version:
-            raise RuntimeError(
-                "the soft map P (or its storage) was modified in place after the Sinkhorn "
-                "forward pass; clone P before editing it"
-            )
-        terms = self.pending
-        self.pending = []
-        ones_m = torch.ones(self.m, 1, dtype=fbar.dtype, device=self.device)
-        ones_n = torch.ones(self.n, 1, dtype=fbar.dtype, device=self.device)
-        terms.append((self.f_star, self.g_last, -fbar[:, None], ones_n, None))
-        if self.fs:
-            gbar = gbar - self.rmv(self.f_star, self.g_last, fbar)
-            for t in range(len(self.fs), 0, -1):  # through B_t, then A_t (normalized stages)
-                f, gh, fh, g_prev = self.fs[t - 1], self.ghs[t], self.fhs[t - 1], self.gs[t - 1]
-                fbar_t = -self.mv(f, gh, gbar)
-                terms.append((f, gh, ones_m, -gbar[:, None], None))
-                terms.append((fh, g_prev, -fbar_t[:, None], ones_n, None))
-                if t > 1:
-                    gbar = -self.rmv(fh, g_prev, fbar_t)
-        return self._contract(terms)
-
-    def _contract(self, terms):
-        """Contract ``Lbar = sum_terms exp(L0 + f + g) * (R S^T or G)`` with the features."""
-        x1 = torch.cat([self.xc, self.xc.new_ones(self.m, 1)], dim=1)  # [m, q + 1]
-        y1 = torch.cat([self.yc, self.yc.new_ones(self.n, 1)], dim=1)  # [n, q + 1]
-        ly = torch.empty_like(x1)  # [Lbar @ y, rowsum Lbar]
-        ltx = torch.zeros_like(y1)  # [Lbar^T @ x, colsum Lbar]
-        ref = self.contract_ref
-        if ref is not None:
-            lows, dense = [], []
-            for f, g, rr, ss, gg in terms:
-                a = torch.ones_like(f) if f is ref[0] else vexp(f - ref[0])
-                b = torch.ones_like(g) if g is ref[1] else vexp(g - ref[1])
-                if gg is None:
-                    lows.append((a[:, None] * rr, b[:, None] * ss))
-                else:
-                    dense.append((f is ref[0] and g is ref[1], a, b, gg))
-            r_all = torch.cat([lo[0] for lo in lows], dim=1)  # [m, rank]
-            s_all = torch.cat([lo[1] for lo in lows], dim=1)  # [n, rank]
-        else:
-            groups: dict[tuple[int, int], list] = {}
-            for term in terms:
-                groups.setdefault((id(term[0]), id(term[1])), []).append(term)
-        for i0, i1 in self._row_spans():
-            if ref is not None:
-                stage = self.stage_block(ref[0], ref[1], i0, i1)
-                # the low-rank part in one GEMM per block (per tile, the [n, rank] factor would
-                # be read again for every tile), then the dense terms and the scaling per tile
-                w = torch.mm(r_all[i0:i1], s_all.T, out=self.block("acc", i0, i1))
-                for t0, t1 in self._tiles(i0, i1):
-                    wt = w[t0 - i0 : t1 - i0]
-                    for is_ref, a, b, gg in dense:
-                        if is_ref:  # scalings of 1
-                            wt.add_(gg[t0:t1])
-                        else:
-                            wt.addcmul_(gg[t0:t1] * b[None, :], a[t0:t1, None])
-                    wt.mul_(stage[t0 - i0 : t1 - i0])
-            else:
-                w = self.block("acc", i0, i1).zero_()
-                log_blk = self.log_block(i0, i1)
-                for group in groups.values():
-                    f, g = group[0][0], group[0][1]
-                    e = exp_((log_blk + f[i0:i1, None]).add_(g[None, :]))
-                    inner = torch.zeros_like(w)
-                    for _, _, rr, ss, gg in group:
-                        inner += rr[i0:i1] @ ss.T if gg is None else gg[i0:i1]
-                    w.addcmul_(e, inner)
-            torch.mm(w, y1, out=ly[i0:i1])
-            ltx.addmm_(w.T, x1[i0:i1])
-        r, c = ly[:, -1], ltx[:, -1]
-        ly, ltx = ly[:, :-1], ltx[:, :-1]
-        s = self.scale
-        grad_x = (-2.0 * s) * (self.xc * r[:, None] - ly)
-        grad_y = (-2.0 * s) * (self.yc * c[:, None] - ltx)
-        lbar_d = (r * self.xsq).sum() + (c * self.ysq).sum() - 2.0 * (self.xc * ly).sum()
-        return grad_x, grad_y, -lbar_d
+        """Gradients w.r.t. ``(xc, yc, scale)`` from those of ``(f_*, g_T)`` and the deposits
+        (:func:`rfmnet.fmap.sinkhorn.sweep.reverse_sweep`)."""
+        return reverse_sweep(self, fbar, gbar)
