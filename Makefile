@@ -5,7 +5,7 @@ PYTEST_ARGS ?=
 
 .DEFAULT_GOAL := help
 
-.PHONY: help install test test-slow lint format data train bench clean
+.PHONY: help install test test-slow lint format data train bench bench-compare clean
 
 help: ## Show this help.
 	@grep -E '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-10s\033[0m %s\n", $$1, $$2}'
@@ -37,6 +37,9 @@ train: ## Train the default model (DiffusionNet + wavelet fmap on the embedded d
 
 bench: ## Benchmarks: Sinkhorn / training step / preprocessing, naive vs optimized side by side.
 	$(PYTHON) benchmarks/bench.py
+
+bench-compare: ## Old commit vs this tree in one run: make bench-compare BASE=<rev>
+	$(PYTHON) benchmarks/compare.py --base $(BASE)
 
 clean: ## Remove build artefacts and caches of this checkout (not ~/.cache/rfmnet).
 	rm -rf build dist *.egg-info src/*.egg-info .pytest_cache .ruff_cache .hypothesis

@@ -333,10 +333,15 @@ def _measure_spec(spec: dict) -> dict:
     return {"time": elapsed, "peak": peak, "rss": rss}
 
 
-def run_worker(spec: dict, timeout: float) -> dict:
+def run_worker(spec: dict, timeout: float, src: str | None = None) -> dict:
+    """One measurement in a fresh process; ``src``: import ``rfmnet`` from that ``src`` folder
+    (another commit's checkout, :mod:`compare`) instead of the installed one."""
     cmd = [sys.executable, os.path.abspath(__file__), "--worker", json.dumps(spec)]
+    env = None if src is None else {**os.environ, "PYTHONPATH": src}
     try:
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
+        res = subprocess.run(
+            cmd, capture_output=True, text=True, timeout=timeout, check=False, env=env
+        )
     except subprocess.TimeoutExpired:
         return {"error": f"timeout after {timeout:.0f} s"}
     for line in res.stdout.splitlines():
