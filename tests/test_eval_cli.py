@@ -169,3 +169,15 @@ def test_evaluation_uses_the_mesh_normals_the_model_was_trained_with() -> None:
     assert model_mesh_normals(bare) is None
     assert data_for_model(data, bare).preprocess.mesh_normals == "unit"
     assert data.preprocess.mesh_normals == "unit"  # the caller's config is not modified
+
+
+def test_marginals_override_the_checkpoints_sinkhorn_and_are_recorded(tiny_ckpt, dataset, tmp_path):
+    data = [*_data(dataset), "data.k=16", "data.preprocess.k=16", "n_color_pairs=0"]
+    own = run_evaluation(_cfg([f"ckpt_path={tiny_ckpt}", *data]), tmp_path / "own")
+    area = run_evaluation(
+        _cfg([f"ckpt_path={tiny_ckpt}", "marginals=area", *data]), tmp_path / "area"
+    )
+    assert own["marginals"] == "uniform" and area["marginals"] == "area"
+    assert own["n_pairs"] == area["n_pairs"] == N_SHAPES * (N_SHAPES - 1)
+    with pytest.raises(ConfigError, match="unknown Sinkhorn marginals 'vertex'"):
+        run_evaluation(_cfg([f"ckpt_path={tiny_ckpt}", "marginals=vertex", *data]), tmp_path / "x")
