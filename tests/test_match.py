@@ -442,3 +442,12 @@ def test_an_exported_checkpoint_is_smaller_and_matches_like_the_original(
         export_checkpoint(path, tmp_path / "x.ckpt")  # an OFF file is no checkpoint
     assert not (tmp_path / "x.ckpt").exists()
     assert main([str(tiny_ckpt), str(tmp_path / "cli.ckpt")]) == 0
+    # --marginals: stored in the network's arguments and in the run config, weights untouched
+    assert main([str(tiny_ckpt), str(tmp_path / "area.ckpt"), "--marginals", "area"]) == 0
+    area = torch.load(tmp_path / "area.ckpt", map_location="cpu", weights_only=False)
+    hp = area["hyper_parameters"]
+    assert hp["fmap"]["marginals"] == hp["config"]["fmap"]["marginals"] == "area"
+    assert all(torch.equal(v, loaded["state_dict"][k]) for k, v in area["state_dict"].items())
+    c = match_shapes(path, path, tmp_path / "area.ckpt", tmp_path / "c", cache_dir="default")
+    d = match_shapes(path, path, slim, tmp_path / "d", cache_dir="default", marginals="area")
+    assert c["model"]["marginals"] == "area" and np.allclose(c["C"], d["C"], atol=1e-6)

@@ -1,12 +1,16 @@
 """A training checkpoint reduced to what evaluation needs: the weights and the stored config.
 
-    python -m rfmnet.pretrained.export RUN/checkpoints/best.ckpt OUT.ckpt
+    python -m rfmnet.pretrained.export RUN/checkpoints/best.ckpt OUT.ckpt [--marginals area]
 
 Lightning's checkpoint also holds the optimizer's moments (twice the weights), the loops' and
 the callbacks' states: what a resume needs, not a shipped model. The exported file keeps
 ``state_dict``, ``hyper_parameters`` (the network's arguments and the run's full config, so
 ``eval.py`` knows the data and preprocessing it was trained with) and the step; it loads with
 ``RFMNetModule.load_from_checkpoint`` like any checkpoint (it cannot be resumed).
+
+``--marginals uniform|area`` stores the Sinkhorn marginals the copy predicts with (a test-time
+setting, like ``eval.py marginals=``; the weights are not touched): the stored network arguments
+and the run's config both say it, so the card of a shipped model cannot disagree with its file.
 """
 
 from __future__ import annotations
@@ -32,8 +36,15 @@ KEPT = (
 )
 
 
-def export_checkpoint(src: str | os.PathLike, dst: str | os.PathLike) -> dict:
+def export_checkpoint(
+    src: str | os.PathLike, dst: str | os.PathLike, marginals: str | None = None
+) -> dict:
     """Write the evaluation-only copy of checkpoint ``src`` to ``dst`` (atomically).
+
+    Args:
+        src: a checkpoint of ``python train.py``.
+        dst: the file to write.
+        marginals: ``uniform`` | ``area``: the copy's Sinkhorn marginals (``None``: as trained).
 
     Returns:
         ``{"step": ..., "bytes": ..., "params": ...}`` of the written file.
@@ -51,6 +62,8 @@ def export_checkpoint(src: str | os.PathLike, dst: str | os.PathLike) -> dict:
             f"{src}: not a checkpoint of rfmnet's train.py (no {missing or 'config'})"
         )
     slim = {k: ckpt[k] for k in KEPT if k in ckpt}
+    if marginals is not None:
+        _set_marginals(slim["hyper_parameters"], marginals, src)
     buf = io.BytesIO()
     torch.save(slim, buf)
     atomic_write_bytes(Path(dst), buf.getvalue())
@@ -62,12 +75,31 @@ def export_checkpoint(src: str | os.PathLike, dst: str | os.PathLike) -> dict:
     }
 
 
+def _set_marginals(hparams: dict, marginals: str, src) -> None:
+    """Store ``marginals`` in the fmap arguments and in the run config of ``hparams``."""
+    from rfmnet.fmap.sinkhorn import check_marginals
+
+    check_marginals(marginals)
+    fmap = hparams.get("fmap") or {}
+    if fmap.get("name") not in ("ot", "wavelet"):
+        raise ConfigError(
+            f"{src}: --marginals needs a Sinkhorn fmap (ot or wavelet), this checkpoint has "
+            f"fmap={fmap.get('name')}"
+        )
+    hparams["fmap"] = {**fmap, "marginals": marginals}
+    config = hparams["config"]
+    config["fmap"] = {**config.get("fmap", {}), "marginals": marginals}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("src", help="a checkpoint of python train.py")
     parser.add_argument("dst", help="the evaluation-only copy to write")
+    parser.add_argument(
+        "--marginals", choices=("uniform", "area"), help="Sinkhorn marginals of the copy"
+    )
     args = parser.parse_args(argv)
-    info = export_checkpoint(args.src, args.dst)
+    info = export_checkpoint(args.src, args.dst, marginals=args.marginals)
     print(f"wrote {args.dst}: step {info['step']}, {info['params']} weights, {info['bytes']} bytes")
     return 0
 
