@@ -63,9 +63,6 @@ from rfmnet.runtime import terminate_executor
 logger = logging.getLogger(__name__)
 
 
-#: Remeshings per shape (each slightly different) before the pose is re-drawn.
-_TRIES = 3
-
 # Seed stream of the variants: SeedSequence([seed, VARIANT, ...indices]) (the others: posing).
 _VARIANT = 5
 
@@ -168,21 +165,7 @@ def _variant_shape(
 
 def _remesh(job: ShapeJob, target: int, k: int) -> tuple[np.ndarray, np.ndarray]:
     """Isotropic remeshing; retry ``k`` aims 10 vertices higher per retry (another mesh)."""
-    return R.isotropic_remesh(
-        job.verts, job.faces, target + 10 * k, job.iterations, job.max_surface_distance
-    )
-
-
-def _first_valid(make, what: str, tries: int = _TRIES) -> tuple[np.ndarray, np.ndarray | None]:
-    """``make(k)`` for ``k = 0, 1, ...`` until the mesh passes ``mesh_problems`` (clouds,
-    ``faces is None``, always pass); raise ``ShapeError`` after ``tries``."""
-    problems: list[str] = []
-    for k in range(tries):
-        v, f = make(k)
-        problems = [] if f is None else R.mesh_problems(v, f)
-        if not problems:
-            return v, f
-    raise ShapeError(f"{what}: {', '.join(problems)} (after {tries} tries)")
+    return R.retry_remesh(job.verts, job.faces, target, job.iterations, job.max_surface_distance, k)
 
 
 def process_shape(job: ShapeJob) -> ShapeResult:
@@ -194,10 +177,10 @@ def process_shape(job: ShapeJob) -> ShapeResult:
     re-poses it).
     """
     try:
-        base = _first_valid(lambda k: _remesh(job, job.target_vertices, k), f"{job.name} remeshed")
+        base = R.first_valid(lambda k: _remesh(job, job.target_vertices, k), f"{job.name} remeshed")
         outputs = {job.base_name: (base, R.nearest_vertices(job.verts, base[0]))}
         for variant in job.variants:
-            shape = _first_valid(
+            shape = R.first_valid(
                 lambda k, variant=variant: _variant_shape(job, variant, base, k),
                 f"{job.name} {variant.kind} variant",
             )

@@ -8,6 +8,8 @@ across calls, which would make a result depend on what ran before it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from rfmnet.errors import ShapeError
@@ -63,6 +65,7 @@ def isotropic_remesh(
     iterations: int = 10,
     max_surface_distance: float = 0.5,
     predecimate: float | None = 2.0,
+    preserve_boundary: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Isotropic explicit remeshing to about ``target_vertices`` vertices (within ~5%).
 
@@ -83,6 +86,7 @@ def isotropic_remesh(
         max_surface_distance: edits moving the surface further than this fraction of the target
             edge length are rejected.
         predecimate: simplify denser inputs to this multiple of ``target_vertices`` first.
+        preserve_boundary: the simplification keeps the boundary (of an open mesh) in place.
 
     Returns:
         ``verts [V', 3]``, ``faces [F', 3]``.
@@ -92,7 +96,7 @@ def isotropic_remesh(
     length = edge_length_for(mesh_area(verts, faces), _ISO_COUNT_CORRECTION * target_vertices)
     ms = _meshset(verts, faces)
     if predecimate is not None and len(verts) > predecimate * target_vertices:
-        _quadric_collapse(ms, int(predecimate * target_vertices))
+        _quadric_collapse(ms, int(predecimate * target_vertices), preserve_boundary)
     ms.meshing_isotropic_explicit_remeshing(
         iterations=int(iterations),
         adaptive=False,
@@ -108,6 +112,29 @@ def isotropic_remesh(
         reprojectflag=True,
     )
     return _current(ms)
+
+
+def retry_remesh(
+    verts: np.ndarray,
+    faces: np.ndarray,
+    target_vertices: int,
+    iterations: int,
+    max_surface_distance: float,
+    k: int,
+    open_mesh: bool = False,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Retry ``k`` (0 first) of :func:`isotropic_remesh`: each aims 10 vertices higher (another
+    mesh). The full shapes and their partial ones (:mod:`rfmnet.data.humans.partialset`) are
+    remeshed through this one call, so the same inputs give the same mesh; ``open_mesh``: keep
+    the boundary of a partial shape while simplifying."""
+    return isotropic_remesh(
+        verts,
+        faces,
+        target_vertices + 10 * k,
+        iterations,
+        max_surface_distance,
+        preserve_boundary=open_mesh,
+    )
 
 
 def refine_regions(
@@ -171,14 +198,15 @@ def quadric_simplify(
     return _current(ms)
 
 
-def _quadric_collapse(ms, target_vertices: int) -> None:
+def _quadric_collapse(ms, target_vertices: int, preserve_boundary: bool = False) -> None:
     """Quadric edge collapse of the current mesh of ``ms`` to ``2 * target_vertices - 4``
-    faces (a closed genus-0 mesh with that many faces has ``target_vertices`` vertices)."""
+    faces (a closed genus-0 mesh with that many faces has ``target_vertices`` vertices);
+    ``preserve_boundary``: boundary vertices stay."""
     ms.meshing_decimation_quadric_edge_collapse(
         targetfacenum=int(2 * target_vertices - 4),
         targetperc=0.0,
         qualitythr=0.3,
-        preserveboundary=False,
+        preserveboundary=bool(preserve_boundary),
         boundaryweight=1.0,
         preservenormal=True,
         preservetopology=True,
@@ -302,6 +330,29 @@ def mesh_problems(verts: np.ndarray, faces: np.ndarray) -> list[str]:
     if np.any(mesh.area_faces <= 0):
         problems.append("degenerate faces")
     return problems
+
+
+#: Remeshings per shape (each slightly different) before the pose is re-drawn.
+TRIES = 3
+
+
+def first_valid(
+    make: Callable[[int], tuple[np.ndarray, np.ndarray | None]],
+    what: str,
+    tries: int = TRIES,
+    problems: Callable[[np.ndarray, np.ndarray], list[str]] | None = None,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """``make(k)`` for ``k = 0, 1, ...`` until the mesh passes ``problems`` (default
+    :func:`mesh_problems`; clouds, ``faces is None``, always pass); raise ``ShapeError`` naming
+    ``what`` after ``tries``."""
+    problems = mesh_problems if problems is None else problems
+    found: list[str] = []
+    for k in range(tries):
+        v, f = make(k)
+        found = [] if f is None else problems(v, f)
+        if not found:
+            return v, f
+    raise ShapeError(f"{what}: {', '.join(found)} (after {tries} tries)")
 
 
 def nearest_vertices(points: np.ndarray, verts: np.ndarray) -> np.ndarray:
