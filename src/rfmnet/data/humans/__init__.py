@@ -13,6 +13,9 @@ community layout so the ordinary reader loads it::
     <root>/HUMANS/manifest.json        config, versions, files and hashes (written last)
     <root>/HUMANS_iso2k/, _iso8k/, _dense/, _qes/, _mc/, _cloud/
                                        the test and validation splits re-discretized (Table 2)
+    <root>/HUMANS_null/, _cuts/, _holes/
+                                       with ``partial``: the test split's partial benchmark in
+                                       the SHREC'16 layout (``rfmnet.data.humans.partialset``)
 
 Needs the ``synth`` extra (anny, pymeshlab). From Python::
 
@@ -28,6 +31,7 @@ from rfmnet.data.humans.config import (
     DEFAULT_VARIANTS,
     GENERATOR_VERSION,
     HumansConfig,
+    PartialConfig,
     VariantConfig,
     small_config,
 )
@@ -39,6 +43,7 @@ __all__ = [
     "DEFAULT_VARIANTS",
     "GENERATOR_VERSION",
     "HumansConfig",
+    "PartialConfig",
     "VariantConfig",
     "ensure_humans",
     "generate_humans",

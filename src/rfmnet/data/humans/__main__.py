@@ -7,7 +7,7 @@ import logging
 import sys
 from pathlib import Path
 
-from rfmnet.data.humans.config import HumansConfig, small_config
+from rfmnet.data.humans.config import HumansConfig, PartialConfig, small_config
 from rfmnet.data.humans.generate import ensure_humans
 from rfmnet.data.layout import default_data_root
 from rfmnet.runtime import clean_shutdown
@@ -56,6 +56,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="non-isometric benchmark: this many of the test and of the validation subjects "
         "are children aged 4-11 (default: 0, all adults; use another --name)",
     )
+    p.add_argument(
+        "--partial",
+        action="store_true",
+        help="also write the partial benchmark of the test split in the SHREC'16 layout: "
+        "<name>_null (each test subject in its first test pose), <name>_cuts and "
+        "<name>_holes (its other test poses cut by planes / with holes, ground truth on the "
+        "null shape); added beside a complete dataset without regenerating it",
+    )
     p.add_argument("--vertices", type=int, default=None, help="remeshing target (default: 5000)")
     p.add_argument("--no-variants", action="store_true", help="skip the re-discretized test sets")
     p.add_argument(
@@ -87,6 +95,8 @@ def config_from_args(args: argparse.Namespace) -> HumansConfig:
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if args.no_variants:
         overrides["variants"] = ()
+    if args.partial:
+        overrides["partial"] = PartialConfig()
     return small_config(**overrides) if args.small else HumansConfig(**overrides)
 
 

@@ -85,9 +85,86 @@ DEFAULT_VARIANTS: tuple[VariantConfig, ...] = (
 )
 
 
+#: Kinds of partial shapes, each written to the folder ``<name>_<kind>``; their full ("null")
+#: shapes go to ``<name>_null``.
+PARTIAL_KINDS = ("cuts", "holes")
+NULL_SUFFIX = "_null"
+
+
+@dataclass(frozen=True)
+class PartialConfig:
+    """The partial benchmark of the test split, in the SHREC'16 layout (cuts and holes).
+
+    Every test subject gets one full shape, its *null shape*, in one test pose (written to
+    ``<name>_null`` as ``sSS``: the subject's id, so that it is a ``_``-separated token of the
+    partial shapes' names); every other test pose of that subject gives ``copies`` partial shapes
+    of each kind, ``sSS_pPP_cK`` (in ``<name>_cuts`` and ``<name>_holes``), each remeshed from
+    its part of the posed template, with the ground truth of every partial vertex on the null
+    shape (:mod:`rfmnet.data.humans.partial`).
+
+    - ``cuts``: 1 to ``max_planes`` random planes, each keeping one side (the largest connected
+      part after each); the part kept covers ``min_fraction`` to ``max_fraction`` of the area.
+    - ``holes``: ``min_holes`` to ``max_holes`` geodesic discs removed, each covering
+      ``min_hole_area`` to ``max_hole_area`` of the area, apart from each other; what is left
+      is one connected piece (a draw that detaches a part, e.g. a hole around a wrist, is drawn
+      again).
+
+    Attributes:
+        null_pose: which test pose (0: the first) the null shapes wear.
+        copies: partial shapes per kind, subject and other test pose (each another draw).
+        min_fraction: cuts: smallest area fraction kept.
+        max_fraction: cuts: largest area fraction kept.
+        max_planes: cuts: most planes per shape.
+        min_holes: holes: fewest discs per shape.
+        max_holes: holes: most discs per shape.
+        min_hole_area: holes: smallest area fraction of a disc.
+        max_hole_area: holes: largest area fraction of a disc.
+        max_draws: random draws per partial shape before giving up (a draw is cheap: the
+            remeshing follows only an accepted one).
+    """
+
+    null_pose: int = 0
+    copies: int = 2
+    min_fraction: float = 0.4
+    max_fraction: float = 0.9
+    max_planes: int = 2
+    min_holes: int = 3
+    max_holes: int = 6
+    min_hole_area: float = 0.01
+    max_hole_area: float = 0.04
+    max_draws: int = 100
+
+    def validate(self, n_test_poses: int) -> None:
+        """Raise ``ConfigError`` when the settings cannot work (``n_test_poses``: the config's)."""
+        if n_test_poses < 2 or not 0 <= self.null_pose < n_test_poses:
+            raise ConfigError(
+                f"partial: null_pose={self.null_pose} must be one of the {n_test_poses} test "
+                "poses, and the partial shapes need at least one other (n_test_poses >= 2)"
+            )
+        if self.copies < 1 or self.max_planes < 1 or self.max_draws < 1:
+            raise ConfigError("partial: copies, max_planes and max_draws must be at least 1")
+        if not 0 < self.min_fraction < self.max_fraction < 1:
+            raise ConfigError(
+                f"partial: need 0 < min_fraction < max_fraction < 1, got {self.min_fraction}, "
+                f"{self.max_fraction}"
+            )
+        if not 1 <= self.min_holes <= self.max_holes:
+            raise ConfigError(
+                f"partial: need 1 <= min_holes <= max_holes, got {self.min_holes}, {self.max_holes}"
+            )
+        if not 0 < self.min_hole_area <= self.max_hole_area or (
+            self.max_holes * self.max_hole_area > 0.5
+        ):
+            raise ConfigError(
+                "partial: need 0 < min_hole_area <= max_hole_area and at most half of the area "
+                f"in holes (max_holes * max_hole_area <= 0.5), got {self.min_hole_area}, "
+                f"{self.max_hole_area} with max_holes={self.max_holes}"
+            )
+
+
 #: fields added after generator version 2's folders, with the value that changes nothing: left out
 #: of the manifest's config at that value, so the folders written before them stay complete
-_ADDED_LATER = {"children": 0, "child_min_age": 4.0, "child_max_age": 11.0}
+_ADDED_LATER = {"children": 0, "child_min_age": 4.0, "child_max_age": 11.0, "partial": None}
 
 
 @dataclass(frozen=True)
@@ -123,6 +200,9 @@ class HumansConfig:
             (default): every subject is an adult, the folders of earlier versions byte for byte.
         child_min_age: youngest child (years).
         child_max_age: oldest child (years).
+        partial: the partial benchmark of the test split (``<name>_null``, ``<name>_cuts``,
+            ``<name>_holes``; see :class:`PartialConfig`), or ``None`` (default: none). The
+            dataset and its variants do not depend on it: its own manifests record it.
         remesh_iterations: iterations of the isotropic remeshing.
         max_surface_distance: the remeshing rejects edits that move the surface further than
             this fraction of the target edge length.
@@ -146,6 +226,7 @@ class HumansConfig:
     children: int = 0
     child_min_age: float = 4.0
     child_max_age: float = 11.0
+    partial: PartialConfig | None = None
     remesh_iterations: int = 10
     max_surface_distance: float = 0.5
     max_attempts: int = 8
@@ -156,6 +237,8 @@ class HumansConfig:
             v if isinstance(v, VariantConfig) else VariantConfig(**v) for v in self.variants
         )
         object.__setattr__(self, "variants", variants)
+        if isinstance(self.partial, dict):
+            object.__setattr__(self, "partial", PartialConfig(**self.partial))
 
     @property
     def n_subjects(self) -> int:
@@ -223,11 +306,20 @@ class HumansConfig:
             raise ConfigError(f"variant suffixes must be unique, got {suffixes}")
         for variant in self.variants:
             variant.validate()
+        if self.partial is not None:
+            self.partial.validate(self.n_test_poses)
+            clash = set(suffixes) & {NULL_SUFFIX, *(f"_{k}" for k in PARTIAL_KINDS)}
+            if clash:
+                raise ConfigError(
+                    f"variant suffixes {sorted(clash)} are the partial benchmark's folders; "
+                    "rename the variants"
+                )
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (the key a manifest is compared with)."""
         out = dataclasses.asdict(self)
         out["variants"] = [dataclasses.asdict(v) for v in self.variants]
+        out["partial"] = None if self.partial is None else dataclasses.asdict(self.partial)
         for key, value in _ADDED_LATER.items():  # folders made before them stay complete
             if out[key] == value:
                 del out[key]
@@ -262,6 +354,19 @@ class HumansConfig:
     def variant_name(self, variant: VariantConfig) -> str:
         """Folder name of a variant dataset, e.g. ``HUMANS_cloud``."""
         return f"{self.name}{variant.suffix}"
+
+    def without_partial(self) -> HumansConfig:
+        """The config of the dataset and its variants alone (what their manifests record)."""
+        return dataclasses.replace(self, partial=None)
+
+    def partial_names(self) -> dict[str, str]:
+        """Folders of the partial benchmark: ``{"null": "HUMANS_null", "cuts": "HUMANS_cuts",
+        "holes": "HUMANS_holes"}`` (empty without ``partial``)."""
+        if self.partial is None:
+            return {}
+        return {"null": f"{self.name}{NULL_SUFFIX}"} | {
+            k: f"{self.name}_{k}" for k in PARTIAL_KINDS
+        }
 
 
 def small_config(**overrides: Any) -> HumansConfig:

@@ -17,6 +17,11 @@ Pipeline (``generate_humans``):
    manifest (config, versions, every file with its SHA-256), written last and atomically: a
    folder counts as complete only when its manifest matches the requested config and its files
    exist.
+5. With ``config.partial``: the partial benchmark of the test split (``<name>_null``,
+   ``<name>_cuts``, ``<name>_holes``), one worker job per test subject, posed again from the
+   dataset's manifest (:mod:`rfmnet.data.humans.partialset`). The dataset does not depend on
+   it (its manifest records the config without ``partial``), so adding the partial folders to a
+   complete dataset runs this step alone.
 
 The generator writes only into folders it owns: a folder it creates gets a placeholder manifest
 before anything else, and an existing folder without one of its manifests (a user's dataset) is
@@ -41,15 +46,19 @@ from pathlib import Path
 import numpy as np
 
 from rfmnet.atomic import atomic_write_text
+from rfmnet.data.humans import partialset as PS
 from rfmnet.data.humans import poses as P
 from rfmnet.data.humans import remesh as R
-from rfmnet.data.humans.config import HumansConfig, VariantConfig
+from rfmnet.data.humans.config import PARTIAL_KINDS, HumansConfig, VariantConfig
 from rfmnet.data.humans.manifest import (
     check_owned,
     claim_folder,
     clear_generated,
     dataset_names,
     is_complete,
+    package_versions,
+    partial_complete,
+    read_manifest,
     sha256_file,
     split_of,
     write_splits_and_manifests,
@@ -215,8 +224,20 @@ def estimate_seconds(config: HumansConfig, n_workers: int, model_cached: bool) -
         for v in config.variants
     )
     work = per_shape * (len(train) + len(test)) + per_test * len(test)
+    if config.partial is not None:
+        work += partial_seconds(config)
     seconds = work / max(n_workers, 1) + 15.0  # + model loading and worker start-up
     return seconds + (0.0 if model_cached else _SECONDS_MODEL_BUILD)
+
+
+def partial_seconds(config: HumansConfig) -> float:
+    """Rough CPU seconds of the partial benchmark (remeshing every test shape of a subject
+    again, and its partial shapes)."""
+    n_poses, n_subjects = config.n_test_poses, config.n_test_subjects
+    n_partial = (n_poses - 1) * len(PARTIAL_KINDS) * config.partial.copies
+    remesh = _SECONDS_PER_1K_ISO * config.target_vertices / 1000
+    per_partial = PS.SECONDS_PER_PARTIAL * config.target_vertices / 5000
+    return n_subjects * (n_poses * remesh + n_partial * per_partial)
 
 
 # ------------------------------------------------------------------------------------------
@@ -254,11 +275,23 @@ def generate_humans(
         n_workers = min(2, os.cpu_count() or 1)
     if n_workers < 0:
         raise ConfigError(f"n_workers={n_workers} must be >= 0 (--workers / data.n_workers)")
-    start = time.perf_counter()
 
     from rfmnet.data.humans.model import load_body_model
 
     model = load_body_model(config.topology)
+    full = config.without_partial()  # the dataset and its variants do not depend on partial
+    if not is_complete(folder, full):
+        _generate_full(root, full, model, n_workers, progress)
+    if config.partial is not None and not partial_complete(root, config):
+        _generate_partial(root, config, model, n_workers, progress)
+    return folder
+
+
+def _generate_full(root: Path, config: HumansConfig, model, n_workers: int, progress: bool) -> None:
+    """Write the dataset ``root/<config.name>`` and its variants (``config`` without
+    ``partial``), the manifest last."""
+    start = time.perf_counter()
+    folder = root / config.name
     folders = {name: root / name for name in dataset_names(config)}
     for f in folders.values():
         claim_folder(f)
@@ -288,7 +321,65 @@ def generate_humans(
         poser.rejected,
         failures,
     )
-    return folder
+
+
+def _generate_partial(
+    root: Path, config: HumansConfig, model, n_workers: int, progress: bool
+) -> None:
+    """Write the partial benchmark's folders of ``config`` beside its complete dataset (posed
+    from the dataset's manifest; :mod:`rfmnet.data.humans.partialset`), the manifests last."""
+    start = time.perf_counter()
+    names = config.partial_names()
+    for kind, name in names.items():
+        claim_folder(root / name)
+        clear_generated(root / name)
+        (root / name / "off").mkdir(exist_ok=True)
+        if kind != "null":
+            (root / name / "corres").mkdir(exist_ok=True)
+    torch_threads = model.torch_threads(1)
+    try:
+        poser = Poser(config, model)
+        manifest = read_manifest(root / config.name) or {}
+        jobs = PS.subject_jobs(config, poser, manifest, root, model.faces)
+    finally:
+        model.torch_threads(torch_threads)
+    bar = _progress(len(jobs), f"{config.name} partial", progress, unit="subject")
+    results = _map_in_pool(PS.process_subject, jobs, n_workers, bar)
+    PS.write_partial_manifests(config, root, results, package_versions())
+    n_partial = sum(len(r.shapes.get(k, [])) for r in results for k in PARTIAL_KINDS)
+    logger.info(
+        "generated %s: %d null shapes and %d partial shapes in %.0f s with %d worker(s)",
+        ", ".join(str(root / n) for n in names.values()),
+        len(results),
+        n_partial,
+        time.perf_counter() - start,
+        n_workers,
+    )
+
+
+def _map_in_pool(fn, jobs: list, n_workers: int, bar) -> list:
+    """``[fn(job) for job in jobs]`` in the worker pool (without one: in this process)."""
+    executor = _executor(n_workers)
+    try:
+        if executor is None:
+            out = []
+            for job in jobs:
+                out.append(fn(job))
+                bar.update(1)
+            return out
+        futures = [executor.submit(fn, job) for job in jobs]
+        for future in cf.as_completed(futures):
+            future.result()  # the first error ends the run
+            bar.update(1)
+        return [f.result() for f in futures]
+    except BaseException:  # an error, Ctrl-C or SIGTERM: do not wait for running remeshings
+        if executor is not None:
+            terminate_executor(executor)
+        raise
+    finally:
+        bar.close()
+        if executor is not None:
+            executor.shutdown(wait=True, cancel_futures=True)
 
 
 def _run(
@@ -427,12 +518,12 @@ class _NoBar:
         pass
 
 
-def _progress(total: int, name: str, enabled: bool):
+def _progress(total: int, name: str, enabled: bool, unit: str = "shape"):
     if not enabled:
         return _NoBar()
     from tqdm.auto import tqdm
 
-    return tqdm(total=total, desc=f"generating {name}", unit="shape")
+    return tqdm(total=total, desc=f"generating {name}", unit=unit)
 
 
 def ensure_humans(
@@ -465,19 +556,33 @@ def ensure_humans(
 
     workers = min(2, os.cpu_count() or 1) if n_workers is None else n_workers
     cached = model_is_cached()
-    train, test = split_names(config)
-    minutes = estimate_seconds(config, workers, cached) / 60
-    logger.warning(
-        "generating the %s dataset (%d shapes + %d variant datasets) in %s with %d worker(s); "
-        "this takes about %.0f min on idle cores%s",
-        config.name,
-        len(train) + len(test) + len(val_names(config)),
-        len(config.variants),
-        folder,
-        workers,
-        max(minutes, 1),
-        ""
-        if cached
-        else f", including a one-time ~3 min anny model build (cached in {anny_cache_dir()})",
-    )
+    build = ", including a one-time ~3 min anny model build" if not cached else ""
+    build += f" (cached in {anny_cache_dir()})" if not cached else ""
+    if is_complete(folder, config.without_partial()):  # only the partial folders are missing
+        seconds = partial_seconds(config) / max(workers, 1) + 15.0
+        seconds += 0.0 if cached else _SECONDS_MODEL_BUILD
+        logger.warning(
+            "generating the partial benchmark of %s (%s) in %s with %d worker(s); this takes "
+            "about %.0f min on idle cores%s",
+            config.name,
+            ", ".join(config.partial_names().values()),
+            Path(root),
+            workers,
+            max(seconds / 60, 1),
+            build,
+        )
+    else:
+        train, test = split_names(config)
+        logger.warning(
+            "generating the %s dataset (%d shapes + %d variant datasets%s) in %s with %d "
+            "worker(s); this takes about %.0f min on idle cores%s",
+            config.name,
+            len(train) + len(test) + len(val_names(config)),
+            len(config.variants),
+            "" if config.partial is None else " + the partial benchmark",
+            folder,
+            workers,
+            max(estimate_seconds(config, workers, cached) / 60, 1),
+            build,
+        )
     return generate_humans(root, config, n_workers=n_workers, progress=progress)

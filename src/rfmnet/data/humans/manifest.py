@@ -24,7 +24,8 @@ if TYPE_CHECKING:
     from rfmnet.data.humans.poser import Poser
 
 MANIFEST = "manifest.json"
-_SHAPE_FILE = re.compile(r"^s\d\d_p\d\d\.(off|vts)$")
+#: shape files the generator writes: ``s03_p07`` (full), ``s03`` (null), ``s03_p07_c1`` (partial)
+_SHAPE_FILE = re.compile(r"^s\d\d(_p\d\d(_c\d+)?)?\.(off|vts)$")
 
 
 def split_of(config: HumansConfig, subject: int) -> str:
@@ -49,7 +50,13 @@ def package_versions() -> dict[str, str]:
 
 
 def dataset_names(config: HumansConfig) -> list[str]:
+    """The dataset and its variants (the folders of one generation of the full shapes)."""
     return [config.name] + [config.variant_name(v) for v in config.variants]
+
+
+def owned_names(config: HumansConfig) -> list[str]:
+    """Every folder ``config`` writes: the dataset, its variants, the partial benchmark's."""
+    return dataset_names(config) + list(config.partial_names().values())
 
 
 def read_manifest(folder: Path) -> dict | None:
@@ -64,8 +71,10 @@ def read_manifest(folder: Path) -> dict | None:
 def is_complete(folder: Path, config: HumansConfig, verify_hashes: bool = False) -> bool:
     """Whether ``folder`` (``root/<config.name>``) holds a finished generation of ``config``.
 
-    True when its manifest was written by this generator version for an equal config and every
-    file it lists (in the folder and in the variant folders beside it) exists.
+    True when its manifest was written by this generator version for an equal config (without
+    ``partial``: the full shapes do not depend on it) and every file it lists (in the folder and
+    in the variant folders beside it) exists; with ``config.partial``, also the partial
+    benchmark's folders beside it (:func:`partial_complete`).
 
     Args:
         folder: the dataset folder.
@@ -73,6 +82,23 @@ def is_complete(folder: Path, config: HumansConfig, verify_hashes: bool = False)
         verify_hashes: also re-hash every file (slower) instead of only checking existence.
     """
     folder = Path(folder)
+    if not _manifest_complete(folder, config.without_partial(), verify_hashes):
+        return False
+    return config.partial is None or partial_complete(folder.parent, config, verify_hashes)
+
+
+def partial_complete(root: Path, config: HumansConfig, verify_hashes: bool = False) -> bool:
+    """Whether the partial benchmark's folders of ``config`` (``config.partial_names()``) under
+    ``root`` are complete: each has a manifest of this generator version for ``config`` and the
+    files it lists exist."""
+    return all(
+        _manifest_complete(Path(root) / name, config, verify_hashes)
+        for name in config.partial_names().values()
+    )
+
+
+def _manifest_complete(folder: Path, config: HumansConfig, verify_hashes: bool) -> bool:
+    """``folder``'s manifest records ``config`` (this generator version) and its files exist."""
     manifest = read_manifest(folder)
     if manifest is None:
         return False
@@ -96,14 +122,14 @@ def is_complete(folder: Path, config: HumansConfig, verify_hashes: bool = False)
 def check_owned(root: Path, config: HumansConfig) -> None:
     """Refuse to write into a folder the generator did not create.
 
-    Every folder of ``config`` (the dataset and its variants under ``root``) must be absent,
-    empty, or carry a manifest written by this generator (complete or a placeholder of an
-    interrupted run). Checked before any file is written.
+    Every folder of ``config`` (the dataset, its variants and the partial benchmark's folders
+    under ``root``) must be absent, empty, or carry a manifest written by this generator
+    (complete or a placeholder of an interrupted run). Checked before any file is written.
 
     Raises:
         ConfigError: a folder holds other files (e.g. a user's own dataset of that name).
     """
-    for name in dataset_names(config):
+    for name in owned_names(config):
         folder = Path(root) / name
         if not folder.exists() or is_owned(folder):
             continue

@@ -1,0 +1,341 @@
+"""The partial benchmark's folders (SHREC'16 layout): one job per test subject, the worker that
+writes its shapes, and the folders' manifests (the geometry: :mod:`rfmnet.data.humans.partial`;
+the pool: :func:`rfmnet.data.humans.generate.generate_humans`)::
+
+    <root>/HUMANS_null/off/s08.off        subject s08 in the null pose (the first test pose): the
+                                          full shape HUMANS/off/s08_p10.off, byte for byte
+    <root>/HUMANS_cuts/off/s08_p11_c0.off copy 0 of s08 in test pose p11, cut by planes
+    <root>/HUMANS_cuts/corres/s08_p11_c0.vts
+                                          line i: 1-based vertex of HUMANS_null/off/s08.off at the
+                                          body point of partial vertex i
+    <root>/HUMANS_holes/...               the same poses and subjects, with holes
+    <root>/HUMANS_{null,cuts,holes}/test.txt, manifest.json
+
+A null shape's name is its subject's id, a ``_``-separated token of each of its partial shapes'
+names and of no other (the rule by which :class:`~rfmnet.data.shapeset.ShapeSet` finds a partial
+shape's full shape). A partial shape is written in the frame of its pose's full shape (that
+``HUMANS/off/sSS_pPP.off``'s centroid and scale), so it lies on that full shape and its area is
+the fraction of the body it keeps; the reader normalizes every shape again.
+
+The jobs are posed in the parent from the dataset's manifest (each shape's recorded attempt), so
+the partial folders can be added to a complete dataset without regenerating it; the worker
+remeshes the null pose and every other test pose again (the same call as the dataset's, hence
+the same meshes: the null shape is checked to be byte-identical) and draws, remeshes and writes
+the partial shapes. Every draw derives from ``(seed, stream, subject, pose, kind, copy)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rfmnet.atomic import atomic_write_text
+from rfmnet.data.humans import partial as PT
+from rfmnet.data.humans import remesh as R
+from rfmnet.data.humans.config import (
+    GENERATOR_VERSION,
+    PARTIAL_KINDS,
+    HumansConfig,
+    PartialConfig,
+)
+from rfmnet.data.humans.manifest import MANIFEST, sha256_file
+from rfmnet.data.humans.poser import Poser, seeded_rng, shape_name
+from rfmnet.errors import ShapeError
+from rfmnet.geometry.io import read_shape, write_off
+from rfmnet.geometry.normalize import normalize
+
+logger = logging.getLogger("rfmnet.data.humans.generate")
+
+# Seed stream of the partial shapes: SeedSequence([seed, PARTIAL, subject, pose, kind, copy]).
+_PARTIAL = 7
+
+#: Rough CPU cost (seconds on one core, 5k-vertex bodies) of a partial shape, for the log line.
+SECONDS_PER_PARTIAL = 4.0
+
+
+def null_name(subject: int) -> str:
+    """The null shape of a subject: ``s08``."""
+    return f"s{subject:02d}"
+
+
+def partial_name(subject: int, pose: int, copy: int) -> str:
+    """``s08_p11_c0``."""
+    return f"{shape_name(subject, pose)}_c{copy}"
+
+
+def partial_layout(config: HumansConfig) -> tuple[list[int], int, list[int]]:
+    """``(test subjects, null pose, the other test poses)`` of the partial benchmark."""
+    s0, p0 = config.n_train_subjects, config.n_train_poses
+    subjects = list(range(s0, s0 + config.n_test_subjects))
+    poses = list(range(p0, p0 + config.n_test_poses))
+    null = poses.pop(config.partial.null_pose)
+    return subjects, null, poses
+
+
+@dataclass
+class SubjectJob:
+    """The partial benchmark of one test subject (plain data: pickled to a worker).
+
+    Arrays: ``posed[name] [V, 3]`` the posed template of each of the subject's test shapes
+    (``sSS_pPP``), ``faces [F, 3]`` the template's triangles.
+    """
+
+    subject: int
+    null_pose: int
+    poses: list[int]
+    posed: dict[str, np.ndarray]
+    faces: np.ndarray
+    seed: int
+    target_vertices: int
+    iterations: int
+    max_surface_distance: float
+    partial: PartialConfig
+    folders: dict[str, str]  # "null", "cuts", "holes" -> folder
+    base_folder: str  # the dataset's folder (the null shape must equal its file)
+
+
+@dataclass
+class SubjectResult:
+    """What a worker wrote: ``{path relative to the root: sha256}`` per folder kind, and the
+    manifest entries of the shapes."""
+
+    subject: int
+    files: dict[str, dict[str, str]] = field(default_factory=dict)
+    shapes: dict[str, list[dict]] = field(default_factory=dict)
+
+
+def subject_jobs(
+    config: HumansConfig, poser: Poser, manifest: dict, root: Path, faces: np.ndarray
+) -> list[SubjectJob]:
+    """One job per test subject, posed in the parent at the attempts ``manifest`` (the
+    dataset's) records.
+
+    Raises:
+        ShapeError: the manifest lacks a test shape, or posing does not reproduce its pose.
+    """
+    subjects, null, poses = partial_layout(config)
+    recorded = {s["name"]: s for s in manifest.get("shapes", [])}
+    names = config.partial_names()
+    jobs = []
+    for s in subjects:
+        posed = {}
+        for p in [null, *poses]:
+            name = shape_name(s, p)
+            if name not in recorded:
+                raise ShapeError(f"{config.name}'s manifest has no shape {name}; regenerate it")
+            attempt = int(recorded[name]["attempt"])
+            got, pose, verts = poser.posed(s, p, attempt)
+            if got != attempt or pose.as_dict() != recorded[name]["angles"]:
+                raise ShapeError(
+                    f"{name}: posing again does not give the pose {config.name}'s manifest "
+                    "records (another anny or generator version?); delete the dataset's folders "
+                    "and generate them again"
+                )
+            posed[name] = verts
+        jobs.append(
+            SubjectJob(
+                subject=s,
+                null_pose=null,
+                poses=poses,
+                posed=posed,
+                faces=faces,
+                seed=config.seed,
+                target_vertices=config.target_vertices,
+                iterations=config.remesh_iterations,
+                max_surface_distance=config.max_surface_distance,
+                partial=config.partial,
+                folders={k: str(Path(root) / n) for k, n in names.items()},
+                base_folder=str(Path(root) / config.name),
+            )
+        )
+    return jobs
+
+
+def process_subject(job: SubjectJob) -> SubjectResult:
+    """Write one subject's null shape and partial shapes (runs in a worker).
+
+    Raises:
+        ShapeError: a remeshing fails its checks three times, or no draw of a partial shape is
+            accepted in ``partial.max_draws``.
+    """
+    result = SubjectResult(job.subject, files={k: {} for k in job.folders})
+    null_pose = shape_name(job.subject, job.null_pose)
+    null_verts, null_faces = _full_remesh(job, null_pose)  # in the null pose's frame
+    name = null_name(job.subject)
+    vn, _, _ = normalize(null_verts, null_faces)
+    result.files["null"] = _write(Path(job.folders["null"]), name, vn, null_faces, None)
+    entry = {"name": name, "subject": name, "pose": f"p{job.null_pose:02d}"}
+    entry |= {"full_shape": null_pose, "n_vertices": len(null_verts)}
+    entry["same_as_full_shape"] = _same_file(
+        Path(job.folders["null"]), Path(job.base_folder), name, null_pose
+    )
+    result.shapes["null"] = [entry]
+    for pose in job.poses:
+        full = _full_remesh(job, shape_name(job.subject, pose))  # the frame to write in
+        for kind_index, kind in enumerate(PARTIAL_KINDS):
+            for copy in range(job.partial.copies):
+                files, entry = _partial_shape(
+                    job, kind, kind_index, pose, copy, full, job.posed[null_pose], null_verts
+                )
+                result.files[kind].update(files)
+                result.shapes.setdefault(kind, []).append(entry | {"null_shape": name})
+    return result
+
+
+def _partial_shape(
+    job: SubjectJob,
+    kind: str,
+    kind_index: int,
+    pose: int,
+    copy: int,
+    full: tuple[np.ndarray, np.ndarray],
+    null_template: np.ndarray,
+    null_verts: np.ndarray,
+) -> tuple[dict[str, str], dict]:
+    """Draw, remesh and write one partial shape; ``full``: its pose's full shape (remeshed, in
+    the posed frame), whose normalization the written shape gets. Returns ``(files, manifest
+    entry)``."""
+    name = partial_name(job.subject, pose, copy)
+    pose_name = shape_name(job.subject, pose)
+    verts, faces = job.posed[pose_name], job.faces
+    piece, info, draws = _draw(job, kind, kind_index, pose, copy, verts, faces)
+    total = float(PT.face_areas(verts, faces).sum())
+    target = max(200, round(job.target_vertices * piece.area / total))  # the full shapes' density
+    pv, pf = R.first_valid(
+        lambda k: R.retry_remesh(
+            piece.verts,
+            piece.faces,
+            target,
+            job.iterations,
+            job.max_surface_distance,
+            k,
+            open_mesh=True,
+        ),
+        f"{name} ({kind}) remeshed",
+        problems=PT.partial_problems,
+    )
+    gt = PT.ground_truth(pv, piece, verts, faces, null_template, null_verts)
+    _, area, center = normalize(*full)
+    files = _write(Path(job.folders[kind]), name, (pv - center) / np.sqrt(area), pf, gt)
+    entry = {
+        "name": name,
+        "subject": null_name(job.subject),
+        "pose": f"p{pose:02d}",
+        "copy": copy,
+        "full_shape": pose_name,
+        **info,
+        "remeshed_area_fraction": round(R.mesh_area(pv, pf) / R.mesh_area(*full), 6),
+        "draws": draws,
+        "n_vertices": len(pv),
+        "boundary_loops": PT.boundary_loops(pf),
+    }
+    return files, entry
+
+
+def _full_remesh(job: SubjectJob, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """The full shape ``name``'s remeshing: the dataset's call, so the dataset's mesh."""
+    return R.first_valid(
+        lambda k: R.retry_remesh(
+            job.posed[name],
+            job.faces,
+            job.target_vertices,
+            job.iterations,
+            job.max_surface_distance,
+            k,
+        ),
+        f"{name} remeshed",
+    )
+
+
+def _draw(
+    job: SubjectJob, kind: str, kind_index: int, pose: int, copy: int, verts, faces
+) -> tuple[PT.Piece, dict, int]:
+    """The first accepted draw of a partial shape: ``(piece, info, number of draws)``."""
+    rng = seeded_rng(job.seed, _PARTIAL, job.subject, pose, kind_index, copy)
+    draw = PT.draw_cut if kind == "cuts" else PT.draw_holes
+    for n in range(1, job.partial.max_draws + 1):
+        out = draw(verts, faces, rng, job.partial)
+        if out is not None:
+            return out[0], out[1], n
+    raise ShapeError(
+        f"{partial_name(job.subject, pose, copy)} ({kind}): no draw accepted in "
+        f"{job.partial.max_draws}; widen the area range of HumansConfig.partial or raise max_draws"
+    )
+
+
+def _write(
+    folder: Path, name: str, verts: np.ndarray, faces: np.ndarray, corres: np.ndarray | None
+) -> dict[str, str]:
+    """Write ``off/NAME.off`` (and ``corres/NAME.vts``, 1-based, when ``corres`` is given);
+    return ``{path relative to the root: sha256}``."""
+    paths = [folder / "off" / f"{name}.off"]
+    write_off(paths[0], verts, faces)
+    if corres is not None:
+        paths.append(folder / "corres" / f"{name}.vts")
+        atomic_write_text(paths[1], "\n".join(str(int(i) + 1) for i in corres) + "\n")
+    return {str(p.relative_to(folder.parent)): sha256_file(p) for p in paths}
+
+
+def _same_file(folder: Path, base: Path, name: str, base_name: str) -> bool:
+    """Whether the null shape ``folder/off/NAME.off`` is the dataset's ``BASE_NAME.off``."""
+    other = base / "off" / f"{base_name}.off"
+    mine = folder / "off" / f"{name}.off"
+    if other.is_file() and other.read_bytes() == mine.read_bytes():
+        return True
+    if other.is_file():
+        a, b = read_shape(mine)[0], read_shape(other)[0]
+        logger.warning(
+            "%s differs from %s (largest vertex offset %.3g; another pymeshlab version?); the "
+            "partial shapes' ground truth holds for %s",
+            mine,
+            other,
+            float(np.abs(a - b).max()) if a.shape == b.shape else float("nan"),
+            mine,
+        )
+    return False
+
+
+def write_partial_manifests(
+    config: HumansConfig, root: Path, results: list[SubjectResult], versions: dict
+) -> None:
+    """Each partial folder's ``test.txt`` and manifest (null first, the partial kinds after)."""
+    names = config.partial_names()
+    for kind, folder_name in names.items():
+        folder = Path(root) / folder_name
+        shapes = [s for r in results for s in r.shapes.get(kind, [])]
+        files = {k: v for r in results for k, v in r.files.get(kind, {}).items()}
+        atomic_write_text(folder / "test.txt", "\n".join(s["name"] for s in shapes) + "\n")
+        files[f"{folder_name}/test.txt"] = sha256_file(folder / "test.txt")
+        manifest = {
+            "generator": "rfmnet.data.humans",
+            "generator_version": GENERATOR_VERSION,
+            "parent": config.name,
+            "partial": kind,
+            "settings": dataclasses.asdict(config.partial),
+            "config": config.to_dict(),
+            "versions": versions,
+            "layout": _layout_note(config, kind),
+            "shapes": shapes,
+            "files": dict(sorted(files.items())),
+        }
+        atomic_write_text(folder / MANIFEST, json.dumps(manifest, indent=1) + "\n")
+
+
+def _layout_note(config: HumansConfig, kind: str) -> str:
+    null = config.partial_names()["null"]
+    if kind == "null":
+        return (
+            "sSS: subject sSS in the null pose, the full shape each partial shape of sSS maps to "
+            "(no corres/: the ground truth is in the partial folders)"
+        )
+    return (
+        f"sSS_pPP_cK: copy K of subject sSS in test pose pPP, {kind}; its full shape is "
+        f"{null}/off/sSS.off; corres/NAME.vts line i: 1-based vertex of that null shape at the "
+        "body point of vertex i; written in the frame of the full shape "
+        f"{config.name}/off/sSS_pPP.off"
+    )
