@@ -397,6 +397,34 @@ def test_reader_pairs_each_partial_shape_with_its_null_shape(humans_partial):
                 part.pair_corres(i, full, 1 - j)
 
 
+def test_the_ground_truth_map_scores_zero(humans_partial, tmp_path):
+    from hydra import compose, initialize_config_dir
+
+    from rfmnet.cli.evaluate import run_evaluation
+
+    root, cfg = humans_partial
+    conf = Path(__file__).resolve().parents[2] / "conf"
+    for kind in ("cuts", "holes"):
+        overrides = [
+            "baseline=gt",
+            f"data=humans_{kind}",
+            f"data.root={root}",
+            f"data.humans.base={cfg.name}",
+            "data.generate=null",
+            "data.k=20",
+            "data.preprocess.k=20",
+            "data.n_workers=1",
+            "data.progress=false",
+            f"paths.cache_dir={tmp_path / 'cache'}",
+            "progress=false",
+        ]
+        with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
+            eval_cfg = compose("eval", overrides=overrides)
+        summary = run_evaluation(eval_cfg, tmp_path / kind)
+        assert summary["dataset"] == f"{cfg.name}_{kind}" and summary["n_pairs"] == 2
+        assert summary["geo_err_mean"] < 1e-9
+
+
 def test_a_second_run_writes_nothing(humans_partial, monkeypatch):
     import rfmnet.data.humans.generate as gen
     import rfmnet.data.humans.model as model
@@ -446,3 +474,34 @@ def test_a_partial_folder_the_generator_did_not_write_is_refused(humans_partial,
     (holes / "notes.txt").unlink()
     (holes / "manifest.json").write_text('{"generator": "rfmnet.data.humans", "complete": false}')
     assert not is_complete(copy / cfg.name, cfg)
+
+
+def test_the_partial_data_configs_ask_for_the_documented_folders(tmp_path, monkeypatch):
+    """``data=humans_cuts`` / ``humans_holes`` ask the generator for data=humans's dataset plus
+    the partial benchmark (what ``python -m rfmnet.data.humans --partial`` writes), and read
+    the folders it writes."""
+    from hydra import compose, initialize_config_dir
+
+    import rfmnet.data.humans as humans_pkg
+    from rfmnet.cli.builders import build_datamodule
+    from rfmnet.data.humans.__main__ import build_parser, config_from_args
+
+    seen = []
+
+    def fake_ensure(root, config):
+        seen.append(config)
+        raise RuntimeError("stop here")
+
+    monkeypatch.setattr(humans_pkg, "ensure_humans", fake_ensure)
+    conf = Path(__file__).resolve().parents[2] / "conf"
+    expected = config_from_args(build_parser().parse_args(["--partial"]))
+    assert expected == HumansConfig(partial=PartialConfig())
+    for kind in ("cuts", "holes"):
+        with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
+            cfg = compose("eval", overrides=[f"data=humans_{kind}", f"paths.data_dir={tmp_path}"])
+        assert (cfg.data.name, cfg.data.full_name) == (f"HUMANS_{kind}", "HUMANS_null")
+        assert cfg.data.pairs == "partial" and cfg.data.feature == "hks"  # the backbone's
+        with pytest.raises(RuntimeError, match="stop here"):
+            build_datamodule(cfg.data)
+        assert seen[-1] == expected
+        assert set(expected.partial_names().values()) >= {cfg.data.name, cfg.data.full_name}

@@ -38,7 +38,13 @@ def build_datamodule(cfg_data: DictConfig) -> ShapePairDataModule:
 
 
 def ensure_embedded_humans(
-    root: str, name: str, vertices: int | None = None, variants: bool = True, **fields
+    root: str,
+    name: str,
+    vertices: int | None = None,
+    variants: bool = True,
+    base: str | None = None,
+    partial: bool = False,
+    **fields,
 ) -> None:
     """Generate the embedded humans dataset under ``root/name`` unless it is complete.
 
@@ -47,23 +53,34 @@ def ensure_embedded_humans(
         name: dataset folder.
         vertices: remeshing target (``None``: the generator's default, 5000).
         variants: also write the re-discretized test sets (Table 2).
+        base: the dataset folder to generate instead of ``name`` (the partial benchmark's data
+            configs: ``name`` is ``<base>_cuts``, one of the folders written beside ``base``).
+        partial: also write the partial benchmark of the test split (``<base>_null``,
+            ``_cuts``, ``_holes``; ``conf/data/humans_cuts.yaml``).
         **fields: other :class:`~rfmnet.data.humans.HumansConfig` fields (e.g. ``children``,
             ``n_test_poses`` of the non-isometric benchmark, ``conf/data/humans_kids.yaml``).
     """
     try:
-        from rfmnet.data.humans import HumansConfig, ensure_humans
+        from rfmnet.data.humans import HumansConfig, PartialConfig, ensure_humans
     except ImportError as exc:  # the synth extra is not installed
         raise ConfigError(
             "the embedded humans dataset needs the 'synth' extra: pip install -e '.[synth]' "
             f"(or make install); import failed with: {exc}"
         ) from exc
     start = time.perf_counter()
-    kwargs: dict = {"name": name}
+    kwargs: dict = {"name": base or name}
     if vertices is not None:
         kwargs["target_vertices"] = int(vertices)
     if not variants:
         kwargs["variants"] = ()
-    known = set(HumansConfig.__dataclass_fields__) - {"name", "target_vertices", "variants"}
+    if partial:
+        kwargs["partial"] = PartialConfig()
+    known = set(HumansConfig.__dataclass_fields__) - {
+        "name",
+        "target_vertices",
+        "variants",
+        "partial",
+    }
     unknown = sorted(set(fields) - known)
     if unknown:
         raise ConfigError(f"data.humans: unknown settings {unknown}; known: {sorted(known)}")
