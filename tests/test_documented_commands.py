@@ -140,12 +140,15 @@ SUBPROCESS = {
 _TRAIN_SETS = ("HUMANS", "FAUST_r", "SCAPE_r", "SMAL_r", "TOSCA_r")
 _HUMAN_VARIANTS = ("iso2k", "iso8k", "dense", "qes", "mc", "cloud", "kids")
 PARTIAL = ("SHREC16_cuts", "SHREC16_holes")  # partial cuts of the two SHREC16_null shapes
+HUMAN_PARTIAL = ("HUMANS_cuts", "HUMANS_holes")  # the same, of two HUMANS_null shapes
 STANDINS = (
     *_TRAIN_SETS,
     "MY_DATASET",  # "your data" (4 small shapes: the geodesics writer computes full matrices)
     *(f"HUMANS_{v}" for v in _HUMAN_VARIANTS),
     "SHREC16_null",
     *PARTIAL,
+    "HUMANS_null",
+    *HUMAN_PARTIAL,
 )
 
 
@@ -284,6 +287,7 @@ def write_standins(root: Path) -> None:
         folder = write_dataset(root, f"HUMANS_{v}", n_shapes=4, seed=seed, cloud=v == "cloud")
         _write_lists(folder, ("train", "test"))
     write_partial_datasets(root, "SHREC16_null", {k: k.split("_")[1] for k in PARTIAL})
+    write_partial_datasets(root, "HUMANS_null", {k: k.split("_")[1] for k in HUMAN_PARTIAL})
 
 
 # ------------------------------------------------------------------------------- running
