@@ -307,6 +307,9 @@ def test_the_kids_data_config_is_the_documented_command(tmp_path, monkeypatch):
     args = build_parser().parse_args(command.replace("#", " ").split())
     assert seen == [config_from_args(args)]
     assert seen[0].children == 2 and seen[0].is_child(seen[0].n_subjects - 1)
+    # bodies and poses are drawn per (seed, index): with data=humans' seed the test adults would
+    # be HUMANS training shapes, byte for byte (it was so before this check)
+    assert seen[0].seed != HumansConfig().seed
 
 
 def test_splits_are_disjoint_by_construction():
