@@ -35,9 +35,9 @@ from rfmnet.data.humans.config import (
     VariantConfig,
     small_config,
 )
-from rfmnet.data.humans.generate import ensure_humans, generate_humans, split_names, val_names
+from rfmnet.data.humans.generate import ensure_humans, generate_humans
 from rfmnet.data.humans.manifest import is_complete, read_manifest
-from rfmnet.data.humans.poser import shape_name
+from rfmnet.data.humans.poser import shape_name, split_names, val_names
 
 __all__ = [
     "DEFAULT_VARIANTS",

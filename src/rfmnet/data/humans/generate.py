@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import logging
-import multiprocessing
 import os
 import time
 import zlib
@@ -63,11 +62,11 @@ from rfmnet.data.humans.manifest import (
     split_of,
     write_splits_and_manifests,
 )
-from rfmnet.data.humans.poser import Poser, seeded_rng, shape_name
+from rfmnet.data.humans.pool import map_in_pool, pool, progress_bar
+from rfmnet.data.humans.poser import Poser, seeded_rng, split_names, val_names
 from rfmnet.errors import ConfigError, ShapeError
 from rfmnet.geometry.io import write_off
 from rfmnet.geometry.normalize import normalize
-from rfmnet.runtime import terminate_executor
 
 logger = logging.getLogger(__name__)
 
@@ -80,27 +79,6 @@ _SECONDS_PER_SHAPE = 0.35  # posing, ground truth, writing
 _SECONDS_PER_1K_ISO = 0.55  # isotropic remeshing, per 1,000 target vertices
 _SECONDS_PER_VARIANT = {"dense": 0.2, "qes": 1.6, "mc": 1.0, "cloud": 0.1}
 _SECONDS_MODEL_BUILD = 180.0
-
-
-def split_names(config: HumansConfig) -> tuple[list[str], list[str]]:
-    """Names of the training and test shapes (training subjects x training poses, test
-    subjects x test poses)."""
-    n_s, n_p = config.n_train_subjects, config.n_train_poses
-    test_s = range(n_s, n_s + config.n_test_subjects)
-    test_p = range(n_p, n_p + config.n_test_poses)
-    train = [shape_name(s, p) for s in range(n_s) for p in range(n_p)]
-    test = [shape_name(s, p) for s in test_s for p in test_p]
-    return train, test
-
-
-def val_names(config: HumansConfig) -> list[str]:
-    """Names of the validation shapes (validation subjects x validation poses, numbered after
-    the test ones); empty when the config has no validation split."""
-    s0 = config.n_train_subjects + config.n_test_subjects
-    p0 = config.n_train_poses + config.n_test_poses
-    return [
-        shape_name(s, p) for s in range(s0, config.n_subjects) for p in range(p0, config.n_poses)
-    ]
 
 
 # ------------------------------------------------------------------------------------------
@@ -204,11 +182,6 @@ def process_shape(job: ShapeJob) -> ShapeResult:
         result.files.update(_write_shape(Path(job.folders[dataset]), job.name, v, f, corres))
         result.counts[dataset] = len(v)
     return result
-
-
-def _init_worker() -> None:
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ[var] = "1"
 
 
 # ------------------------------------------------------------------------------------------
@@ -343,8 +316,8 @@ def _generate_partial(
         jobs = PS.subject_jobs(config, poser, manifest, root, model.faces)
     finally:
         model.torch_threads(torch_threads)
-    bar = _progress(len(jobs), f"{config.name} partial", progress, unit="subject")
-    results = _map_in_pool(PS.process_subject, jobs, n_workers, bar)
+    bar = progress_bar(len(jobs), f"{config.name} partial", progress, unit="subject")
+    results = map_in_pool(PS.process_subject, jobs, n_workers, bar)
     PS.write_partial_manifests(config, root, results, package_versions())
     n_partial = sum(len(r.shapes.get(k, [])) for r in results for k in PARTIAL_KINDS)
     logger.info(
@@ -355,31 +328,6 @@ def _generate_partial(
         time.perf_counter() - start,
         n_workers,
     )
-
-
-def _map_in_pool(fn, jobs: list, n_workers: int, bar) -> list:
-    """``[fn(job) for job in jobs]`` in the worker pool (without one: in this process)."""
-    executor = _executor(n_workers)
-    try:
-        if executor is None:
-            out = []
-            for job in jobs:
-                out.append(fn(job))
-                bar.update(1)
-            return out
-        futures = [executor.submit(fn, job) for job in jobs]
-        for future in cf.as_completed(futures):
-            future.result()  # the first error ends the run
-            bar.update(1)
-        return [f.result() for f in futures]
-    except BaseException:  # an error, Ctrl-C or SIGTERM: do not wait for running remeshings
-        if executor is not None:
-            terminate_executor(executor)
-        raise
-    finally:
-        bar.close()
-        if executor is not None:
-            executor.shutdown(wait=True, cancel_futures=True)
 
 
 def _run(
@@ -407,10 +355,9 @@ def _run(
         used[name] = (job.attempt, pose)
         return job
 
-    bar = _progress(len(order), config.name, progress)
-    executor = _executor(n_workers)
+    bar = progress_bar(len(order), config.name, progress)
     pending: dict = {}
-    try:
+    with pool(n_workers, bar) as executor:
         for name in order:
             _submit(executor, pending, make_job(name, 0))
         while pending:
@@ -422,14 +369,6 @@ def _run(
             failures += 1
             _check_retry(config, name, result)
             _submit(executor, pending, make_job(name, result.attempt + 1))
-    except BaseException:  # an error, Ctrl-C or SIGTERM: do not wait for running remeshings
-        if executor is not None:
-            terminate_executor(executor)
-        raise
-    finally:
-        bar.close()
-        if executor is not None:
-            executor.shutdown(wait=True, cancel_futures=True)
     return used, results, failures
 
 
@@ -486,18 +425,6 @@ def _check_retry(config: HumansConfig, name: str, result: ShapeResult) -> None:
         )
 
 
-def _executor(n_workers: int) -> cf.ProcessPoolExecutor | None:
-    if n_workers == 0:
-        return None
-    # spawn: workers start clean (no inherited torch / OpenMP / warp state) and import only
-    # numpy, scipy, trimesh and pymeshlab.
-    return cf.ProcessPoolExecutor(
-        max_workers=n_workers,
-        mp_context=multiprocessing.get_context("spawn"),
-        initializer=_init_worker,
-    )
-
-
 def _next_done(pending: dict) -> tuple[str, ShapeResult]:
     """Pop one finished entry of ``{name: Future | ShapeResult}``."""
     for name, item in pending.items():
@@ -508,22 +435,6 @@ def _next_done(pending: dict) -> tuple[str, ShapeResult]:
     name = next(n for n, f in pending.items() if f is future)
     pending.pop(name)
     return name, future.result()
-
-
-class _NoBar:
-    def update(self, n: int = 1) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
-def _progress(total: int, name: str, enabled: bool, unit: str = "shape"):
-    if not enabled:
-        return _NoBar()
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, desc=f"generating {name}", unit=unit)
 
 
 def ensure_humans(

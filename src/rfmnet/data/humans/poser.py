@@ -34,6 +34,27 @@ def shape_name(subject: int, pose: int) -> str:
     return f"s{subject:02d}_p{pose:02d}"
 
 
+def split_names(config: HumansConfig) -> tuple[list[str], list[str]]:
+    """Names of the training and test shapes (training subjects x training poses, test
+    subjects x test poses)."""
+    n_s, n_p = config.n_train_subjects, config.n_train_poses
+    test_s = range(n_s, n_s + config.n_test_subjects)
+    test_p = range(n_p, n_p + config.n_test_poses)
+    train = [shape_name(s, p) for s in range(n_s) for p in range(n_p)]
+    test = [shape_name(s, p) for s in test_s for p in test_p]
+    return train, test
+
+
+def val_names(config: HumansConfig) -> list[str]:
+    """Names of the validation shapes (validation subjects x validation poses, numbered after
+    the test ones); empty when the config has no validation split."""
+    s0 = config.n_train_subjects + config.n_test_subjects
+    p0 = config.n_train_poses + config.n_test_poses
+    return [
+        shape_name(s, p) for s in range(s0, config.n_subjects) for p in range(p0, config.n_poses)
+    ]
+
+
 class Poser:
     """Poses subjects in the parent, re-drawing self-intersecting poses."""
 
