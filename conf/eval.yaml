@@ -20,6 +20,7 @@ tta:                    # refine=tta: fine-tune a copy of the model on each test
   then: null            # refinement after it: null | zoomout | mwp
   seed: 0               # order of the pairs with scope=set
   loss: null            # e.g. {w_orth: 1.0, w_bij: 1.0}: structural penalties added to Eq. 7 while adapting
+  params: null          # adapt only these parameters (glob patterns), e.g. [backbone.last_linear.*]; null: all
 method: null            # name in summary.json (default: baseline name or "rfmnet")
 norm: sqrt_area         # sqrt_area | diameter
 eval:

@@ -19,6 +19,7 @@ tta:                    # refine=tta: Adam steps on the pair with Eq. 7 (the che
   then: null            # refinement after it: null | zoomout | mwp
   seed: 0
   loss: null            # e.g. {w_orth: 1.0, w_bij: 1.0}: structural penalties added to Eq. 7 while adapting
+  params: null          # adapt only these parameters (glob patterns), e.g. [backbone.last_linear.*]; null: all
 zoomout:                # with refine=zoomout (null: the checkpoint's zoomout settings)
   k_start: null
   step: null

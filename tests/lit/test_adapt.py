@@ -65,6 +65,21 @@ def test_adapt_fits_a_copy_and_leaves_the_model_untouched(tiny_ckpt, pair):
     assert (p_model == p_same).all() and same.losses == []
 
 
+def test_params_adapts_only_the_matching_parameters(tiny_ckpt, pair):
+    model = load_model(tiny_ckpt)
+    x, y = pair
+    model.predict_p2p({"x": x, "y": y}, refine=None)  # the forward clamps diffusion times
+    before = _state(model)
+    adapted = adapt(model, [(x, y)], TTAConfig(steps=3, lr=1e-2, params=["*.last_linear.*"]))
+    changed = {n for n, t in adapted.model.state_dict().items() if not torch.equal(t, before[n])}
+    assert changed == {"backbone.last_linear.weight", "backbone.last_linear.bias"}
+    assert all(p.requires_grad for p in model.parameters())  # the model itself is not frozen
+    with pytest.raises(ConfigError, match="matches no parameter"):
+        adapt(model, [(x, y)], TTAConfig(steps=1, params=["backbone.head.*"]))
+    with pytest.raises(ConfigError, match="list of glob patterns"):
+        TTAConfig.from_mapping({"params": "backbone.last_linear.*"})
+
+
 def test_a_non_finite_pair_leaves_the_weights_and_stops(tiny_ckpt, pair, caplog):
     model = load_model(tiny_ckpt)
     x, y = pair

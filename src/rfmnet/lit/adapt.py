@@ -21,6 +21,7 @@ Example::
 from __future__ import annotations
 
 import copy
+import fnmatch
 import logging
 import math
 import time
@@ -57,6 +58,9 @@ class TTAConfig:
         loss: weights of the structural penalties added to Eq. 7 while adapting (``w_orth``,
             ``w_bij``, ``w_lap``, ``w_desc`` of :class:`~rfmnet.losses.FmapLoss`); ``None``: the
             checkpoint's own unsupervised loss (plain Eq. 7 for a supervised checkpoint).
+        params: the parameters that adapt, as glob patterns on the model's parameter names
+            (e.g. ``["backbone.last_linear.*"]``, ``["*diffusion_time"]``); ``None``: all of
+            them. The others stay as in the checkpoint.
     """
 
     steps: int = 10
@@ -65,6 +69,7 @@ class TTAConfig:
     then: str | None = None
     seed: int = 0
     loss: Mapping | None = None
+    params: Sequence[str] | None = None
 
     def __post_init__(self) -> None:
         if self.steps < 0:
@@ -80,6 +85,13 @@ class TTAConfig:
         if self.loss is not None:
             object.__setattr__(self, "loss", dict(self.loss))
             build_loss("unsup", **self.loss)  # unknown or negative weights: ConfigError now
+        if self.params is not None:
+            if isinstance(self.params, str) or not all(isinstance(p, str) for p in self.params):
+                raise ConfigError(
+                    f"tta.params={self.params!r}: give a list of glob patterns on parameter "
+                    "names, e.g. [backbone.last_linear.*], or null for all parameters"
+                )
+            object.__setattr__(self, "params", tuple(self.params))
 
     @classmethod
     def from_mapping(cls, values: Mapping | None) -> TTAConfig:
@@ -179,11 +191,31 @@ def _adaptable_copy(model, cfg: TTAConfig):
     use), refining with ``cfg.then``, with the unsupervised loss it adapts with."""
     net = copy.deepcopy(model).eval()
     net.refine = cfg.then
+    if cfg.params is not None:
+        _freeze_all_but(net, cfg.params)
     if cfg.loss is not None:
         net.loss_fn = build_loss("unsup", **cfg.loss)
     elif net.loss_fn.name != "unsup":  # a supervised checkpoint adapts with plain Eq. 7
         net.loss_fn = build_loss("unsup")
     return net
+
+
+def _freeze_all_but(net, patterns: Sequence[str]) -> None:
+    """Leave ``requires_grad`` on only for the parameters whose name matches a pattern.
+
+    Raises:
+        ConfigError: a pattern matches no parameter (the error lists the names' prefixes).
+    """
+    names = [name for name, _ in net.named_parameters()]
+    for pattern in patterns:
+        if not any(fnmatch.fnmatchcase(name, pattern) for name in names):
+            prefixes = sorted({name.rsplit(".", 1)[0] for name in names})
+            raise ConfigError(
+                f"tta.params: {pattern!r} matches no parameter of the model; its parameters "
+                f"are under {prefixes} (use globs such as 'backbone.last_linear.*')"
+            )
+    for name, param in net.named_parameters():
+        param.requires_grad_(any(fnmatch.fnmatchcase(name, p) for p in patterns))
 
 
 def _step(net, opt, params, guard: NonFiniteGuard, x: dict, y: dict, step: int):
