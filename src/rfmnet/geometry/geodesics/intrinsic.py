@@ -252,21 +252,9 @@ def flip_to_delaunay(tri: Triangulation, eps: float = DELAUNAY_EPS) -> int:
     Returns:
         The number of flips.
     """
-    faces, twin, length = tri.faces, tri.twin, tri.length
-    w = _cot_weights(tri.corner_lengths()).reshape(-1)
-    h_all = np.arange(len(twin))
-    interior = twin > h_all
-    bad = interior & (w + np.where(twin >= 0, w[np.maximum(twin, 0)], 0.0) < -eps)
-    queue = collections.deque(int(h) for h in np.flatnonzero(bad))
-    queued = np.zeros(len(twin), dtype=bool)
-    queued[list(queue)] = True
+    twin = tri.twin
+    queue, queued = _initial_flip_queue(tri, eps)
     n_flips = 0
-
-    def cot_of(h: int) -> float:
-        f, c = divmod(h, 3)
-        b = 3 * f
-        return _half_cot(length[h], length[b + (c + 1) % 3], length[b + (c + 2) % 3])
-
     while queue:
         h = queue.popleft()
         queued[h] = False
@@ -275,50 +263,89 @@ def flip_to_delaunay(tri: Triangulation, eps: float = DELAUNAY_EPS) -> int:
             continue
         if t < h:  # the edge is represented by its smaller halfedge
             h, t = t, h
-        fa, fb = h // 3, t // 3
-        if fa == fb:
+        if not _flip_edge(tri, h, t, eps):
             continue
-        if cot_of(h) + cot_of(t) >= -eps:
-            continue
-        ca, cb = h % 3, t % 3
-        h1, h2 = 3 * fa + (ca + 1) % 3, 3 * fa + (ca + 2) % 3  # j->k, k->i
-        t1, t2 = 3 * fb + (cb + 1) % 3, 3 * fb + (cb + 2) % 3  # i->l, l->j
-        if twin[h2] == t1 or twin[h1] == t2:  # a degree-2 vertex: the flip would fold
-            continue
-        i, j = int(faces[fa, ca]), int(faces[fa, (ca + 1) % 3])
-        k, l_ = int(faces[fa, (ca + 2) % 3]), int(faces[fb, (cb + 2) % 3])
-        l_ij, l_jk, l_ki = length[h], length[h1], length[h2]
-        l_il, l_lj = length[t1], length[t2]
-        # lay out i = (0, 0), j = (l_ij, 0), k above, l below the edge
-        xk = (l_ij**2 + l_ki**2 - l_jk**2) / (2 * l_ij)
-        yk = np.sqrt(max(l_ki**2 - xk**2, 0.0))
-        xl = (l_ij**2 + l_il**2 - l_lj**2) / (2 * l_ij)
-        yl = -np.sqrt(max(l_il**2 - xl**2, 0.0))
-        new_len = float(np.hypot(xk - xl, yk - yl))
-        if not np.isfinite(new_len):
-            continue
-        # new faces: A' = (k, i, l), B' = (l, j, k)
-        moved = {h2: 3 * fa + 0, t1: 3 * fa + 1, t2: 3 * fb + 0, h1: 3 * fb + 1}
-        old_twin = {old: int(twin[old]) for old in moved}
-        old_len = {old: float(length[old]) for old in moved}
-        faces[fa] = (k, i, l_)
-        faces[fb] = (l_, j, k)
-        for old, new in moved.items():
-            ot = old_twin[old]
-            ot = moved.get(ot, ot)
-            twin[new] = ot
-            if ot >= 0:
-                twin[ot] = new
-            length[new] = old_len[old]
-        na, nb = 3 * fa + 2, 3 * fb + 2  # l->k and k->l
-        twin[na], twin[nb] = nb, na
-        length[na] = length[nb] = new_len
         n_flips += 1
+        fa, fb = h // 3, t // 3
         for e in (3 * fa, 3 * fa + 1, 3 * fb, 3 * fb + 1):
             if not queued[e]:
                 queue.append(e)
                 queued[e] = True
     return n_flips
+
+
+def _initial_flip_queue(tri: Triangulation, eps: float) -> tuple[collections.deque, np.ndarray]:
+    """The interior edges that are not Delaunay (by their smaller halfedge), all checked at once,
+    and the ``[3F]`` mask of the halfedges in that queue."""
+    twin = tri.twin
+    w = _cot_weights(tri.corner_lengths()).reshape(-1)
+    h_all = np.arange(len(twin))
+    interior = twin > h_all
+    bad = interior & (w + np.where(twin >= 0, w[np.maximum(twin, 0)], 0.0) < -eps)
+    queue = collections.deque(int(h) for h in np.flatnonzero(bad))
+    queued = np.zeros(len(twin), dtype=bool)
+    queued[list(queue)] = True
+    return queue, queued
+
+
+def _halfedge_cot(length: np.ndarray, h: int) -> float:
+    """Half the cotangent of the angle opposite halfedge ``h``, from its face's lengths."""
+    f, c = divmod(h, 3)
+    b = 3 * f
+    return _half_cot(length[h], length[b + (c + 1) % 3], length[b + (c + 2) % 3])
+
+
+def _flip_edge(tri: Triangulation, h: int, t: int, eps: float) -> bool:
+    """Flip the edge of halfedges ``h < t`` (in place) if it is not Delaunay and can flip.
+
+    Returns:
+        Whether it flipped: not for an edge inside one face, a Delaunay edge, an edge at a
+        degree-2 vertex (the flip would fold) or a non-finite new length.
+    """
+    faces, twin, length = tri.faces, tri.twin, tri.length
+    fa, fb = h // 3, t // 3
+    if fa == fb:
+        return False
+    if _halfedge_cot(length, h) + _halfedge_cot(length, t) >= -eps:
+        return False
+    ca, cb = h % 3, t % 3
+    h1, h2 = 3 * fa + (ca + 1) % 3, 3 * fa + (ca + 2) % 3  # j->k, k->i
+    t1, t2 = 3 * fb + (cb + 1) % 3, 3 * fb + (cb + 2) % 3  # i->l, l->j
+    if twin[h2] == t1 or twin[h1] == t2:  # a degree-2 vertex: the flip would fold
+        return False
+    i, j = int(faces[fa, ca]), int(faces[fa, (ca + 1) % 3])
+    k, l_ = int(faces[fa, (ca + 2) % 3]), int(faces[fb, (cb + 2) % 3])
+    new_len = _flipped_length(length[h], length[h1], length[h2], length[t1], length[t2])
+    if not np.isfinite(new_len):
+        return False
+    # new faces: A' = (k, i, l), B' = (l, j, k)
+    moved = {h2: 3 * fa + 0, t1: 3 * fa + 1, t2: 3 * fb + 0, h1: 3 * fb + 1}
+    old_twin = {old: int(twin[old]) for old in moved}
+    old_len = {old: float(length[old]) for old in moved}
+    faces[fa] = (k, i, l_)
+    faces[fb] = (l_, j, k)
+    for old, new in moved.items():
+        ot = old_twin[old]
+        ot = moved.get(ot, ot)
+        twin[new] = ot
+        if ot >= 0:
+            twin[ot] = new
+        length[new] = old_len[old]
+    na, nb = 3 * fa + 2, 3 * fb + 2  # l->k and k->l
+    twin[na], twin[nb] = nb, na
+    length[na] = length[nb] = new_len
+    return True
+
+
+def _flipped_length(l_ij: float, l_jk: float, l_ki: float, l_il: float, l_lj: float) -> float:
+    """Length of the new edge ``k-l`` when the edge ``i-j`` of triangles ``(i, j, k)`` and
+    ``(j, i, l)`` flips, from laying them out in the plane (possibly not finite)."""
+    # lay out i = (0, 0), j = (l_ij, 0), k above, l below the edge
+    xk = (l_ij**2 + l_ki**2 - l_jk**2) / (2 * l_ij)
+    yk = np.sqrt(max(l_ki**2 - xk**2, 0.0))
+    xl = (l_ij**2 + l_il**2 - l_lj**2) / (2 * l_ij)
+    yl = -np.sqrt(max(l_il**2 - xl**2, 0.0))
+    return float(np.hypot(xk - xl, yk - yl))
 
 
 def robust_mesh(verts: np.ndarray, faces: np.ndarray) -> Triangulation:
