@@ -92,49 +92,76 @@ def shot_descriptors(
         ShapeError: malformed or non-finite vertices, faces or normals, or bad parameters.
     """
     verts, faces = _check_shape(verts, faces)
-    n_verts = len(verts)
+    n_cos_bins, chunk_size = _check_params(radius, n_cos_bins, chunk_size)
+    normals = _shot_normals(verts, faces, normals)
+    out = np.zeros((len(verts), N_SECTORS * n_cos_bins), dtype=np.float32)
+    if len(verts) == 0:
+        return out
+    n_sparse = _fill_descriptors(
+        out, verts, normals, float(radius), n_cos_bins, chunk_size, min_neighbors
+    )
+    if n_sparse:
+        log.warning(
+            "SHOT: %d of %d vertices have fewer than %d neighbours within radius %.4g and get a "
+            "zero descriptor; increase the radius if this is many",
+            n_sparse,
+            len(verts),
+            min_neighbors,
+            radius,
+        )
+    return out
+
+
+def _check_params(radius: float, n_cos_bins: int, chunk_size: int) -> tuple[int, int]:
+    """Validate the SHOT parameters; returns ``(n_cos_bins, chunk_size)`` as ints."""
     if not (np.isfinite(radius) and radius > 0):
         raise ShapeError(f"SHOT radius must be a positive number, got {radius}")
     if int(n_cos_bins) < 2:
         raise ShapeError(f"n_cos_bins must be >= 2 for interpolation, got {n_cos_bins}")
     if int(chunk_size) < 1:
         raise ShapeError(f"chunk_size must be >= 1, got {chunk_size}")
-    n_cos_bins, chunk_size = int(n_cos_bins), int(chunk_size)
-    dim = N_SECTORS * n_cos_bins
+    return int(n_cos_bins), int(chunk_size)
 
+
+def _shot_normals(verts: np.ndarray, faces: np.ndarray, normals: np.ndarray | None) -> np.ndarray:
+    """``[V, 3]`` unit normals: the given ones (checked, normalized) or computed ones."""
     if normals is None:
-        normals = _vertex_normals(verts, faces) if len(faces) else _pca_normals(verts)
-    else:
-        normals = np.asarray(normals, dtype=np.float64)
-        if normals.shape != verts.shape or not np.all(np.isfinite(normals)):
-            raise ShapeError(
-                f"normals must be a finite [V, 3] = {list(verts.shape)} array, "
-                f"got shape {list(normals.shape)}"
-            )
-        normals = _unit(normals)
+        return _vertex_normals(verts, faces) if len(faces) else _pca_normals(verts)
+    normals = np.asarray(normals, dtype=np.float64)
+    if normals.shape != verts.shape or not np.all(np.isfinite(normals)):
+        raise ShapeError(
+            f"normals must be a finite [V, 3] = {list(verts.shape)} array, "
+            f"got shape {list(normals.shape)}"
+        )
+    return _unit(normals)
 
-    out = np.zeros((n_verts, dim), dtype=np.float32)
-    if n_verts == 0:
-        return out
+
+def _fill_descriptors(
+    out: np.ndarray,
+    verts: np.ndarray,
+    normals: np.ndarray,
+    radius: float,
+    n_cos_bins: int,
+    chunk_size: int,
+    min_neighbors: int,
+) -> int:
+    """Write the descriptors into ``out [V, D]`` (float32), ``chunk_size`` centres at a time,
+    zeroing those of vertices with fewer than ``min_neighbors`` neighbours.
+
+    Returns:
+        The number of such sparse vertices.
+    """
+    n_verts = len(verts)
     tree = cKDTree(verts)
     n_sparse = 0
     for start in range(0, n_verts, chunk_size):
         centres = np.arange(start, min(start + chunk_size, n_verts))
-        desc, n_nbrs = _shot_chunk(verts, normals, tree, centres, float(radius), n_cos_bins)
+        desc, n_nbrs = _shot_chunk(verts, normals, tree, centres, radius, n_cos_bins)
         sparse = n_nbrs < min_neighbors
         desc[sparse] = 0.0
         n_sparse += int(sparse.sum())
         out[centres] = desc.astype(np.float32)
-    if n_sparse:
-        log.warning(
-            "SHOT: %d of %d vertices have fewer than %d neighbours within radius %.4g and get a "
-            "zero descriptor; increase the radius if this is many",
-            n_sparse,
-            n_verts,
-            min_neighbors,
-            radius,
-        )
-    return out
+    return n_sparse
 
 
 def _shot_chunk(
