@@ -51,6 +51,19 @@ def eigendecomposition(
         ShapeError: ``k`` not smaller than the vertex count, or every retry failed.
     """
     n = L.shape[0]
+    _check_k(n, k, name)
+    mass = np.asarray(mass, dtype=np.float64)
+    M = sp.diags(mass).tocsc()
+    L = sp.csc_matrix(L, dtype=np.float64)
+    evecs = _shift_invert_eigsh(L, M, k, eps=eps, tol=tol, max_retries=max_retries, name=name)
+    evals, evecs = _rayleigh_pairs(L, mass, evecs)
+    if not (np.isfinite(evals).all() and np.isfinite(evecs).all()):
+        raise ShapeError(f"{name}: eigendecomposition produced non-finite values")
+    return evals, evecs
+
+
+def _check_k(n: int, k: int, name: str) -> None:
+    """Raise unless ``1 <= k < n`` (``n`` vertices)."""
     if k < 1:
         raise ShapeError(f"{name}: k={k} eigenpairs requested; k must be >= 1")
     if k >= n:
@@ -58,9 +71,25 @@ def eigendecomposition(
             f"{name}: has {n} vertices but k={k} eigenpairs were requested; use k <= {n - 1} "
             "(k=N, which sets data.preprocess.k) or a finer mesh"
         )
-    mass = np.asarray(mass, dtype=np.float64)
-    M = sp.diags(mass).tocsc()
-    L = sp.csc_matrix(L, dtype=np.float64)
+
+
+def _shift_invert_eigsh(
+    L: sp.csc_matrix,
+    M: sp.csc_matrix,
+    k: int,
+    *,
+    eps: float,
+    tol: float,
+    max_retries: int,
+    name: str,
+) -> np.ndarray:
+    """Eigenvectors ``[V, k]`` of ``(L + shift I) φ = λ M φ`` nearest ``σ = shift``, the shift
+    starting at ``eps`` and growing ×10 on each failure (``max_retries`` times).
+
+    Raises:
+        ShapeError: every attempt failed.
+    """
+    n = L.shape[0]
     shift = eps
     last_err: Exception | None = None
     for _attempt in range(max_retries + 1):
@@ -70,17 +99,23 @@ def eigendecomposition(
             # solves several times cheaper than eigsh's default factorization.
             lu = sla.splu((op - shift * M).tocsc(), permc_spec="MMD_AT_PLUS_A")
             op_inv = sla.LinearOperator((n, n), matvec=lu.solve, dtype=np.float64)
-            evals, evecs = sla.eigsh(op, k=k, M=M, sigma=shift, which="LM", OPinv=op_inv, tol=tol)
-            break
+            _evals, evecs = sla.eigsh(op, k=k, M=M, sigma=shift, which="LM", OPinv=op_inv, tol=tol)
+            return evecs
         except (RuntimeError, sla.ArpackError, sla.ArpackNoConvergence, ValueError) as exc:
             last_err = exc
             log.warning("%s: eigsh failed with shift %.1e (%s); retrying", name, shift, exc)
             shift *= 10.0
-    else:
-        raise ShapeError(
-            f"{name}: eigendecomposition failed after {max_retries + 1} attempts ({last_err}); "
-            "the mesh may be degenerate: check for isolated pieces or zero-area regions"
-        )
+    raise ShapeError(
+        f"{name}: eigendecomposition failed after {max_retries + 1} attempts ({last_err}); "
+        "the mesh may be degenerate: check for isolated pieces or zero-area regions"
+    )
+
+
+def _rayleigh_pairs(
+    L: sp.csc_matrix, mass: np.ndarray, evecs: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mass-normalize ``evecs [V, k]`` exactly and sort them by their Rayleigh quotients
+    ``φᵀ L φ`` (clipped at 0): the eigenvalues of ``L`` itself, without the shift's bias."""
     # eigsh returns M-orthonormal vectors up to round-off; renormalize columns exactly.
     norms = np.sqrt(np.einsum("vk,v,vk->k", evecs, mass, evecs))
     evecs = evecs / norms
@@ -89,6 +124,4 @@ def eigendecomposition(
     order = np.argsort(evals)
     evals = np.clip(evals[order], 0.0, None)
     evecs = evecs[:, order]
-    if not (np.isfinite(evals).all() and np.isfinite(evecs).all()):
-        raise ShapeError(f"{name}: eigendecomposition produced non-finite values")
     return evals, evecs
