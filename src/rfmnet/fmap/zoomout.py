@@ -58,6 +58,25 @@ def zoomout(
     """
     if step < 1:
         raise ConfigError(f"zoomout step must be >= 1, got {step}")
+    kx_end, ky_end = _end_sizes(spec_x, spec_y, k_end)
+    is_p2p = not (init.is_floating_point() or init.is_complex())
+    kx, ky = _start_sizes(init, is_p2p, k_start, kx_end, ky_end)
+    if is_p2p:
+        C = fmap_from_p2p(init, spec_x.truncate(kx), spec_y.truncate(ky))
+    else:
+        C = init[..., :kx, :ky]
+    while True:
+        p2p = p2p_from_fmap(C, spec_x.evecs, spec_y.evecs, workers=workers)
+        if kx == kx_end and ky == ky_end:
+            return p2p, C
+        kx, ky = min(kx + step, kx_end), min(ky + step, ky_end)
+        C = fmap_from_p2p(p2p, spec_x.truncate(kx), spec_y.truncate(ky))
+
+
+def _end_sizes(
+    spec_x: Spectrum, spec_y: Spectrum, k_end: int | tuple[int, int] | None
+) -> tuple[int, int]:
+    """``(kx_end, ky_end)``: ``k_end``, by default all the eigenvectors given; checked."""
     kx_max, ky_max = spec_x.k, spec_y.k
     kx_end, ky_end = (kx_max, ky_max) if k_end is None else _pair(k_end)
     if kx_end > kx_max or ky_end > ky_max:
@@ -65,8 +84,18 @@ def zoomout(
             f"zoomout k_end = {(kx_end, ky_end)} but only {kx_max} eigenvectors on M and {ky_max} "
             "on N were given; compute more eigenpairs or lower k_end"
         )
+    return kx_end, ky_end
 
-    is_p2p = not (init.is_floating_point() or init.is_complex())
+
+def _start_sizes(
+    init: torch.Tensor,
+    is_p2p: bool,
+    k_start: int | tuple[int, int] | None,
+    kx_end: int,
+    ky_end: int,
+) -> tuple[int, int]:
+    """``(kx, ky)`` to start from: ``k_start``, by default the size of a functional map ``init``
+    (32, clipped at the end sizes, for a pointwise map); checked against ``init`` and the end."""
     if is_p2p:
         if k_start is None:
             kx, ky = min(DEFAULT_K_START, kx_end), min(DEFAULT_K_START, ky_end)
@@ -83,14 +112,4 @@ def zoomout(
         raise ConfigError(
             f"zoomout needs 1 <= k_start <= k_end, got {(kx, ky)} -> {(kx_end, ky_end)}"
         )
-
-    if is_p2p:
-        C = fmap_from_p2p(init, spec_x.truncate(kx), spec_y.truncate(ky))
-    else:
-        C = init[..., :kx, :ky]
-    while True:
-        p2p = p2p_from_fmap(C, spec_x.evecs, spec_y.evecs, workers=workers)
-        if kx == kx_end and ky == ky_end:
-            return p2p, C
-        kx, ky = min(kx + step, kx_end), min(ky + step, ky_end)
-        C = fmap_from_p2p(p2p, spec_x.truncate(kx), spec_y.truncate(ky))
+    return kx, ky
