@@ -54,6 +54,31 @@ def preprocess_config(preprocess: dict | None, k: int, feature: str) -> Preproce
     return PreprocessConfig(**pre)
 
 
+def _check_inputs(k: int, preprocess_k: int, pairs: str, full_name: str | None) -> None:
+    """The model's ``k`` fits the preprocessed eigenpairs; partial pairs name their full set."""
+    if k > preprocess_k:
+        raise ConfigError(
+            f"model k={k} is larger than the preprocessed eigenpairs "
+            f"preprocess.k={preprocess_k}; raise data.preprocess.k or lower k"
+        )
+    if pairs == "partial" and not full_name:
+        raise ConfigError("data.pairs=partial needs data.full_name (the full shapes' folder)")
+
+
+def _check_cloud_augment(cloud_augment: float, cloud_copies: int, pairs: str) -> None:
+    """``cloud_augment`` is a probability, ``cloud_copies >= 1``, and the pairs are full ones."""
+    if not 0 <= float(cloud_augment) <= 1 or int(cloud_copies) < 1:
+        raise ConfigError(
+            f"data.cloud_augment={cloud_augment} must be in [0, 1] and "
+            f"data.cloud_copies={cloud_copies} at least 1"
+        )
+    if float(cloud_augment) > 0 and pairs == "partial":
+        raise ConfigError(
+            "data.cloud_augment is for full shapes; partial pairs (data.pairs=partial) map "
+            "to another set, whose shapes it does not resample: set data.cloud_augment=0"
+        )
+
+
 class ShapePairDataModule(L.LightningDataModule):
     """Pairs of preprocessed shapes for training and evaluation.
 
@@ -138,28 +163,13 @@ class ShapePairDataModule(L.LightningDataModule):
         self.pair_mode, self.include_self = pairs, include_self
         self.feature, self.k = feature, int(k)
         self.preprocess = preprocess_config(preprocess, self.k, feature)
-        if self.k > self.preprocess.k:
-            raise ConfigError(
-                f"model k={self.k} is larger than the preprocessed eigenpairs "
-                f"preprocess.k={self.preprocess.k}; raise data.preprocess.k or lower k"
-            )
-        if pairs == "partial" and not full_name:
-            raise ConfigError("data.pairs=partial needs data.full_name (the full shapes' folder)")
+        _check_inputs(self.k, self.preprocess.k, pairs, full_name)
         self.geodesic_method, self.cache_dir = geodesic_method, cache_dir
         self.n_workers, self.num_workers = n_workers, num_workers
         self.max_val_pairs, self.max_test_pairs = max_val_pairs, max_test_pairs
         self.max_train_pairs, self.seed, self.progress = max_train_pairs, seed, progress
         self.cloud_augment, self.cloud_copies = float(cloud_augment), int(cloud_copies)
-        if not 0 <= self.cloud_augment <= 1 or self.cloud_copies < 1:
-            raise ConfigError(
-                f"data.cloud_augment={cloud_augment} must be in [0, 1] and "
-                f"data.cloud_copies={cloud_copies} at least 1"
-            )
-        if self.cloud_augment > 0 and pairs == "partial":
-            raise ConfigError(
-                "data.cloud_augment is for full shapes; partial pairs (data.pairs=partial) map "
-                "to another set, whose shapes it does not resample: set data.cloud_augment=0"
-            )
+        _check_cloud_augment(cloud_augment, cloud_copies, pairs)
         self.shuffle_seed = seed if shuffle_seed is None else int(shuffle_seed)
         self.train_sampler: EpochSampler | None = None
         self.train_set: ShapeSet | None = None
