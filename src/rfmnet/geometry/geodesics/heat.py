@@ -138,6 +138,57 @@ def _locality_rank(faces: np.ndarray, n: int) -> np.ndarray:
     return rank
 
 
+def _cotan_stiffness(faces: np.ndarray, w: np.ndarray, n: int) -> sp.csr_matrix:
+    """``[n, n]`` cotan stiffness matrix from the half-cotangent ``w [F, 3]`` of each halfedge."""
+    tail, tip = faces.reshape(-1), faces[:, [1, 2, 0]].reshape(-1)
+    wv = w.reshape(-1)
+    return sp.coo_matrix(
+        (
+            np.concatenate([-wv, -wv, wv, wv]),
+            (np.concatenate([tail, tip, tail, tip]), np.concatenate([tip, tail, tail, tip])),
+        ),
+        shape=(n, n),
+    ).tocsr()
+
+
+def _gradient_divergence(
+    faces: np.ndarray, lc: np.ndarray, w: np.ndarray, n: int, device: torch.device
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Sparse per-face gradient ``[2F, n]`` and divergence ``[n, 2F]`` operators on ``device``.
+
+    Args:
+        faces: ``[F, 3]`` corner vertices.
+        lc: ``[F, 3]`` corner lengths (the face's planar layout).
+        w: ``[F, 3]`` half-cotangent weight opposite each halfedge.
+        n: vertex count.
+        device: where the operators live.
+    """
+    # gradient direction per face (times 2 * area, which normalization removes):
+    # g = sum_c u[c] * rot90(p[c + 2] - p[c + 1]), rot90(x, y) = (-y, x); rows 0..F-1 hold
+    # the x components, rows F..2F-1 the y components (contiguous halves for the norm)
+    p = _layout(lc)
+    opp = np.roll(p, -2, axis=1) - np.roll(p, -1, axis=1)  # [F, 3, 2]: edge opposite c
+    rot = np.stack([-opp[..., 1], opp[..., 0]])  # [2, F, 3]
+    nf = len(faces)
+    rows = np.broadcast_to((np.arange(2)[:, None] * nf + np.arange(nf))[:, :, None], rot.shape)
+    cols = np.broadcast_to(faces[None], rot.shape)
+    grad = _torch_csr(rot.reshape(-1), rows.reshape(-1), cols.reshape(-1), (2 * nf, n), device)
+    # divergence of a per-face field X: for halfedge a->b with planar vector e,
+    # val = w * <e, X> goes to a with +, to b with - (the integral of <grad hat_a, X>)
+    e = np.roll(p, -1, axis=1) - p  # [F, 3, 2] halfedge vectors
+    val = np.moveaxis(w[..., None] * e, -1, 0)  # [2, F, 3]
+    tails = np.broadcast_to(faces[None], val.shape)
+    tips = np.broadcast_to(faces[None][:, :, [1, 2, 0]], val.shape)
+    div = _torch_csr(
+        np.concatenate([val, -val]).reshape(-1),
+        np.concatenate([tails, tips]).reshape(-1),
+        np.concatenate([rows, rows]).reshape(-1),
+        (n, 2 * nf),
+        device,
+    )
+    return grad, div
+
+
 class HeatSolver:
     """Heat-method distances on one triangulation: factor once, solve blocks of sources.
 
@@ -168,15 +219,7 @@ class HeatSolver:
         faces = self._rank[faces]
         area = face_areas_from_lengths(lc) * count
         w = _cot_weights(lc) * count[:, None]  # [F, 3] half-cotangent opposite each halfedge
-        tail, tip = faces.reshape(-1), faces[:, [1, 2, 0]].reshape(-1)
-        wv = w.reshape(-1)
-        lap = sp.coo_matrix(
-            (
-                np.concatenate([-wv, -wv, wv, wv]),
-                (np.concatenate([tail, tip, tail, tip]), np.concatenate([tip, tail, tail, tip])),
-            ),
-            shape=(n, n),
-        ).tocsr()
+        lap = _cotan_stiffness(faces, w, n)
         mass = np.bincount(faces.reshape(-1), np.repeat(area / 3.0, 3), minlength=n)
         if (mass <= 0).any():
             raise ValueError(
@@ -188,33 +231,9 @@ class HeatSolver:
         self._heat = _cholesky(sp.diags(mass) + self.t * lap, self.device)
         self._poisson = _cholesky(lap + (POISSON_SHIFT / tri.sheets) * sp.identity(n), self.device)
 
-        # gradient direction per face (times 2 * area, which normalization removes):
-        # g = sum_c u[c] * rot90(p[c + 2] - p[c + 1]), rot90(x, y) = (-y, x); rows 0..F-1 hold
-        # the x components, rows F..2F-1 the y components (contiguous halves for the norm)
-        p = _layout(lc)
-        opp = np.roll(p, -2, axis=1) - np.roll(p, -1, axis=1)  # [F, 3, 2]: edge opposite c
-        rot = np.stack([-opp[..., 1], opp[..., 0]])  # [2, F, 3]
-        nf = len(faces)
-        rows = np.broadcast_to((np.arange(2)[:, None] * nf + np.arange(nf))[:, :, None], rot.shape)
-        cols = np.broadcast_to(faces[None], rot.shape)
-        self._grad = _torch_csr(
-            rot.reshape(-1), rows.reshape(-1), cols.reshape(-1), (2 * nf, n), self.device
-        )
-        # divergence of a per-face field X: for halfedge a->b with planar vector e,
-        # val = w * <e, X> goes to a with +, to b with - (the integral of <grad hat_a, X>)
-        e = np.roll(p, -1, axis=1) - p  # [F, 3, 2] halfedge vectors
-        val = np.moveaxis(w[..., None] * e, -1, 0)  # [2, F, 3]
-        tails = np.broadcast_to(faces[None], val.shape)
-        tips = np.broadcast_to(faces[None][:, :, [1, 2, 0]], val.shape)
-        self._div = _torch_csr(
-            np.concatenate([val, -val]).reshape(-1),
-            np.concatenate([tails, tips]).reshape(-1),
-            np.concatenate([rows, rows]).reshape(-1),
-            (n, 2 * nf),
-            self.device,
-        )
+        self._grad, self._div = _gradient_divergence(faces, lc, w, n, self.device)
         self._rank_t = torch.from_numpy(self._rank).to(self.device)
-        self._n_faces = nf
+        self._n_faces = len(faces)
         self._work: tuple[torch.Tensor, ...] | None = None
 
     def _buffers(self, s: int) -> tuple[torch.Tensor, ...]:
