@@ -326,23 +326,29 @@ def preprocess_files(
                 out.append(_load_one(job))
                 bar.update()
             return out
-        import multiprocessing as mp
-
-        from rfmnet.runtime import terminate_executor
-
-        ctx = mp.get_context("spawn")
-        pool = ProcessPoolExecutor(n_workers, mp_context=ctx, initializer=_worker_init)
-        try:
-            out = []
-            for shape in pool.map(_load_one, jobs, chunksize=1):
-                out.append(shape)
-                bar.update()
-        except BaseException:
-            # an invalid shape, Ctrl-C or SIGTERM (rfmnet.runtime.clean_shutdown): stop the
-            # workers now (a `with` block would wait for every job already queued)
-            terminate_executor(pool)
-            raise
-        pool.shutdown()
-        return out
+        return _load_in_processes(jobs, n_workers, bar)
     finally:
         bar.close()
+
+
+def _load_in_processes(jobs: list, n_workers: int, bar) -> list[SpectralShape]:
+    """``_load_one`` over ``jobs`` in ``n_workers`` spawned processes, in order, updating the
+    progress ``bar``; any error (or Ctrl-C, SIGTERM) terminates the workers at once."""
+    import multiprocessing as mp
+
+    from rfmnet.runtime import terminate_executor
+
+    ctx = mp.get_context("spawn")
+    pool = ProcessPoolExecutor(n_workers, mp_context=ctx, initializer=_worker_init)
+    try:
+        out = []
+        for shape in pool.map(_load_one, jobs, chunksize=1):
+            out.append(shape)
+            bar.update()
+    except BaseException:
+        # an invalid shape, Ctrl-C or SIGTERM (rfmnet.runtime.clean_shutdown): stop the
+        # workers now (a `with` block would wait for every job already queued)
+        terminate_executor(pool)
+        raise
+    pool.shutdown()
+    return out
