@@ -1,5 +1,5 @@
-"""Shared fixtures: small datasets (see ``synthdata``), an isolated operator cache, and the
-``device`` a device-dependent test runs on."""
+"""Shared fixtures: small datasets (see ``synthdata``), an isolated operator cache, the
+``device`` a device-dependent test runs on, and a stand-in for the humans generator."""
 
 from __future__ import annotations
 
@@ -50,6 +50,23 @@ def _isolated_cache(tmp_path, monkeypatch):
     """Every test gets its own operator cache (never the user's ~/.cache)."""
     monkeypatch.setenv("RFMNET_CACHE", str(tmp_path / "cache"))
     logging.getLogger("rfmnet").setLevel(logging.INFO)
+
+
+@pytest.fixture
+def ensure_humans_calls(monkeypatch) -> list:
+    """Stand in for the humans generator (``rfmnet.data.humans.ensure_humans``): every call
+    appends its ``HumansConfig`` to the returned list and raises ``RuntimeError("stop here")``,
+    so a test sees which dataset a data config asks for without generating it."""
+    import rfmnet.data.humans as humans_pkg
+
+    calls = []
+
+    def fake_ensure(root, config):
+        calls.append(config)
+        raise RuntimeError("stop here")
+
+    monkeypatch.setattr(humans_pkg, "ensure_humans", fake_ensure)
+    return calls
 
 
 @pytest.fixture(scope="session")

@@ -281,22 +281,15 @@ def test_children_are_the_last_test_and_validation_subjects_and_old_folders_stay
     assert all(ranges[i] == (18.0, 70.0) for i in range(10))
 
 
-def test_the_kids_data_config_is_the_documented_command(tmp_path, monkeypatch):
+def test_the_kids_data_config_is_the_documented_command(tmp_path, ensure_humans_calls):
     """``data=humans_kids`` asks the generator for the folder that its comment's
     ``python -m rfmnet.data.humans ...`` command writes (so either makes it complete)."""
     from hydra import compose, initialize_config_dir
 
-    import rfmnet.data.humans as humans_pkg
     from rfmnet.cli.builders import build_datamodule
     from rfmnet.data.humans.__main__ import build_parser, config_from_args
 
-    seen = []
-
-    def fake_ensure(root, config):
-        seen.append(config)
-        raise RuntimeError("stop here")
-
-    monkeypatch.setattr(humans_pkg, "ensure_humans", fake_ensure)
+    seen = ensure_humans_calls  # the configs the generator is asked for
     conf = Path(__file__).resolve().parents[2] / "conf"
     with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
         cfg = compose("eval", overrides=["data=humans_kids", f"paths.data_dir={tmp_path}"])
@@ -518,21 +511,14 @@ def test_same_seed_gives_identical_files(humans_small, tmp_path, caplog):
     assert (folder / "manifest.json").read_bytes() == (again / "manifest.json").read_bytes()
 
 
-def test_data_config_forwards_the_generator_settings(tmp_path, monkeypatch):
+def test_data_config_forwards_the_generator_settings(tmp_path, ensure_humans_calls):
     """``data=humans data.humans.vertices=... data.humans.variants=false`` reaches the generator
     (so a smaller dataset gets its own complete folder instead of overwriting the default)."""
     from hydra import compose, initialize_config_dir
 
-    import rfmnet.data.humans as humans_pkg
     from rfmnet.cli.builders import build_datamodule
 
-    seen = []
-
-    def fake_ensure(root, config):
-        seen.append(config)
-        raise RuntimeError("stop here")
-
-    monkeypatch.setattr(humans_pkg, "ensure_humans", fake_ensure)
+    seen = ensure_humans_calls  # the configs the generator is asked for
     conf = str(Path(__file__).resolve().parents[2] / "conf")
     overrides = [
         "data=humans",

@@ -476,23 +476,16 @@ def test_a_partial_folder_the_generator_did_not_write_is_refused(humans_partial,
     assert not is_complete(copy / cfg.name, cfg)
 
 
-def test_the_partial_data_configs_ask_for_the_documented_folders(tmp_path, monkeypatch):
+def test_the_partial_data_configs_ask_for_the_documented_folders(tmp_path, ensure_humans_calls):
     """``data=humans_cuts`` / ``humans_holes`` ask the generator for data=humans's dataset plus
     the partial benchmark (what ``python -m rfmnet.data.humans --partial`` writes), and read
     the folders it writes."""
     from hydra import compose, initialize_config_dir
 
-    import rfmnet.data.humans as humans_pkg
     from rfmnet.cli.builders import build_datamodule
     from rfmnet.data.humans.__main__ import build_parser, config_from_args
 
-    seen = []
-
-    def fake_ensure(root, config):
-        seen.append(config)
-        raise RuntimeError("stop here")
-
-    monkeypatch.setattr(humans_pkg, "ensure_humans", fake_ensure)
+    seen = ensure_humans_calls  # the configs the generator is asked for
     conf = Path(__file__).resolve().parents[2] / "conf"
     expected = config_from_args(build_parser().parse_args(["--partial"]))
     assert expected == HumansConfig(partial=PartialConfig())
