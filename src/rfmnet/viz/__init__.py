@@ -1,1 +1,1 @@
-
+"""Figures, rendered off-screen: evaluation plots and color-transfer pictures of maps."""
