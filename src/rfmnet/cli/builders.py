@@ -1,4 +1,4 @@
-"""From Hydra configs to objects. The only place (with the entry points) that reads configs.
+"""From ``data:`` configs to objects: the data module of a config, and a model evaluated on one.
 
 - :func:`build_datamodule`: the data module of a ``data:`` config (generating the embedded humans
   dataset first when the config says so);
