@@ -105,6 +105,14 @@ def test_first_50_eigenpairs_match_dense_eigh(blob_unit, dense_reference):
     np.testing.assert_allclose(overlap[separated], 1.0, atol=1e-4)
 
 
+def test_eigenbasis_is_the_same_bit_for_bit_in_every_call(blob_unit):
+    # ARPACK's start vector is seeded: scipy's default (a fresh random vector per call) gave
+    # eigenvalues 3e-12 and eigenvectors 6e-10 apart between two runs on a HUMANS mesh
+    L, mass = laplacian_and_mass(*blob_unit)
+    first, second = eigendecomposition(L, mass, K), eigendecomposition(L, mass, K)
+    assert np.array_equal(first[0], second[0]) and np.array_equal(first[1], second[1])
+
+
 def test_unit_sphere_spectrum(tmp_path):
     """Unit-area sphere: lambda_l = 4 pi l (l + 1) with multiplicity 2l + 1 (l <= 2), for the
     mesh Laplacian and the point-cloud Laplacian of a jittered sphere (jitter breaks the

@@ -6,7 +6,8 @@ times larger (up to ``max_retries``). The eigenpairs of ``L + ε I`` are those o
 about ``ε V / area`` (``V`` vertices), which grows with each retry, so the returned eigenvalues
 are the Rayleigh quotients ``φᵀ L φ`` of the mass-normalized eigenvectors: exact for ``L`` up to
 a second-order error. Negative eigenvalues (round-off) are clipped to 0 and the eigenvectors are
-returned mass-orthonormal (``Φᵀ diag(mass) Φ = I``).
+returned mass-orthonormal (``Φᵀ diag(mass) Φ = I``). Lanczos starts from a seeded vector, so a
+shape's eigenbasis is the same, bit for bit, in every run.
 """
 
 from __future__ import annotations
@@ -73,6 +74,12 @@ def _check_k(n: int, k: int, name: str) -> None:
         )
 
 
+def _start(n: int) -> np.ndarray:
+    """ARPACK's start vector ``[n]``, seeded: the same shape gives the same eigenbasis, bit for
+    bit, in every run (scipy's default draws a fresh random vector each call)."""
+    return np.random.default_rng(0).uniform(-1.0, 1.0, n)
+
+
 def _shift_invert_eigsh(
     L: sp.csc_matrix,
     M: sp.csc_matrix,
@@ -99,7 +106,9 @@ def _shift_invert_eigsh(
             # solves several times cheaper than eigsh's default factorization.
             lu = sla.splu((op - shift * M).tocsc(), permc_spec="MMD_AT_PLUS_A")
             op_inv = sla.LinearOperator((n, n), matvec=lu.solve, dtype=np.float64)
-            _evals, evecs = sla.eigsh(op, k=k, M=M, sigma=shift, which="LM", OPinv=op_inv, tol=tol)
+            _evals, evecs = sla.eigsh(
+                op, k=k, M=M, sigma=shift, which="LM", OPinv=op_inv, tol=tol, v0=_start(n)
+            )
             return evecs
         except (RuntimeError, sla.ArpackError, sla.ArpackNoConvergence, ValueError) as exc:
             last_err = exc
