@@ -44,6 +44,7 @@ def ensure_embedded_humans(
     variants: bool = True,
     base: str | None = None,
     partial: bool = False,
+    scan: bool | dict = False,
     **fields,
 ) -> None:
     """Generate the embedded humans dataset under ``root/name`` unless it is complete.
@@ -57,11 +58,14 @@ def ensure_embedded_humans(
             configs: ``name`` is ``<base>_cuts``, one of the folders written beside ``base``).
         partial: also write the partial benchmark of the test split (``<base>_null``,
             ``_cuts``, ``_holes``; ``conf/data/humans_cuts.yaml``).
+        scan: also write the scan-like benchmark of the test split (``<base>_scan``,
+            ``_scan_ref``, ``_scan_null``; ``conf/data/humans_scan.yaml``): ``true`` for the
+            default :class:`~rfmnet.data.humans.ScanConfig`, or a dict of its fields.
         **fields: other :class:`~rfmnet.data.humans.HumansConfig` fields (e.g. ``children``,
             ``n_test_poses`` of the non-isometric benchmark, ``conf/data/humans_kids.yaml``).
     """
     try:
-        from rfmnet.data.humans import HumansConfig, PartialConfig, ensure_humans
+        from rfmnet.data.humans import HumansConfig, PartialConfig, ScanConfig, ensure_humans
     except ImportError as exc:  # the synth extra is not installed
         raise ConfigError(
             "the embedded humans dataset needs the 'synth' extra: pip install -e '.[synth]' "
@@ -75,11 +79,14 @@ def ensure_embedded_humans(
         kwargs["variants"] = ()
     if partial:
         kwargs["partial"] = PartialConfig()
+    if scan:
+        kwargs["scan"] = _scan_config(ScanConfig, scan)
     known = set(HumansConfig.__dataclass_fields__) - {
         "name",
         "target_vertices",
         "variants",
         "partial",
+        "scan",
     }
     unknown = sorted(set(fields) - known)
     if unknown:
@@ -87,6 +94,19 @@ def ensure_embedded_humans(
     kwargs.update(fields)
     ensure_humans(root, HumansConfig(**kwargs))
     log.debug("humans dataset ready in %.1f s", time.perf_counter() - start)
+
+
+def _scan_config(cls, scan: bool | dict):
+    """The ``ScanConfig`` of ``data.humans.scan`` (``true``, or a dict of its fields)."""
+    if scan is True:
+        return cls()
+    if not isinstance(scan, dict):
+        raise ConfigError(f"data.humans.scan={scan!r}; use true, false or a dict of settings")
+    known = set(cls.__dataclass_fields__)
+    unknown = sorted(set(scan) - known)
+    if unknown:
+        raise ConfigError(f"data.humans.scan: unknown settings {unknown}; known: {sorted(known)}")
+    return cls(**scan)
 
 
 def evaluate_model_on_data(model, data_cfg: DictConfig, out_dir: Path, **kwargs) -> dict:

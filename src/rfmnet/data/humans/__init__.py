@@ -16,6 +16,11 @@ community layout so the ordinary reader loads it::
     <root>/HUMANS_null/, _cuts/, _holes/
                                        with ``partial``: the test split's partial benchmark in
                                        the SHREC'16 layout (``rfmnet.data.humans.partialset``)
+    <root>/HUMANS_scan/, _scan_ref/, _scan_null/
+                                       with ``scan``: the test split as scanner-like point
+                                       clouds (missing patches, noise), the clean meshes on the
+                                       same pairs, and their full shapes
+                                       (``rfmnet.data.humans.scanset``)
 
 Needs the ``synth`` extra (anny, pymeshlab). From Python::
 
@@ -32,6 +37,7 @@ from rfmnet.data.humans.config import (
     GENERATOR_VERSION,
     HumansConfig,
     PartialConfig,
+    ScanConfig,
     VariantConfig,
     small_config,
 )
@@ -44,6 +50,7 @@ __all__ = [
     "GENERATOR_VERSION",
     "HumansConfig",
     "PartialConfig",
+    "ScanConfig",
     "VariantConfig",
     "ensure_humans",
     "generate_humans",

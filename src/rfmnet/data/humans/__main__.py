@@ -7,9 +7,10 @@ import logging
 import sys
 from pathlib import Path
 
-from rfmnet.data.humans.config import HumansConfig, PartialConfig, small_config
+from rfmnet.data.humans.config import HumansConfig, PartialConfig, ScanConfig, small_config
 from rfmnet.data.humans.generate import ensure_humans
 from rfmnet.data.layout import default_data_root
+from rfmnet.errors import ConfigError
 from rfmnet.runtime import clean_shutdown
 
 
@@ -64,6 +65,37 @@ def build_parser() -> argparse.ArgumentParser:
         "<name>_holes (its other test poses cut by planes / with holes, ground truth on the "
         "null shape); added beside a complete dataset without regenerating it",
     )
+    scan = ScanConfig()
+    p.add_argument(
+        "--scan",
+        action="store_true",
+        help="also write the scan-like benchmark of the test split: <name>_scan (its other test "
+        "poses as point clouds with missing patches and noise, ground truth on the null shape), "
+        "<name>_scan_ref (the clean meshes on the same pairs) and <name>_scan_null; added "
+        "beside a complete dataset without regenerating it",
+    )
+    p.add_argument(
+        "--scan-points",
+        type=int,
+        default=None,
+        help="--scan: points on the whole body, before the patches (default: --vertices)",
+    )
+    p.add_argument(
+        "--scan-noise",
+        type=float,
+        default=None,
+        help="--scan: Gaussian noise, sigma as a fraction of the bounding-box diagonal "
+        f"(default: {scan.noise})",
+    )
+    p.add_argument(
+        "--scan-holes",
+        type=int,
+        nargs=2,
+        metavar=("MIN", "MAX"),
+        default=None,
+        help=f"--scan: missing patches per scan (default: {scan.min_holes} {scan.max_holes}; "
+        f"each {scan.min_hole_area:g}-{scan.max_hole_area:g} of the area; 0 0: none)",
+    )
     p.add_argument("--vertices", type=int, default=None, help="remeshing target (default: 5000)")
     p.add_argument("--no-variants", action="store_true", help="skip the re-discretized test sets")
     p.add_argument(
@@ -97,6 +129,17 @@ def config_from_args(args: argparse.Namespace) -> HumansConfig:
         overrides["variants"] = ()
     if args.partial:
         overrides["partial"] = PartialConfig()
+    scan = {
+        "points": args.scan_points,
+        "noise": args.scan_noise,
+        "min_holes": None if args.scan_holes is None else args.scan_holes[0],
+        "max_holes": None if args.scan_holes is None else args.scan_holes[1],
+    }
+    scan = {k: v for k, v in scan.items() if v is not None}
+    if scan and not args.scan:
+        raise ConfigError(f"--scan-* options ({', '.join(sorted(scan))}) need --scan")
+    if args.scan:
+        overrides["scan"] = ScanConfig(**scan)
     return small_config(**overrides) if args.small else HumansConfig(**overrides)
 
 

@@ -162,9 +162,106 @@ class PartialConfig:
             )
 
 
+#: Folders of the scan-like benchmark, ``<name><suffix>``: the scans, the clean meshes on the same
+#: pairs (the reference) and the full shapes both map to.
+SCAN_SUFFIXES = {"scan": "_scan", "ref": "_scan_ref", "null": "_scan_null"}
+
+
+@dataclass(frozen=True)
+class ScanConfig:
+    """The scan-like benchmark of the test split: what a 3D scanner gives of each test shape.
+
+    Every test subject gets a full shape in one test pose (``<name>_scan_null/off/sSS.off``: the
+    same mesh as the partial benchmark's null shape, ``<name>_null/off/sSS.off``); every other
+    test pose of that subject gives ``copies`` scans ``sSS_pPP_cK`` (``<name>_scan``), each a
+    point cloud (an OFF file with no faces) made from the posed template in three steps, each
+    with its own seed stream (so that switching one off leaves the other two as they were):
+
+    1. missing patches: ``min_holes`` to ``max_holes`` geodesic discs removed, each of
+       ``min_hole_area`` to ``max_hole_area`` of the area (the partial benchmark's holes:
+       :func:`rfmnet.data.humans.partial.draw_holes`; apart, one connected piece left). The
+       defaults, 2-4 discs of 2.5-3.5 %, remove 5-14 % of the area: the patches a scanner
+       misses (occluded or dark regions), not a partial shape. ``max_holes=0``: none.
+    2. sampling: ``points`` times the kept area fraction points, uniform with respect to area
+       on the kept surface (so the density of ``points`` on the whole body; default the
+       dataset's ``target_vertices``, ~5,000), not at the mesh's vertices.
+    3. noise: every point moved by an isotropic Gaussian of standard deviation ``noise`` times
+       the diagonal of the posed body's bounding box (default 0.005: ~1 cm on a 1.7 m body,
+       about half the 5k meshes' edge length; the depth noise of a consumer depth camera at
+       1-2 m). ``0``: none.
+
+    The ground truth of a point is exact: its sample point's template face and barycentric
+    coordinates name a body point, whose position on the null pose gives its nearest null-shape
+    vertex (before the noise: the noise moves the measurement, not the body point).
+
+    The reference (``<name>_scan_ref``) holds, under the same names, the clean full mesh of each
+    scan's pose (the dataset's ``<name>/off/sSS_pPP.off``, byte for byte) with the ground truth
+    of every vertex on the same null shape: the same pairs, scored on a mesh.
+
+    Attributes:
+        null_pose: which test pose (0: the first) the full shapes wear.
+        copies: scans per subject and other test pose (each another draw).
+        points: points on the whole body (``None``: ``target_vertices``).
+        noise: Gaussian noise, standard deviation as a fraction of the bounding-box diagonal.
+        min_holes: fewest missing patches per scan.
+        max_holes: most missing patches per scan (0: none).
+        min_hole_area: smallest area fraction of a patch.
+        max_hole_area: largest area fraction of a patch.
+        max_draws: random draws of the patches per scan before giving up.
+    """
+
+    null_pose: int = 0
+    copies: int = 2
+    points: int | None = None
+    noise: float = 0.005
+    min_holes: int = 2
+    max_holes: int = 4
+    min_hole_area: float = 0.025
+    max_hole_area: float = 0.035
+    max_draws: int = 100
+
+    def validate(self, n_test_poses: int) -> None:
+        """Raise ``ConfigError`` when the settings cannot work (``n_test_poses``: the config's)."""
+        if n_test_poses < 2 or not 0 <= self.null_pose < n_test_poses:
+            raise ConfigError(
+                f"scan: null_pose={self.null_pose} must be one of the {n_test_poses} test poses, "
+                "and the scans need at least one other (n_test_poses >= 2)"
+            )
+        if self.copies < 1 or self.max_draws < 1:
+            raise ConfigError(
+                f"scan: copies={self.copies} and max_draws={self.max_draws} must be at least 1"
+            )
+        if self.points is not None and self.points < 200:
+            raise ConfigError(f"scan: points={self.points} is too low (use at least 200)")
+        if not 0 <= self.noise <= 0.05:
+            raise ConfigError(
+                f"scan: noise={self.noise} must be in [0, 0.05] (a fraction of the bounding-box "
+                "diagonal: 0.005 is ~1 cm on a body)"
+            )
+        if not 0 <= self.min_holes <= self.max_holes:
+            raise ConfigError(
+                f"scan: need 0 <= min_holes <= max_holes, got {self.min_holes}, {self.max_holes}"
+            )
+        if self.max_holes > 0 and (
+            not 0 < self.min_hole_area <= self.max_hole_area
+            or self.max_holes * self.max_hole_area > 0.5
+        ):
+            raise ConfigError(
+                "scan: need 0 < min_hole_area <= max_hole_area and at most half of the area "
+                f"in patches (max_holes * max_hole_area <= 0.5), got {self.min_hole_area}, "
+                f"{self.max_hole_area} with max_holes={self.max_holes}"
+            )
+
+
 #: fields added after generator version 2's folders, with the value that changes nothing: left out
 #: of the manifest's config at that value, so the folders written before them stay complete
-_ADDED_LATER = {"children": 0, "child_min_age": 4.0, "child_max_age": 11.0, "partial": None}
+_ADDED_LATER = {
+    "children": 0,
+    "child_min_age": 4.0,
+    "child_max_age": 11.0,
+    "partial": None,
+    "scan": None,
+}
 
 
 @dataclass(frozen=True)
@@ -203,6 +300,9 @@ class HumansConfig:
         partial: the partial benchmark of the test split (``<name>_null``, ``<name>_cuts``,
             ``<name>_holes``; see :class:`PartialConfig`), or ``None`` (default: none). The
             dataset and its variants do not depend on it: its own manifests record it.
+        scan: the scan-like benchmark of the test split (``<name>_scan``, ``<name>_scan_ref``,
+            ``<name>_scan_null``; see :class:`ScanConfig`), or ``None`` (default: none);
+            independent of the dataset and of ``partial`` as ``partial`` is.
         remesh_iterations: iterations of the isotropic remeshing.
         max_surface_distance: the remeshing rejects edits that move the surface further than
             this fraction of the target edge length.
@@ -227,6 +327,7 @@ class HumansConfig:
     child_min_age: float = 4.0
     child_max_age: float = 11.0
     partial: PartialConfig | None = None
+    scan: ScanConfig | None = None
     remesh_iterations: int = 10
     max_surface_distance: float = 0.5
     max_attempts: int = 8
@@ -239,6 +340,8 @@ class HumansConfig:
         object.__setattr__(self, "variants", variants)
         if isinstance(self.partial, dict):
             object.__setattr__(self, "partial", PartialConfig(**self.partial))
+        if isinstance(self.scan, dict):
+            object.__setattr__(self, "scan", ScanConfig(**self.scan))
 
     @property
     def n_subjects(self) -> int:
@@ -314,12 +417,21 @@ class HumansConfig:
                     f"variant suffixes {sorted(clash)} are the partial benchmark's folders; "
                     "rename the variants"
                 )
+        if self.scan is not None:
+            self.scan.validate(self.n_test_poses)
+            clash = set(suffixes) & set(SCAN_SUFFIXES.values())
+            if clash:
+                raise ConfigError(
+                    f"variant suffixes {sorted(clash)} are the scan benchmark's folders; "
+                    "rename the variants"
+                )
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (the key a manifest is compared with)."""
         out = dataclasses.asdict(self)
         out["variants"] = [dataclasses.asdict(v) for v in self.variants]
         out["partial"] = None if self.partial is None else dataclasses.asdict(self.partial)
+        out["scan"] = None if self.scan is None else dataclasses.asdict(self.scan)
         for key, value in _ADDED_LATER.items():  # folders made before them stay complete
             if out[key] == value:
                 del out[key]
@@ -356,7 +468,16 @@ class HumansConfig:
         return f"{self.name}{variant.suffix}"
 
     def without_partial(self) -> HumansConfig:
-        """The config of the dataset and its variants alone (what their manifests record)."""
+        """The config of the dataset and its variants alone (what their manifests record):
+        without the benchmarks of the test split (``partial`` and ``scan``)."""
+        return dataclasses.replace(self, partial=None, scan=None)
+
+    def partial_key(self) -> HumansConfig:
+        """What the partial benchmark's manifests record: without ``scan``."""
+        return dataclasses.replace(self, scan=None)
+
+    def scan_key(self) -> HumansConfig:
+        """What the scan benchmark's manifests record: without ``partial``."""
         return dataclasses.replace(self, partial=None)
 
     def partial_names(self) -> dict[str, str]:
@@ -367,6 +488,13 @@ class HumansConfig:
         return {"null": f"{self.name}{NULL_SUFFIX}"} | {
             k: f"{self.name}_{k}" for k in PARTIAL_KINDS
         }
+
+    def scan_names(self) -> dict[str, str]:
+        """Folders of the scan benchmark: ``{"scan": "HUMANS_scan", "ref": "HUMANS_scan_ref",
+        "null": "HUMANS_scan_null"}`` (empty without ``scan``)."""
+        if self.scan is None:
+            return {}
+        return {k: f"{self.name}{suffix}" for k, suffix in SCAN_SUFFIXES.items()}
 
 
 def small_config(**overrides: Any) -> HumansConfig:

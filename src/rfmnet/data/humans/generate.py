@@ -22,6 +22,9 @@ Pipeline (``generate_humans``):
    dataset's manifest (:mod:`rfmnet.data.humans.partialset`). The dataset does not depend on
    it (its manifest records the config without ``partial``), so adding the partial folders to a
    complete dataset runs this step alone.
+6. With ``config.scan``: the scan-like benchmark of the test split (``<name>_scan``,
+   ``<name>_scan_ref``, ``<name>_scan_null``) in the same way
+   (:mod:`rfmnet.data.humans.scanset`), independent of the dataset and of step 5.
 
 The generator writes only into folders it owns: a folder it creates gets a placeholder manifest
 before anything else, and an existing folder without one of its manifests (a user's dataset) is
@@ -48,6 +51,7 @@ from rfmnet.atomic import atomic_write_text
 from rfmnet.data.humans import partialset as PS
 from rfmnet.data.humans import poses as P
 from rfmnet.data.humans import remesh as R
+from rfmnet.data.humans import scanset as SS
 from rfmnet.data.humans.config import PARTIAL_KINDS, HumansConfig, VariantConfig
 from rfmnet.data.humans.manifest import (
     check_owned,
@@ -58,6 +62,7 @@ from rfmnet.data.humans.manifest import (
     package_versions,
     partial_complete,
     read_manifest,
+    scan_complete,
     sha256_file,
     split_of,
     write_splits_and_manifests,
@@ -199,6 +204,8 @@ def estimate_seconds(config: HumansConfig, n_workers: int, model_cached: bool) -
     work = per_shape * (len(train) + len(test)) + per_test * len(test)
     if config.partial is not None:
         work += partial_seconds(config)
+    if config.scan is not None:
+        work += scan_seconds(config)
     seconds = work / max(n_workers, 1) + 15.0  # + model loading and worker start-up
     return seconds + (0.0 if model_cached else _SECONDS_MODEL_BUILD)
 
@@ -211,6 +218,15 @@ def partial_seconds(config: HumansConfig) -> float:
     remesh = _SECONDS_PER_1K_ISO * config.target_vertices / 1000
     per_partial = PS.SECONDS_PER_PARTIAL * config.target_vertices / 5000
     return n_subjects * (n_poses * remesh + n_partial * per_partial)
+
+
+def scan_seconds(config: HumansConfig) -> float:
+    """Rough CPU seconds of the scan benchmark (remeshing every test shape of a subject again,
+    its scans and their references)."""
+    n_poses, n_subjects = config.n_test_poses, config.n_test_subjects
+    remesh = _SECONDS_PER_1K_ISO * config.target_vertices / 1000
+    n_scans = (n_poses - 1) * config.scan.copies
+    return n_subjects * (n_poses * remesh + n_scans * SS.SECONDS_PER_SCAN)
 
 
 # ------------------------------------------------------------------------------------------
@@ -257,6 +273,8 @@ def generate_humans(
         _generate_full(root, full, model, n_workers, progress)
     if config.partial is not None and not partial_complete(root, config):
         _generate_partial(root, config, model, n_workers, progress)
+    if config.scan is not None and not scan_complete(root, config):
+        SS.generate_scan(root, config, model, n_workers, progress)
     return folder
 
 
@@ -469,14 +487,21 @@ def ensure_humans(
     cached = model_is_cached()
     build = ", including a one-time ~3 min anny model build" if not cached else ""
     build += f" (cached in {anny_cache_dir()})" if not cached else ""
-    if is_complete(folder, config.without_partial()):  # only the partial folders are missing
-        seconds = partial_seconds(config) / max(workers, 1) + 15.0
+    if is_complete(folder, config.without_partial()):  # only benchmark folders are missing
+        root = Path(root)
+        todo = {}
+        if config.partial is not None and not partial_complete(root, config):
+            todo["partial"] = (partial_seconds(config), config.partial_names())
+        if config.scan is not None and not scan_complete(root, config):
+            todo["scan"] = (scan_seconds(config), config.scan_names())
+        seconds = sum(t[0] for t in todo.values()) / max(workers, 1) + 15.0
         seconds += 0.0 if cached else _SECONDS_MODEL_BUILD
         logger.warning(
-            "generating the partial benchmark of %s (%s) in %s with %d worker(s); this takes "
+            "generating the %s benchmark of %s (%s) in %s with %d worker(s); this takes "
             "about %.0f min on idle cores%s",
+            " and ".join(todo),
             config.name,
-            ", ".join(config.partial_names().values()),
+            ", ".join(n for t in todo.values() for n in t[1].values()),
             Path(root),
             workers,
             max(seconds / 60, 1),
@@ -490,7 +515,11 @@ def ensure_humans(
             config.name,
             len(train) + len(test) + len(val_names(config)),
             len(config.variants),
-            "" if config.partial is None else " + the partial benchmark",
+            "".join(
+                f" + the {k} benchmark"
+                for k, v in (("partial", config.partial), ("scan", config.scan))
+                if v is not None
+            ),
             folder,
             workers,
             max(estimate_seconds(config, workers, cached) / 60, 1),

@@ -55,8 +55,13 @@ def dataset_names(config: HumansConfig) -> list[str]:
 
 
 def owned_names(config: HumansConfig) -> list[str]:
-    """Every folder ``config`` writes: the dataset, its variants, the partial benchmark's."""
-    return dataset_names(config) + list(config.partial_names().values())
+    """Every folder ``config`` writes: the dataset, its variants, the partial and the scan
+    benchmarks'."""
+    return (
+        dataset_names(config)
+        + list(config.partial_names().values())
+        + list(config.scan_names().values())
+    )
 
 
 def read_manifest(folder: Path) -> dict | None:
@@ -74,7 +79,8 @@ def is_complete(folder: Path, config: HumansConfig, verify_hashes: bool = False)
     True when its manifest was written by this generator version for an equal config (without
     ``partial``: the full shapes do not depend on it) and every file it lists (in the folder and
     in the variant folders beside it) exists; with ``config.partial``, also the partial
-    benchmark's folders beside it (:func:`partial_complete`).
+    benchmark's folders beside it (:func:`partial_complete`), with ``config.scan`` the scan
+    benchmark's (:func:`scan_complete`).
 
     Args:
         folder: the dataset folder.
@@ -84,16 +90,27 @@ def is_complete(folder: Path, config: HumansConfig, verify_hashes: bool = False)
     folder = Path(folder)
     if not _manifest_complete(folder, config.without_partial(), verify_hashes):
         return False
-    return config.partial is None or partial_complete(folder.parent, config, verify_hashes)
+    if config.partial is not None and not partial_complete(folder.parent, config, verify_hashes):
+        return False
+    return config.scan is None or scan_complete(folder.parent, config, verify_hashes)
 
 
 def partial_complete(root: Path, config: HumansConfig, verify_hashes: bool = False) -> bool:
     """Whether the partial benchmark's folders of ``config`` (``config.partial_names()``) under
-    ``root`` are complete: each has a manifest of this generator version for ``config`` and the
-    files it lists exist."""
+    ``root`` are complete: each has a manifest of this generator version for ``config`` (without
+    ``scan``: adding the scan benchmark leaves them complete) and the files it lists exist."""
     return all(
-        _manifest_complete(Path(root) / name, config, verify_hashes)
+        _manifest_complete(Path(root) / name, config.partial_key(), verify_hashes)
         for name in config.partial_names().values()
+    )
+
+
+def scan_complete(root: Path, config: HumansConfig, verify_hashes: bool = False) -> bool:
+    """Whether the scan benchmark's folders of ``config`` (``config.scan_names()``) under
+    ``root`` are complete (their manifests record ``config`` without ``partial``)."""
+    return all(
+        _manifest_complete(Path(root) / name, config.scan_key(), verify_hashes)
+        for name in config.scan_names().values()
     )
 
 

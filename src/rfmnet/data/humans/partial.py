@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rfmnet.data.humans.config import PartialConfig
+from rfmnet.data.humans.config import PartialConfig, ScanConfig
 from rfmnet.data.humans.remesh import connected_components, nearest_vertices
 from rfmnet.geometry.closest import closest_points
 
@@ -180,7 +180,10 @@ def draw_cut(
 
 
 def draw_holes(
-    verts: np.ndarray, faces: np.ndarray, rng: np.random.Generator, config: PartialConfig
+    verts: np.ndarray,
+    faces: np.ndarray,
+    rng: np.random.Generator,
+    config: PartialConfig | ScanConfig,
 ) -> tuple[Piece, dict] | None:
     """Random holes in a posed template: ``min_holes`` to ``max_holes`` discs of the edge-graph
     geodesic distance around area-uniform random centers, each of an area fraction drawn in
@@ -221,6 +224,9 @@ def draw_holes(
         dists.append(d)
     if len(centers) < n_holes:
         return None
+    if n_holes == 0:  # (the scans' ``min_holes=0``) the whole surface
+        whole = Piece(verts, faces, np.arange(len(faces)))
+        return whole, {"centers": [], "radii": [], "area_fraction": 1.0}
     field = np.min([d - r for d, r in zip(dists, radii, strict=True)], axis=0)  # [V]
     cut = cut_by_field(verts, faces, field)
     piece = largest_piece(cut)

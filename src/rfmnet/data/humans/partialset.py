@@ -68,12 +68,15 @@ def partial_name(subject: int, pose: int, copy: int) -> str:
     return f"{shape_name(subject, pose)}_c{copy}"
 
 
-def partial_layout(config: HumansConfig) -> tuple[list[int], int, list[int]]:
-    """``(test subjects, null pose, the other test poses)`` of the partial benchmark."""
+def partial_layout(
+    config: HumansConfig, null_pose: int | None = None
+) -> tuple[list[int], int, list[int]]:
+    """``(test subjects, null pose, the other test poses)`` of the partial benchmark (of the
+    scan benchmark with ``null_pose=config.scan.null_pose``)."""
     s0, p0 = config.n_train_subjects, config.n_train_poses
     subjects = list(range(s0, s0 + config.n_test_subjects))
     poses = list(range(p0, p0 + config.n_test_poses))
-    null = poses.pop(config.partial.null_pose)
+    null = poses.pop(config.partial.null_pose if null_pose is None else null_pose)
     return subjects, null, poses
 
 
@@ -119,24 +122,10 @@ def subject_jobs(
         ShapeError: the manifest lacks a test shape, or posing does not reproduce its pose.
     """
     subjects, null, poses = partial_layout(config)
-    recorded = {s["name"]: s for s in manifest.get("shapes", [])}
     names = config.partial_names()
     jobs = []
     for s in subjects:
-        posed = {}
-        for p in [null, *poses]:
-            name = shape_name(s, p)
-            if name not in recorded:
-                raise ShapeError(f"{config.name}'s manifest has no shape {name}; regenerate it")
-            attempt = int(recorded[name]["attempt"])
-            got, pose, verts = poser.posed(s, p, attempt)
-            if got != attempt or pose.as_dict() != recorded[name]["angles"]:
-                raise ShapeError(
-                    f"{name}: posing again does not give the pose {config.name}'s manifest "
-                    "records (another anny or generator version?); delete the dataset's folders "
-                    "and generate them again"
-                )
-            posed[name] = verts
+        posed = pose_as_recorded(config, poser, manifest, s, [null, *poses])
         jobs.append(
             SubjectJob(
                 subject=s,
@@ -154,6 +143,33 @@ def subject_jobs(
             )
         )
     return jobs
+
+
+def pose_as_recorded(
+    config: HumansConfig, poser: Poser, manifest: dict, subject: int, poses: list[int]
+) -> dict[str, np.ndarray]:
+    """The posed template ``[V, 3]`` of each shape ``sSS_pPP`` of ``subject`` in ``poses``, at
+    the attempt the dataset's ``manifest`` records.
+
+    Raises:
+        ShapeError: the manifest lacks a shape, or posing does not reproduce its pose.
+    """
+    recorded = {s["name"]: s for s in manifest.get("shapes", [])}
+    posed = {}
+    for p in poses:
+        name = shape_name(subject, p)
+        if name not in recorded:
+            raise ShapeError(f"{config.name}'s manifest has no shape {name}; regenerate it")
+        attempt = int(recorded[name]["attempt"])
+        got, pose, verts = poser.posed(subject, p, attempt)
+        if got != attempt or pose.as_dict() != recorded[name]["angles"]:
+            raise ShapeError(
+                f"{name}: posing again does not give the pose {config.name}'s manifest "
+                "records (another anny or generator version?); delete the dataset's folders "
+                "and generate them again"
+            )
+        posed[name] = verts
+    return posed
 
 
 def process_subject(job: SubjectJob) -> SubjectResult:
@@ -317,7 +333,7 @@ def write_partial_manifests(
             "parent": config.name,
             "partial": kind,
             "settings": dataclasses.asdict(config.partial),
-            "config": config.to_dict(),
+            "config": config.partial_key().to_dict(),
             "versions": versions,
             "layout": _layout_note(config, kind),
             "shapes": shapes,
