@@ -66,7 +66,7 @@ _SCAN = 8
 _PATCHES, _SAMPLING, _NOISE = 0, 1, 2
 
 #: Rough CPU cost (seconds on one core, 5k-vertex bodies) of a scan and its reference.
-SECONDS_PER_SCAN = 0.5
+SECONDS_PER_SCAN = 2.0
 
 
 @dataclass
