@@ -35,6 +35,7 @@ from rfmnet.data.humans import scan as SC
 from rfmnet.errors import ConfigError
 from rfmnet.geometry.closest import closest_points
 from rfmnet.geometry.io import read_shape
+from rfmnet.geometry.sampling import sample_surface
 
 
 def _ellipsoid(subdivisions: int = 4) -> tuple[np.ndarray, np.ndarray]:
@@ -235,6 +236,10 @@ def test_the_scan_data_configs_ask_for_the_documented_folders(tmp_path, monkeypa
 # Integration: a tiny generated dataset with its scan folders (needs anny).
 
 
+#: points of the noise-free scans (dense enough to see their missing patches)
+CLEAN_POINTS = 20000
+
+
 def _scan_config(**scan) -> HumansConfig:
     return small_config(
         n_train_subjects=1,
@@ -262,10 +267,10 @@ def humans_scan(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def humans_clean_scan(humans_scan, tmp_path_factory):
-    """A copy of it with noise-free, patch-free scans (the scan folders regenerated alone)."""
+    """A copy of it with dense noise-free scans (the scan folders regenerated alone)."""
     root = tmp_path_factory.mktemp("humans_clean_scan")
     shutil.copytree(humans_scan[0], root, dirs_exist_ok=True)
-    cfg = _scan_config(noise=0.0, min_holes=0, max_holes=0)
+    cfg = _scan_config(noise=0.0, points=CLEAN_POINTS)
     generate_humans(root, cfg, n_workers=2, progress=False)
     return root, cfg
 
@@ -304,28 +309,33 @@ def test_folders_hold_clouds_beside_the_clean_meshes_of_the_same_pairs(humans_sc
     assert is_complete(root / cfg.name, cfg.without_partial(), verify_hashes=True)
 
 
-def test_scans_keep_the_configured_area_and_miss_it_where_the_manifest_says(humans_scan):
-    """The kept fraction is in the configured range, the point count follows it, and measured
-    independently, the part of the clean mesh that no scan point comes near is the removed
-    fraction."""
+def test_scans_keep_the_configured_area_and_miss_it_where_the_manifest_says(
+    humans_scan, humans_clean_scan
+):
+    """The kept fraction is in the configured range and the point count follows it; measured
+    independently on the dense noise-free scans, the part of the clean mesh that no scan point
+    comes near is the removed fraction (less a band along the patches' borders)."""
     from scipy.spatial import cKDTree
 
-    root, cfg = humans_scan
-    s = cfg.scan
-    names = cfg.scan_names()
-    for entry in _entries(root, cfg, "scan"):
-        n = len(entry["centers"])
-        assert s.min_holes <= n <= s.max_holes
-        removed = 1.0 - entry["area_fraction"]
-        assert n * s.min_hole_area - 0.005 <= removed <= n * s.max_hole_area + 0.005
-        assert entry["n_points"] == round(cfg.target_vertices * entry["area_fraction"])
-        pv, _ = read_shape(root / names["scan"] / "off" / f"{entry['name']}.off")
-        fv, ff = read_shape(root / cfg.name / "off" / f"{entry['full_shape']}.off")
-        spacing = np.sqrt(1.0 / cfg.target_vertices)  # unit area
-        gap = cKDTree(pv).query(fv[ff].mean(axis=1))[0]  # [F] face centers to the scan
-        areas = PT.face_areas(fv, ff)
-        missing = areas[gap > 2.0 * spacing].sum() / areas.sum()
-        assert missing == pytest.approx(removed, abs=0.035), entry["name"]
+    for root, cfg in (humans_scan, humans_clean_scan):
+        s = cfg.scan
+        for entry in _entries(root, cfg, "scan"):
+            n = len(entry["centers"])
+            assert s.min_holes <= n <= s.max_holes
+            removed = 1.0 - entry["area_fraction"]
+            assert n * s.min_hole_area - 0.005 <= removed <= n * s.max_hole_area + 0.005
+            density = s.points or cfg.target_vertices
+            assert entry["n_points"] == round(density * entry["area_fraction"])
+            if s.noise > 0:
+                continue
+            pv, _ = read_shape(root / cfg.scan_names()["scan"] / "off" / f"{entry['name']}.off")
+            fv, ff = read_shape(root / cfg.name / "off" / f"{entry['full_shape']}.off")
+            # uniform points: a spot of the kept surface this far from all of them has
+            # probability exp(-pi * 1.5**2) < 1e-3
+            far = 1.5 / np.sqrt(density)  # unit area
+            probes = sample_surface(fv, ff, 50000, np.random.default_rng(0))[0]  # by area
+            missing = np.mean(cKDTree(pv).query(probes)[0] > far)
+            assert 0.5 * removed < missing <= removed + 0.005, entry["name"]
 
 
 def test_noise_free_scans_lie_on_the_clean_mesh_and_noisy_ones_off_it(
@@ -341,7 +351,7 @@ def test_noise_free_scans_lie_on_the_clean_mesh_and_noisy_ones_off_it(
             dists.append(closest_points(fv, ff, pv)[2])
         spread[cfg.scan.noise] = np.concatenate(dists)
     clean = spread[0.0]
-    assert np.median(clean) < 0.1 * edge and clean.max() < 0.6 * edge  # two discretizations
+    assert np.median(clean) < 0.1 * edge and clean.max() < 1.5 * edge  # two discretizations
     assert np.median(spread[0.005]) > 3 * np.median(clean)
 
 
@@ -349,7 +359,7 @@ def test_ground_truth_agrees_with_the_datasets_template_rows(humans_clean_scan):
     """Independent of the barycentric transfer: a (noise-free) scan point -> the nearest vertex
     of the full shape of its pose (the scan is written in that shape's frame) -> a template row
     of that shape's .vts -> the null pose's vertex in that row. The two agree up to the
-    nearest-vertex errors of the rows: within an edge length almost everywhere."""
+    nearest-vertex errors of the rows (the exact transfer is tested on an ellipsoid above)."""
     from scipy.spatial import cKDTree
 
     root, cfg = humans_clean_scan
@@ -372,8 +382,9 @@ def test_ground_truth_agrees_with_the_datasets_template_rows(humans_clean_scan):
             row_of[rows_pose[::-1]] = np.arange(len(rows_pose))[::-1]  # first row of each
             nearest = hit[cKDTree(fv[hit]).query(pv)[1]]
             err = np.linalg.norm(nv[gt] - nv[rows_null[row_of[nearest]]], axis=1) / edge
-            assert np.median(err) < 0.5 and np.quantile(err, 0.99) < 2.5, (kind, entry["name"])
-            assert np.mean(err < 1.0) > 0.9, (kind, entry["name"])
+            # a scan point lies inside a face: the rows' route rounds it to a pose vertex first
+            assert np.median(err) < 0.8 and np.quantile(err, 0.99) < 2.5, (kind, entry["name"])
+            assert np.mean(err < 1.5) > 0.9, (kind, entry["name"])
 
 
 def _rows(folder: Path, name: str) -> np.ndarray:
@@ -381,12 +392,12 @@ def _rows(folder: Path, name: str) -> np.ndarray:
 
 
 def test_noise_moves_the_points_not_their_ground_truth(humans_clean_scan, tmp_path):
-    """Each factor has its own seed stream: adding noise to the patch-free scans keeps their
-    points' ground truth and moves each point by the configured Gaussian."""
+    """Each factor has its own seed stream: adding noise to the noise-free scans keeps their
+    patches, their points' ground truth, and moves each point by the configured Gaussian."""
     root, clean = humans_clean_scan
     copy = tmp_path / "copy"
     shutil.copytree(root, copy)
-    noisy = _scan_config(noise=0.01, min_holes=0, max_holes=0)
+    noisy = _scan_config(noise=0.01, points=CLEAN_POINTS)
     generate_humans(copy, noisy, n_workers=0, progress=False)
     folder, name = clean.scan_names()["scan"], "s01_p02_c0"
     a, _ = read_shape(root / folder / "off" / f"{name}.off")

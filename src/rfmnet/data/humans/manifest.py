@@ -117,7 +117,7 @@ def scan_complete(root: Path, config: HumansConfig, verify_hashes: bool = False)
 def _manifest_complete(folder: Path, config: HumansConfig, verify_hashes: bool) -> bool:
     """``folder``'s manifest records ``config`` (this generator version) and its files exist."""
     manifest = read_manifest(folder)
-    if manifest is None:
+    if not is_owned(folder) or manifest is None:  # another program's manifest: not ours
         return False
     if manifest.get("generator_version") != GENERATOR_VERSION:
         return False
