@@ -1,5 +1,6 @@
 """Generating the dataset: subjects x poses, remeshing in worker processes, the manifest
-(posing: :mod:`rfmnet.data.humans.poser`; manifests and completeness:
+(posing: :mod:`rfmnet.data.humans.poser`; one shape's work in a worker:
+:mod:`rfmnet.data.humans.shapejob`; manifests and completeness:
 :mod:`rfmnet.data.humans.manifest`).
 
 Pipeline (``generate_humans``):
@@ -41,18 +42,12 @@ import concurrent.futures as cf
 import logging
 import os
 import time
-import zlib
-from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
-from rfmnet.atomic import atomic_write_text
 from rfmnet.data.humans import partialset as PS
 from rfmnet.data.humans import poses as P
-from rfmnet.data.humans import remesh as R
 from rfmnet.data.humans import scanset as SS
-from rfmnet.data.humans.config import PARTIAL_KINDS, HumansConfig, VariantConfig
+from rfmnet.data.humans.config import PARTIAL_KINDS, HumansConfig
 from rfmnet.data.humans.manifest import (
     check_owned,
     claim_folder,
@@ -63,21 +58,20 @@ from rfmnet.data.humans.manifest import (
     partial_complete,
     read_manifest,
     scan_complete,
-    sha256_file,
     split_of,
     write_splits_and_manifests,
 )
 from rfmnet.data.humans.pool import map_in_pool, pool, progress_bar
-from rfmnet.data.humans.poser import Poser, seeded_rng, split_names, val_names
+from rfmnet.data.humans.poser import Poser, split_names, val_names
+from rfmnet.data.humans.shapejob import (  # re-exported: imported from here too
+    ShapeJob,
+    ShapeResult,
+    process_shape,
+)
 from rfmnet.errors import ConfigError, ShapeError
-from rfmnet.geometry.io import write_off
-from rfmnet.geometry.normalize import normalize
 
 logger = logging.getLogger(__name__)
 
-
-# Seed stream of the variants: SeedSequence([seed, VARIANT, ...indices]) (the others: posing).
-_VARIANT = 5
 
 #: Rough CPU costs (seconds on one core; measured on 5k-vertex bodies) for the log line only.
 _SECONDS_PER_SHAPE = 0.35  # posing, ground truth, writing
@@ -87,109 +81,9 @@ _SECONDS_MODEL_BUILD = 180.0
 
 
 # ------------------------------------------------------------------------------------------
-# Work units (plain data: pickled to the workers).
+# Time estimates (for the log line only).
 
 
-@dataclass
-class ShapeJob:
-    """One shape to remesh and write. Arrays: ``verts [V, 3]`` posed template, ``faces [F, 3]``."""
-
-    name: str
-    split: str
-    attempt: int
-    verts: np.ndarray
-    faces: np.ndarray
-    seed: int
-    index: int
-    target_vertices: int
-    iterations: int
-    max_surface_distance: float
-    folders: dict[str, str]  # dataset name -> folder (the base one and, for test shapes, variants)
-    base_name: str
-    variants: tuple[VariantConfig, ...] = ()
-
-
-@dataclass
-class ShapeResult:
-    """What a worker reports: the files written (relative to the data root) and their hashes,
-    or the reason the shape was rejected."""
-
-    name: str
-    attempt: int
-    ok: bool
-    reason: str = ""
-    files: dict[str, str] = field(default_factory=dict)
-    counts: dict[str, int] = field(default_factory=dict)
-
-
-def _write_shape(
-    folder: Path, name: str, verts: np.ndarray, faces: np.ndarray | None, corres: np.ndarray
-) -> dict[str, str]:
-    """Normalize and write ``off/NAME.off`` and ``corres/NAME.vts`` (1-based); return
-    ``{path relative to the data root: sha256}``."""
-    vn, _, _ = normalize(verts, np.zeros((0, 3), np.int64) if faces is None else faces)
-    off, vts = folder / "off" / f"{name}.off", folder / "corres" / f"{name}.vts"
-    write_off(off, vn, faces)
-    atomic_write_text(vts, "\n".join(str(int(i) + 1) for i in corres) + "\n")
-    root = folder.parent
-    return {str(p.relative_to(root)): sha256_file(p) for p in (off, vts)}
-
-
-def _variant_shape(
-    job: ShapeJob, variant: VariantConfig, base: tuple[np.ndarray, np.ndarray], k: int
-) -> tuple[np.ndarray, np.ndarray | None]:
-    target = variant.target_vertices or job.target_vertices
-    rng = seeded_rng(job.seed, _VARIANT, job.index, zlib.crc32(variant.suffix.encode()), k)
-    if variant.kind == "iso":
-        return _remesh(job, target, k)
-    if variant.kind == "dense":
-        return R.refine_regions(
-            *base, rng, variant.n_regions, variant.region_fraction, variant.refine_levels
-        )
-    if variant.kind == "qes":
-        return R.quadric_simplify(job.verts, job.faces, target + 10 * k)
-    if variant.kind == "mc":
-        return R.marching_cubes(job.verts, job.faces, target, scale=1.0 + 0.04 * k)
-    if variant.kind == "cloud":
-        return R.sample_cloud(job.verts, job.faces, target, rng), None
-    raise ConfigError(f"unknown variant kind {variant.kind!r}")
-
-
-def _remesh(job: ShapeJob, target: int, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Isotropic remeshing; retry ``k`` aims 10 vertices higher per retry (another mesh)."""
-    return R.retry_remesh(job.verts, job.faces, target, job.iterations, job.max_surface_distance, k)
-
-
-def process_shape(job: ShapeJob) -> ShapeResult:
-    """Remesh, check, compute ground truth, normalize and write one shape (and its variants).
-
-    Runs in a worker. A remeshing that fails the checks is retried with a slightly different
-    target (or grid, or random draw); nothing is written unless the base remeshing and every
-    variant pass, else the shape comes back with ``ok=False`` and the reason (and the parent
-    re-poses it).
-    """
-    try:
-        base = R.first_valid(lambda k: _remesh(job, job.target_vertices, k), f"{job.name} remeshed")
-        outputs = {job.base_name: (base, R.nearest_vertices(job.verts, base[0]))}
-        for variant in job.variants:
-            shape = R.first_valid(
-                lambda k, variant=variant: _variant_shape(job, variant, base, k),
-                f"{job.name} {variant.kind} variant",
-            )
-            outputs[f"{job.base_name}{variant.suffix}"] = (
-                shape,
-                R.nearest_vertices(job.verts, shape[0]),
-            )
-    except ShapeError as exc:
-        return ShapeResult(job.name, job.attempt, ok=False, reason=str(exc))
-    result = ShapeResult(job.name, job.attempt, ok=True)
-    for dataset, ((v, f), corres) in outputs.items():
-        result.files.update(_write_shape(Path(job.folders[dataset]), job.name, v, f, corres))
-        result.counts[dataset] = len(v)
-    return result
-
-
-# ------------------------------------------------------------------------------------------
 def estimate_seconds(config: HumansConfig, n_workers: int, model_cached: bool) -> float:
     """Rough wall time of a generation on idle cores (for the log line only)."""
     train, test = split_names(config)
@@ -481,48 +375,67 @@ def ensure_humans(
     if is_complete(folder, config):
         return folder
     check_owned(Path(root), config)
+    _announce(Path(root), config, n_workers)
+    return generate_humans(root, config, n_workers=n_workers, progress=progress)
+
+
+def _announce(root: Path, config: HumansConfig, n_workers: int | None) -> None:
+    """Log the one warning ``ensure_humans`` gives before generating: what, where, and roughly
+    how long (including the anny model build when its cache is empty)."""
     from rfmnet.data.humans.model import anny_cache_dir, model_is_cached
 
     workers = min(2, os.cpu_count() or 1) if n_workers is None else n_workers
     cached = model_is_cached()
     build = ", including a one-time ~3 min anny model build" if not cached else ""
     build += f" (cached in {anny_cache_dir()})" if not cached else ""
-    if is_complete(folder, config.without_partial()):  # only benchmark folders are missing
-        root = Path(root)
-        todo = {}
-        if config.partial is not None and not partial_complete(root, config):
-            todo["partial"] = (partial_seconds(config), config.partial_names())
-        if config.scan is not None and not scan_complete(root, config):
-            todo["scan"] = (scan_seconds(config), config.scan_names())
-        seconds = sum(t[0] for t in todo.values()) / max(workers, 1) + 15.0
-        seconds += 0.0 if cached else _SECONDS_MODEL_BUILD
-        logger.warning(
-            "generating the %s benchmark of %s (%s) in %s with %d worker(s); this takes "
-            "about %.0f min on idle cores%s",
-            " and ".join(todo),
-            config.name,
-            ", ".join(n for t in todo.values() for n in t[1].values()),
-            Path(root),
-            workers,
-            max(seconds / 60, 1),
-            build,
-        )
+    if is_complete(root / config.name, config.without_partial()):  # only benchmarks missing
+        _announce_benchmarks(root, config, workers, cached, build)
     else:
-        train, test = split_names(config)
-        logger.warning(
-            "generating the %s dataset (%d shapes + %d variant datasets%s) in %s with %d "
-            "worker(s); this takes about %.0f min on idle cores%s",
-            config.name,
-            len(train) + len(test) + len(val_names(config)),
-            len(config.variants),
-            "".join(
-                f" + the {k} benchmark"
-                for k, v in (("partial", config.partial), ("scan", config.scan))
-                if v is not None
-            ),
-            folder,
-            workers,
-            max(estimate_seconds(config, workers, cached) / 60, 1),
-            build,
-        )
-    return generate_humans(root, config, n_workers=n_workers, progress=progress)
+        _announce_dataset(root, config, workers, cached, build)
+
+
+def _announce_benchmarks(
+    root: Path, config: HumansConfig, workers: int, cached: bool, build: str
+) -> None:
+    """The warning when the dataset is complete and only benchmark folders are missing."""
+    todo = {}
+    if config.partial is not None and not partial_complete(root, config):
+        todo["partial"] = (partial_seconds(config), config.partial_names())
+    if config.scan is not None and not scan_complete(root, config):
+        todo["scan"] = (scan_seconds(config), config.scan_names())
+    seconds = sum(t[0] for t in todo.values()) / max(workers, 1) + 15.0
+    seconds += 0.0 if cached else _SECONDS_MODEL_BUILD
+    logger.warning(
+        "generating the %s benchmark of %s (%s) in %s with %d worker(s); this takes "
+        "about %.0f min on idle cores%s",
+        " and ".join(todo),
+        config.name,
+        ", ".join(n for t in todo.values() for n in t[1].values()),
+        root,
+        workers,
+        max(seconds / 60, 1),
+        build,
+    )
+
+
+def _announce_dataset(
+    root: Path, config: HumansConfig, workers: int, cached: bool, build: str
+) -> None:
+    """The warning when the dataset itself (and with it every benchmark asked for) is written."""
+    train, test = split_names(config)
+    logger.warning(
+        "generating the %s dataset (%d shapes + %d variant datasets%s) in %s with %d "
+        "worker(s); this takes about %.0f min on idle cores%s",
+        config.name,
+        len(train) + len(test) + len(val_names(config)),
+        len(config.variants),
+        "".join(
+            f" + the {k} benchmark"
+            for k, v in (("partial", config.partial), ("scan", config.scan))
+            if v is not None
+        ),
+        root / config.name,
+        workers,
+        max(estimate_seconds(config, workers, cached) / 60, 1),
+        build,
+    )
