@@ -16,7 +16,6 @@ from rfmnet.runtime import clean_shutdown
 
 def build_parser() -> argparse.ArgumentParser:
     """The command-line interface."""
-    defaults = HumansConfig()
     p = argparse.ArgumentParser(
         prog="python -m rfmnet.data.humans",
         description=(
@@ -27,6 +26,17 @@ def build_parser() -> argparse.ArgumentParser:
             "$ANNY_CACHE_DIR, default ~/.cache/rfmnet/anny)."
         ),
     )
+    # in this order: the order of --help
+    defaults = HumansConfig()
+    _add_run_args(p, defaults)
+    _add_size_args(p, defaults)
+    _add_benchmark_args(p, ScanConfig())
+    _add_mesh_and_preview_args(p)
+    return p
+
+
+def _add_run_args(p: argparse.ArgumentParser, defaults: HumansConfig) -> None:
+    """Where to write, which preset, how many workers, which seed."""
     p.add_argument(
         "--root",
         type=Path,
@@ -41,6 +51,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--workers", type=int, default=None, help="remeshing processes (default 2)")
     p.add_argument("--seed", type=int, default=defaults.seed, help="random seed (default: 0)")
+
+
+def _add_size_args(p: argparse.ArgumentParser, defaults: HumansConfig) -> None:
+    """The dataset size: subjects and poses per split, and how many subjects are children."""
     for flag, key in (
         ("--train-subjects", "n_train_subjects"),
         ("--test-subjects", "n_test_subjects"),
@@ -57,6 +71,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="non-isometric benchmark: this many of the test and of the validation subjects "
         "are children aged 4-11 (default: 0, all adults; use another --name)",
     )
+
+
+def _add_benchmark_args(p: argparse.ArgumentParser, scan: ScanConfig) -> None:
+    """The benchmarks of the test split: --partial, and --scan with its settings."""
     p.add_argument(
         "--partial",
         action="store_true",
@@ -65,7 +83,6 @@ def build_parser() -> argparse.ArgumentParser:
         "<name>_holes (its other test poses cut by planes / with holes, ground truth on the "
         "null shape); added beside a complete dataset without regenerating it",
     )
-    scan = ScanConfig()
     p.add_argument(
         "--scan",
         action="store_true",
@@ -96,6 +113,10 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"--scan: missing patches per scan (default: {scan.min_holes} {scan.max_holes}; "
         f"each {scan.min_hole_area:g}-{scan.max_hole_area:g} of the area; 0 0: none)",
     )
+
+
+def _add_mesh_and_preview_args(p: argparse.ArgumentParser) -> None:
+    """The resolution and variants, the preview image and the verbosity."""
     p.add_argument("--vertices", type=int, default=None, help="remeshing target (default: 5000)")
     p.add_argument("--no-variants", action="store_true", help="skip the re-discretized test sets")
     p.add_argument(
@@ -107,7 +128,6 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", type=Path, default=None, help="preview PNG (default <root>/<name>_preview.png)"
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar, warnings only")
-    return p
 
 
 def config_from_args(args: argparse.Namespace) -> HumansConfig:

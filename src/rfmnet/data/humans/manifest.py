@@ -20,8 +20,8 @@ from rfmnet.data.humans.config import GENERATOR_VERSION, HumansConfig, VariantCo
 from rfmnet.errors import ConfigError
 
 if TYPE_CHECKING:
-    from rfmnet.data.humans.generate import ShapeResult
     from rfmnet.data.humans.poser import Poser
+    from rfmnet.data.humans.shapejob import ShapeResult
 
 MANIFEST = "manifest.json"
 #: shape files the generator writes: ``s03_p07`` (full), ``s03`` (null), ``s03_p07_c1`` (partial)
