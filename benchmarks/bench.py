@@ -333,10 +333,14 @@ def _measure_spec(spec: dict) -> dict:
     return {"time": elapsed, "peak": peak, "rss": rss}
 
 
-def run_worker(spec: dict, timeout: float, src: str | None = None) -> dict:
+def run_worker(
+    spec: dict, timeout: float, src: str | None = None, script: str | None = None
+) -> dict:
     """One measurement in a fresh process; ``src``: import ``rfmnet`` from that ``src`` folder
-    (another commit's checkout, :mod:`compare`) instead of the installed one."""
-    cmd = [sys.executable, os.path.abspath(__file__), "--worker", json.dumps(spec)]
+    (another commit's checkout, :mod:`compare`) instead of the installed one; ``script``: run
+    that ``bench.py``'s worker (the other commit's own, written for its API) instead of this
+    one."""
+    cmd = [sys.executable, script or os.path.abspath(__file__), "--worker", json.dumps(spec)]
     env = None if src is None else {**os.environ, "PYTHONPATH": src}
     try:
         res = subprocess.run(

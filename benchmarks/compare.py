@@ -5,12 +5,16 @@ Each round runs every measurement of :mod:`bench` twice, one right after the oth
 folder, removed at the end) and once from this tree's ``src``. The worker code and the inputs
 (features, the preprocessed pair of the ``step`` op) are the same for both, so the ratio
 ``new / base`` shows what the code change did; its round-by-round values show the noise. A
-benchmark, not a test: it asserts nothing.
+commit whose API this worker no longer speaks (before the issue-16 redesign, e.g. 4641e3c: no
+``Spectrum``) is measured with its own ``benchmarks/bench.py`` worker (``--base-worker own``):
+the same operation and inputs, called the way that commit calls them. A benchmark, not a test:
+it asserts nothing.
 
 Usage::
 
     python benchmarks/compare.py --base cab17b0                       # sinkhorn + step, V=5K
     python benchmarks/compare.py --base HEAD~3 --ops sinkhorn chain --sizes 2000 5000 --rounds 5
+    python benchmarks/compare.py --base 4641e3c --base-worker own     # before the redesign
 """
 
 from __future__ import annotations
@@ -47,12 +51,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--modes", nargs="+", default=["dense"], help="fmap modes (and floor)")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--threads", type=int, default=os.cpu_count())
+    ap.add_argument(
+        "--base-worker",
+        choices=("this", "own"),
+        default="this",
+        help="the base side's worker: this bench.py, or the base commit's own",
+    )
     args = ap.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="rfmnet-compare-"))
     print(f"# {args.base} vs the working tree, {args.threads} threads, "
           f"load {os.getloadavg()[0]:.1f}", flush=True)  # fmt: skip
     try:
         sources = {"base": str(checkout(args.base, tmp / "base")), "new": str(REPO / "src")}
+        scripts = {"base": None, "new": None}
+        if args.base_worker == "own":
+            scripts["base"] = str(tmp / "base" / "benchmarks" / "bench.py")
         rows = []
         for op in args.ops:
             for n in args.sizes:
@@ -67,7 +80,9 @@ def main(argv: list[str] | None = None) -> int:
                             spec = {"op": op, "mode": mode, "n": n, "threads": args.threads,
                                     "data": data, "flush": True, "device": "cpu",
                                     "precision": "highest"}  # fmt: skip
-                            res = bench.run_worker(spec, timeout=3600, src=src)
+                            res = bench.run_worker(
+                                spec, timeout=3600, src=src, script=scripts[which]
+                            )
                             if "error" in res:
                                 raise SystemExit(f"{op} V={n} {mode} ({which}): {res['error']}")
                             times[which].append(res["time"])
