@@ -56,6 +56,7 @@ from rfmnet.data.humans.manifest import (
     is_complete,
     package_versions,
     partial_complete,
+    prepare_benchmark_folders,
     read_manifest,
     scan_complete,
     split_of,
@@ -215,12 +216,7 @@ def _generate_partial(
     from the dataset's manifest; :mod:`rfmnet.data.humans.partialset`), the manifests last."""
     start = time.perf_counter()
     names = config.partial_names()
-    for kind, name in names.items():
-        claim_folder(root / name)
-        clear_generated(root / name)
-        (root / name / "off").mkdir(exist_ok=True)
-        if kind != "null":
-            (root / name / "corres").mkdir(exist_ok=True)
+    prepare_benchmark_folders(root, names)
     torch_threads = model.torch_threads(1)
     try:
         poser = Poser(config, model)

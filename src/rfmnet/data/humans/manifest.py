@@ -185,6 +185,65 @@ def clear_generated(folder: Path) -> None:
         (folder / split).unlink(missing_ok=True)
 
 
+def prepare_benchmark_folders(root: Path, names: dict[str, str]) -> None:
+    """Claim and empty each folder of a test benchmark written beside a dataset (``names``:
+    kind -> folder name), with its ``off/`` and, but for the ``null`` shapes, ``corres/``."""
+    for kind, name in names.items():
+        claim_folder(root / name)
+        clear_generated(root / name)
+        (root / name / "off").mkdir(exist_ok=True)
+        if kind != "null":
+            (root / name / "corres").mkdir(exist_ok=True)
+
+
+def write_benchmark_manifests(
+    root: Path,
+    names: dict[str, str],
+    results: list,
+    *,
+    parent: str,
+    kind_key: str,
+    settings: dict,
+    config_key: dict,
+    versions: dict,
+    layout,
+) -> None:
+    """Each benchmark folder's ``test.txt`` and manifest, written last.
+
+    Args:
+        root: data root.
+        names: kind -> folder name (e.g. ``null``, ``cuts``, ``holes``).
+        results: per subject, ``.shapes[kind]`` (manifest entries) and ``.files[kind]`` (path ->
+            sha256) of what its worker wrote.
+        parent: the dataset the benchmark was made from.
+        kind_key: the manifest's key for the folder's kind (``partial`` / ``scan``).
+        settings: the benchmark's settings (as a dict).
+        config_key: what decides the folder's content (:meth:`HumansConfig.partial_key` /
+            ``scan_key``), as a dict.
+        versions: :func:`package_versions`.
+        layout: ``layout(kind) -> str``, the folder's naming scheme in words.
+    """
+    for kind, folder_name in names.items():
+        folder = Path(root) / folder_name
+        shapes = [s for r in results for s in r.shapes.get(kind, [])]
+        files = {k: v for r in results for k, v in r.files.get(kind, {}).items()}
+        atomic_write_text(folder / "test.txt", "\n".join(s["name"] for s in shapes) + "\n")
+        files[f"{folder_name}/test.txt"] = sha256_file(folder / "test.txt")
+        manifest = {
+            "generator": "rfmnet.data.humans",
+            "generator_version": GENERATOR_VERSION,
+            "parent": parent,
+            kind_key: kind,
+            "settings": settings,
+            "config": config_key,
+            "versions": versions,
+            "layout": layout(kind),
+            "shapes": shapes,
+            "files": dict(sorted(files.items())),
+        }
+        atomic_write_text(folder / MANIFEST, json.dumps(manifest, indent=1) + "\n")
+
+
 def pose_split(config: HumansConfig, pose: int) -> str:
     if pose < config.n_train_poses:
         return "train"

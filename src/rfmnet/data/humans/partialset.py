@@ -27,7 +27,6 @@ the partial shapes. Every draw derives from ``(seed, stream, subject, pose, kind
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,12 +37,11 @@ from rfmnet.atomic import atomic_write_text
 from rfmnet.data.humans import partial as PT
 from rfmnet.data.humans import remesh as R
 from rfmnet.data.humans.config import (
-    GENERATOR_VERSION,
     PARTIAL_KINDS,
     HumansConfig,
     PartialConfig,
 )
-from rfmnet.data.humans.manifest import MANIFEST, sha256_file
+from rfmnet.data.humans.manifest import sha256_file, write_benchmark_manifests
 from rfmnet.data.humans.poser import Poser, seeded_rng, shape_name
 from rfmnet.errors import ShapeError
 from rfmnet.geometry.io import read_shape, write_off
@@ -320,26 +318,17 @@ def write_partial_manifests(
     config: HumansConfig, root: Path, results: list[SubjectResult], versions: dict
 ) -> None:
     """Each partial folder's ``test.txt`` and manifest (null first, the partial kinds after)."""
-    names = config.partial_names()
-    for kind, folder_name in names.items():
-        folder = Path(root) / folder_name
-        shapes = [s for r in results for s in r.shapes.get(kind, [])]
-        files = {k: v for r in results for k, v in r.files.get(kind, {}).items()}
-        atomic_write_text(folder / "test.txt", "\n".join(s["name"] for s in shapes) + "\n")
-        files[f"{folder_name}/test.txt"] = sha256_file(folder / "test.txt")
-        manifest = {
-            "generator": "rfmnet.data.humans",
-            "generator_version": GENERATOR_VERSION,
-            "parent": config.name,
-            "partial": kind,
-            "settings": dataclasses.asdict(config.partial),
-            "config": config.partial_key().to_dict(),
-            "versions": versions,
-            "layout": _layout_note(config, kind),
-            "shapes": shapes,
-            "files": dict(sorted(files.items())),
-        }
-        atomic_write_text(folder / MANIFEST, json.dumps(manifest, indent=1) + "\n")
+    write_benchmark_manifests(
+        root,
+        config.partial_names(),
+        results,
+        parent=config.name,
+        kind_key="partial",
+        settings=dataclasses.asdict(config.partial),
+        config_key=config.partial_key().to_dict(),
+        versions=versions,
+        layout=lambda kind: _layout_note(config, kind),
+    )
 
 
 def _layout_note(config: HumansConfig, kind: str) -> str:

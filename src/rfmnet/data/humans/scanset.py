@@ -32,7 +32,6 @@ Every draw derives from ``(seed, SCAN, subject, pose, copy, step)``, ``step`` 0 
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import time
 from dataclasses import dataclass
@@ -40,19 +39,16 @@ from pathlib import Path
 
 import numpy as np
 
-from rfmnet.atomic import atomic_write_text
 from rfmnet.data.humans import partial as PT
 from rfmnet.data.humans import partialset as PS
 from rfmnet.data.humans import remesh as R
 from rfmnet.data.humans import scan as SC
-from rfmnet.data.humans.config import GENERATOR_VERSION, HumansConfig, ScanConfig
+from rfmnet.data.humans.config import HumansConfig, ScanConfig
 from rfmnet.data.humans.manifest import (
-    MANIFEST,
-    claim_folder,
-    clear_generated,
     package_versions,
+    prepare_benchmark_folders,
     read_manifest,
-    sha256_file,
+    write_benchmark_manifests,
 )
 from rfmnet.data.humans.pool import map_in_pool, progress_bar
 from rfmnet.data.humans.poser import Poser, seeded_rng, shape_name
@@ -216,12 +212,7 @@ def generate_scan(root: Path, config: HumansConfig, model, n_workers: int, progr
     the dataset's manifest), the manifests last."""
     start = time.perf_counter()
     names = config.scan_names()
-    for kind, name in names.items():
-        claim_folder(root / name)
-        clear_generated(root / name)
-        (root / name / "off").mkdir(exist_ok=True)
-        if kind != "null":
-            (root / name / "corres").mkdir(exist_ok=True)
+    prepare_benchmark_folders(root, names)
     torch_threads = model.torch_threads(1)
     try:
         poser = Poser(config, model)
@@ -246,25 +237,17 @@ def write_scan_manifests(
     config: HumansConfig, root: Path, results: list[PS.SubjectResult], versions: dict
 ) -> None:
     """Each scan folder's ``test.txt`` and manifest."""
-    for kind, folder_name in config.scan_names().items():
-        folder = Path(root) / folder_name
-        shapes = [s for r in results for s in r.shapes.get(kind, [])]
-        files = {k: v for r in results for k, v in r.files.get(kind, {}).items()}
-        atomic_write_text(folder / "test.txt", "\n".join(s["name"] for s in shapes) + "\n")
-        files[f"{folder_name}/test.txt"] = sha256_file(folder / "test.txt")
-        manifest = {
-            "generator": "rfmnet.data.humans",
-            "generator_version": GENERATOR_VERSION,
-            "parent": config.name,
-            "scan": kind,
-            "settings": dataclasses.asdict(config.scan),
-            "config": config.scan_key().to_dict(),
-            "versions": versions,
-            "layout": _layout_note(config, kind),
-            "shapes": shapes,
-            "files": dict(sorted(files.items())),
-        }
-        atomic_write_text(folder / MANIFEST, json.dumps(manifest, indent=1) + "\n")
+    write_benchmark_manifests(
+        root,
+        config.scan_names(),
+        results,
+        parent=config.name,
+        kind_key="scan",
+        settings=dataclasses.asdict(config.scan),
+        config_key=config.scan_key().to_dict(),
+        versions=versions,
+        layout=lambda kind: _layout_note(config, kind),
+    )
 
 
 def _layout_note(config: HumansConfig, kind: str) -> str:
