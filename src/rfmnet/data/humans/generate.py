@@ -57,7 +57,6 @@ from rfmnet.data.humans.manifest import (
     package_versions,
     partial_complete,
     prepare_benchmark_folders,
-    read_manifest,
     scan_complete,
     split_of,
     write_splits_and_manifests,
@@ -217,13 +216,7 @@ def _generate_partial(
     start = time.perf_counter()
     names = config.partial_names()
     prepare_benchmark_folders(root, names)
-    torch_threads = model.torch_threads(1)
-    try:
-        poser = Poser(config, model)
-        manifest = read_manifest(root / config.name) or {}
-        jobs = PS.subject_jobs(config, poser, manifest, root, model.faces)
-    finally:
-        model.torch_threads(torch_threads)
+    jobs = PS.posed_jobs(config, model, root, PS.subject_jobs)
     bar = progress_bar(len(jobs), f"{config.name} partial", progress, unit="subject")
     results = map_in_pool(PS.process_subject, jobs, n_workers, bar)
     PS.write_partial_manifests(config, root, results, package_versions())

@@ -41,7 +41,7 @@ from rfmnet.data.humans.config import (
     HumansConfig,
     PartialConfig,
 )
-from rfmnet.data.humans.manifest import sha256_file, write_benchmark_manifests
+from rfmnet.data.humans.manifest import read_manifest, sha256_file, write_benchmark_manifests
 from rfmnet.data.humans.poser import Poser, seeded_rng, shape_name
 from rfmnet.errors import ShapeError
 from rfmnet.geometry.io import read_shape, write_off
@@ -79,8 +79,9 @@ def partial_layout(
 
 
 @dataclass
-class SubjectJob:
-    """The partial benchmark of one test subject (plain data: pickled to a worker).
+class BenchmarkJob:
+    """One test subject's share of a benchmark written beside the dataset (plain data: pickled
+    to a worker); the partial and the scan benchmarks' jobs add their settings.
 
     Arrays: ``posed[name] [V, 3]`` the posed template of each of the subject's test shapes
     (``sSS_pPP``), ``faces [F, 3]`` the template's triangles.
@@ -95,9 +96,15 @@ class SubjectJob:
     target_vertices: int
     iterations: int
     max_surface_distance: float
-    partial: PartialConfig
-    folders: dict[str, str]  # "null", "cuts", "holes" -> folder
+    folders: dict[str, str]  # kind ("null", "cuts", ...) -> folder
     base_folder: str  # the dataset's folder (the null shape must equal its file)
+
+
+@dataclass
+class SubjectJob(BenchmarkJob):
+    """The partial benchmark of one test subject."""
+
+    partial: PartialConfig
 
 
 @dataclass
@@ -119,28 +126,60 @@ def subject_jobs(
     Raises:
         ShapeError: the manifest lacks a test shape, or posing does not reproduce its pose.
     """
-    subjects, null, poses = partial_layout(config)
-    names = config.partial_names()
-    jobs = []
-    for s in subjects:
-        posed = pose_as_recorded(config, poser, manifest, s, [null, *poses])
-        jobs.append(
-            SubjectJob(
-                subject=s,
-                null_pose=null,
-                poses=poses,
-                posed=posed,
-                faces=faces,
-                seed=config.seed,
-                target_vertices=config.target_vertices,
-                iterations=config.remesh_iterations,
-                max_surface_distance=config.max_surface_distance,
-                partial=config.partial,
-                folders={k: str(Path(root) / n) for k, n in names.items()},
-                base_folder=str(Path(root) / config.name),
-            )
+    return benchmark_jobs(
+        SubjectJob, config, poser, manifest, root, faces, None, config.partial_names(),
+        partial=config.partial,
+    )  # fmt: skip
+
+
+def benchmark_jobs(
+    job_type: type,
+    config: HumansConfig,
+    poser: Poser,
+    manifest: dict,
+    root: Path,
+    faces: np.ndarray,
+    null_pose: int | None,
+    names: dict[str, str],
+    **settings,
+) -> list:
+    """One ``job_type`` (a :class:`BenchmarkJob`) per test subject, posed in the parent at the
+    attempts ``manifest`` records; ``null_pose`` indexes the test poses (``None``: the partial
+    config's), ``names`` maps kinds to folder names, ``settings`` are the job type's own fields.
+
+    Raises:
+        ShapeError: the manifest lacks a test shape, or posing does not reproduce its pose.
+    """
+    subjects, null, poses = partial_layout(config, null_pose)
+    return [
+        job_type(
+            subject=s,
+            null_pose=null,
+            poses=poses,
+            posed=pose_as_recorded(config, poser, manifest, s, [null, *poses]),
+            faces=faces,
+            seed=config.seed,
+            target_vertices=config.target_vertices,
+            iterations=config.remesh_iterations,
+            max_surface_distance=config.max_surface_distance,
+            folders={k: str(Path(root) / n) for k, n in names.items()},
+            base_folder=str(Path(root) / config.name),
+            **settings,
         )
-    return jobs
+        for s in subjects
+    ]
+
+
+def posed_jobs(config: HumansConfig, model, root: Path, make_jobs) -> list:
+    """``make_jobs(config, poser, manifest, root, faces)`` with the subjects posed in this
+    process at one torch thread (restored after) and the dataset's manifest read."""
+    torch_threads = model.torch_threads(1)
+    try:
+        poser = Poser(config, model)
+        manifest = read_manifest(Path(root) / config.name) or {}
+        return make_jobs(config, poser, manifest, root, model.faces)
+    finally:
+        model.torch_threads(torch_threads)
 
 
 def pose_as_recorded(

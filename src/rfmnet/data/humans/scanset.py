@@ -47,7 +47,6 @@ from rfmnet.data.humans.config import HumansConfig, ScanConfig
 from rfmnet.data.humans.manifest import (
     package_versions,
     prepare_benchmark_folders,
-    read_manifest,
     write_benchmark_manifests,
 )
 from rfmnet.data.humans.pool import map_in_pool, progress_bar
@@ -66,25 +65,11 @@ SECONDS_PER_SCAN = 2.0
 
 
 @dataclass
-class ScanJob:
-    """The scan benchmark of one test subject (plain data: pickled to a worker).
+class ScanJob(PS.BenchmarkJob):
+    """The scan benchmark of one test subject (``folders``: ``scan``, ``ref``, ``null``; the null
+    and reference meshes must equal the dataset's files)."""
 
-    Arrays: ``posed[name] [V, 3]`` the posed template of each of the subject's test shapes
-    (``sSS_pPP``), ``faces [F, 3]`` the template's triangles.
-    """
-
-    subject: int
-    null_pose: int
-    poses: list[int]
-    posed: dict[str, np.ndarray]
-    faces: np.ndarray
-    seed: int
-    target_vertices: int
-    iterations: int
-    max_surface_distance: float
     scan: ScanConfig
-    folders: dict[str, str]  # "scan", "ref", "null" -> folder
-    base_folder: str  # the dataset's folder (the null and reference meshes must equal its files)
 
 
 def scan_jobs(
@@ -92,24 +77,10 @@ def scan_jobs(
 ) -> list[ScanJob]:
     """One job per test subject, posed in the parent at the attempts ``manifest`` (the
     dataset's) records."""
-    subjects, null, poses = PS.partial_layout(config, config.scan.null_pose)
-    return [
-        ScanJob(
-            subject=s,
-            null_pose=null,
-            poses=poses,
-            posed=PS.pose_as_recorded(config, poser, manifest, s, [null, *poses]),
-            faces=faces,
-            seed=config.seed,
-            target_vertices=config.target_vertices,
-            iterations=config.remesh_iterations,
-            max_surface_distance=config.max_surface_distance,
-            scan=config.scan,
-            folders={k: str(Path(root) / n) for k, n in config.scan_names().items()},
-            base_folder=str(Path(root) / config.name),
-        )
-        for s in subjects
-    ]
+    return PS.benchmark_jobs(
+        ScanJob, config, poser, manifest, root, faces, config.scan.null_pose,
+        config.scan_names(), scan=config.scan,
+    )  # fmt: skip
 
 
 def process_subject(job: ScanJob) -> PS.SubjectResult:
@@ -213,13 +184,7 @@ def generate_scan(root: Path, config: HumansConfig, model, n_workers: int, progr
     start = time.perf_counter()
     names = config.scan_names()
     prepare_benchmark_folders(root, names)
-    torch_threads = model.torch_threads(1)
-    try:
-        poser = Poser(config, model)
-        manifest = read_manifest(root / config.name) or {}
-        jobs = scan_jobs(config, poser, manifest, root, model.faces)
-    finally:
-        model.torch_threads(torch_threads)
+    jobs = PS.posed_jobs(config, model, root, scan_jobs)
     bar = progress_bar(len(jobs), f"{config.name} scans", progress, unit="subject")
     results = map_in_pool(process_subject, jobs, n_workers, bar)
     write_scan_manifests(config, root, results, package_versions())
