@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from benchdata import assert_second_run_writes_nothing, ellipsoid, gt_summary, mesh_area, vts_rows
 
 from rfmnet.data.humans import (
     HumansConfig,
@@ -33,26 +34,16 @@ from rfmnet.errors import ConfigError
 from rfmnet.geometry.closest import closest_points
 from rfmnet.geometry.io import read_shape
 
-
-def _ellipsoid(subdivisions: int = 4) -> tuple[np.ndarray, np.ndarray]:
-    m = trimesh.creation.icosphere(subdivisions)
-    return np.asarray(m.vertices) * [1.0, 0.6, 0.4], np.asarray(m.faces, dtype=np.int64)
-
-
-def _area(verts, faces) -> float:
-    return float(PT.face_areas(verts, faces).sum())
-
-
 # ------------------------------------------------------------------------------------------
 # Cutting a mesh along a field.
 
 
 def test_cut_by_field_splits_the_crossed_faces_on_the_zero_level():
-    verts, faces = _ellipsoid(3)
+    verts, faces = ellipsoid(3)
     field = verts[:, 0] - 0.1
     piece = PT.cut_by_field(verts, faces, field)
     rest = PT.cut_by_field(verts, faces, -field)
-    assert piece.area + rest.area == pytest.approx(_area(verts, faces), rel=1e-12)
+    assert piece.area + rest.area == pytest.approx(mesh_area(verts, faces), rel=1e-12)
     x = piece.verts[:, 0]
     assert x.min() >= 0.1 - 1e-12  # nothing of the other side is kept
     border = np.unique(_border_edges(piece.faces))
@@ -76,8 +67,8 @@ def _border_edges(faces):
 
 
 def test_largest_piece_is_the_largest_by_area_not_by_faces():
-    big_v, big_f = _ellipsoid(1)
-    small_v, small_f = _ellipsoid(3)
+    big_v, big_f = ellipsoid(1)
+    small_v, small_f = ellipsoid(3)
     verts = np.concatenate([3.0 * big_v, small_v + 10.0])
     faces = np.concatenate([big_f, small_f + len(big_v)])
     both = PT.Piece(verts, faces, np.arange(len(faces)))
@@ -87,7 +78,7 @@ def test_largest_piece_is_the_largest_by_area_not_by_faces():
 
 
 def test_partial_problems():
-    verts, faces = _ellipsoid(2)
+    verts, faces = ellipsoid(2)
     assert PT.partial_problems(verts, faces) == ["no boundary"]
     half = PT.cut_by_field(verts, faces, verts[:, 2])
     two = PT.Piece(
@@ -104,13 +95,13 @@ def test_partial_problems():
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_cuts_keep_their_area_fraction_in_one_piece(seed):
-    verts, faces = _ellipsoid()
+    verts, faces = ellipsoid()
     cfg = PartialConfig()
     rng = np.random.default_rng(seed)
     while (out := PT.draw_cut(verts, faces, rng, cfg)) is None:
         pass
     piece, info = out
-    fraction = piece.area / _area(verts, faces)
+    fraction = piece.area / mesh_area(verts, faces)
     assert cfg.min_fraction <= fraction <= cfg.max_fraction
     assert info["area_fraction"] == pytest.approx(fraction, abs=1e-6)
     assert 1 <= len(info["planes"]) <= cfg.max_planes
@@ -124,7 +115,7 @@ def test_cuts_keep_their_area_fraction_in_one_piece(seed):
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_holes_are_separate_discs_of_their_area(seed):
-    verts, faces = _ellipsoid()
+    verts, faces = ellipsoid()
     cfg = PartialConfig()
     rng = np.random.default_rng(seed)
     while (out := PT.draw_holes(verts, faces, rng, cfg)) is None:
@@ -133,7 +124,7 @@ def test_holes_are_separate_discs_of_their_area(seed):
     n = len(info["centers"])
     assert cfg.min_holes <= n <= cfg.max_holes
     assert PT.boundary_loops(piece.faces) == n  # one loop per disc: none touch
-    removed = 1.0 - piece.area / _area(verts, faces)
+    removed = 1.0 - piece.area / mesh_area(verts, faces)
     assert n * cfg.min_hole_area - 0.005 <= removed <= n * cfg.max_hole_area + 0.005
     assert PT.partial_problems(piece.verts, piece.faces) == []
     # every vertex kept is outside every disc (edge-graph distances)
@@ -160,7 +151,7 @@ def _template_vertices(piece, verts) -> np.ndarray:
 
 def test_ground_truth_on_the_null_pose_itself_is_the_identity():
     """A partial shape whose vertices are null-shape vertices maps each to itself."""
-    template, faces = _ellipsoid()
+    template, faces = ellipsoid()
     null_v, null_f = R.isotropic_remesh(template, faces, 800, iterations=3)
     keep = null_v[null_f].mean(axis=1)[:, 0] > 0.2
     sub = np.unique(null_f[keep])
@@ -173,7 +164,7 @@ def test_ground_truth_follows_the_body_point_into_another_pose():
     """Poses that are affine images of the template keep barycentric coordinates: the ground
     truth of a partial vertex is the null vertex nearest to its image under the map between the
     two poses."""
-    template, faces = _ellipsoid()
+    template, faces = ellipsoid()
     rot = trimesh.transformations.rotation_matrix(0.7, [1.0, 2.0, 0.5])[:3, :3]
     m_pose, t_pose = np.diag([1.3, 0.8, 1.1]) @ rot, np.array([0.2, -0.1, 0.3])
     m_null, t_null = np.diag([0.9, 1.2, 1.0]), np.array([-0.3, 0.0, -0.1])
@@ -193,7 +184,7 @@ def test_ground_truth_follows_the_body_point_into_another_pose():
     _, _, off_surface = closest_points(pose, faces, pv)
     assert off_surface.max() < 1e-6  # the remeshing put its vertices on the surface
     assert np.mean(gt == R.nearest_vertices(expected, null_v)) > 0.99
-    edge = np.sqrt(_area(null_v, null_f) / (0.866 * len(null_v)))
+    edge = np.sqrt(mesh_area(null_v, null_f) / (0.866 * len(null_v)))
     assert np.linalg.norm(null_v[gt] - expected, axis=1).max() < edge
 
 
@@ -318,8 +309,8 @@ def test_partial_ground_truth_agrees_with_the_datasets_template_rows(humans_part
             nv, _ = read_shape(null_folder / "off" / f"{entry['null_shape']}.off")
             assert len(gt) == len(pv) and gt.min() >= 0 and gt.max() < len(nv)
             fv, _ = read_shape(root / cfg.name / "off" / f"{entry['full_shape']}.off")
-            rows_pose = _rows(root / cfg.name, entry["full_shape"])
-            rows_null = _rows(root / cfg.name, null_pose[entry["null_shape"]])
+            rows_pose = vts_rows(root / cfg.name, entry["full_shape"])
+            rows_null = vts_rows(root / cfg.name, null_pose[entry["null_shape"]])
             hit = np.unique(rows_pose)  # full-shape vertices some template row lands on
             row_of = np.full(len(fv), -1)
             row_of[rows_pose[::-1]] = np.arange(len(rows_pose))[::-1]  # first row of each
@@ -327,10 +318,6 @@ def test_partial_ground_truth_agrees_with_the_datasets_template_rows(humans_part
             via_rows = rows_null[row_of[nearest]]
             err = np.linalg.norm(nv[gt] - nv[via_rows], axis=1) / edge
             assert np.median(err) < 0.5 and np.quantile(err, 0.99) < 2.5, (kind, entry["name"])
-
-
-def _rows(folder: Path, name: str) -> np.ndarray:
-    return np.loadtxt(folder / "corres" / f"{name}.vts", dtype=np.int64) - 1
 
 
 def test_partial_shapes_are_connected_parts_of_their_full_shapes(humans_partial):
@@ -346,7 +333,7 @@ def test_partial_shapes_are_connected_parts_of_their_full_shapes(humans_partial)
             _, _, dist = closest_points(fv, ff, pv)
             assert np.median(dist) < 0.1 * edge and dist.max() < 1.5 * edge
             # ... covering the fraction of its area that the manifest says
-            fraction = _area(pv, pf) / _area(fv, ff)
+            fraction = mesh_area(pv, pf) / mesh_area(fv, ff)
             assert fraction == pytest.approx(entry["remeshed_area_fraction"], abs=1e-6)
             assert fraction == pytest.approx(entry["area_fraction"], abs=0.03)
             assert fraction < 0.97 and len(pv) < len(fv) + 0.15 * len(fv)
@@ -398,47 +385,18 @@ def test_reader_pairs_each_partial_shape_with_its_null_shape(humans_partial):
 
 
 def test_the_ground_truth_map_scores_zero(humans_partial, tmp_path):
-    from hydra import compose, initialize_config_dir
-
-    from rfmnet.cli.evaluate import run_evaluation
-
     root, cfg = humans_partial
-    conf = Path(__file__).resolve().parents[2] / "conf"
     for kind in ("cuts", "holes"):
-        overrides = [
-            "baseline=gt",
-            f"data=humans_{kind}",
-            f"data.root={root}",
-            f"data.humans.base={cfg.name}",
-            "data.generate=null",
-            "data.k=20",
-            "data.preprocess.k=20",
-            "data.n_workers=1",
-            "data.progress=false",
-            f"paths.cache_dir={tmp_path / 'cache'}",
-            "progress=false",
-        ]
-        with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
-            eval_cfg = compose("eval", overrides=overrides)
-        summary = run_evaluation(eval_cfg, tmp_path / kind)
+        summary = gt_summary(f"humans_{kind}", root, cfg.name, tmp_path / kind, tmp_path / "cache")
         assert summary["dataset"] == f"{cfg.name}_{kind}" and summary["n_pairs"] == 2
         assert summary["geo_err_mean"] < 1e-9
 
 
 def test_a_second_run_writes_nothing(humans_partial, monkeypatch):
     import rfmnet.data.humans.generate as gen
-    import rfmnet.data.humans.model as model
 
     root, cfg = humans_partial
-    stamps = {p: p.stat().st_mtime_ns for p in root.rglob("*") if p.is_file()}
-
-    def forbidden(*args, **kwargs):
-        raise AssertionError("a complete dataset must not be regenerated")
-
-    monkeypatch.setattr(model, "load_body_model", forbidden)
-    monkeypatch.setattr(gen.PS, "process_subject", forbidden)
-    assert generate_humans(root, cfg) == root / cfg.name
-    assert stamps == {p: p.stat().st_mtime_ns for p in root.rglob("*") if p.is_file()}
+    assert_second_run_writes_nothing(root, cfg, gen.PS, monkeypatch)
 
 
 def test_a_missing_partial_file_regenerates_the_partial_folders_alone(humans_partial, tmp_path):

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from benchdata import assert_second_run_writes_nothing, ellipsoid, gt_summary, mesh_area, vts_rows
 
 from rfmnet.data.humans import (
     HumansConfig,
@@ -37,23 +38,13 @@ from rfmnet.geometry.closest import closest_points
 from rfmnet.geometry.io import read_shape
 from rfmnet.geometry.sampling import sample_surface
 
-
-def _ellipsoid(subdivisions: int = 4) -> tuple[np.ndarray, np.ndarray]:
-    m = trimesh.creation.icosphere(subdivisions)
-    return np.asarray(m.vertices) * [1.0, 0.6, 0.4], np.asarray(m.faces, dtype=np.int64)
-
-
-def _area(verts, faces) -> float:
-    return float(PT.face_areas(verts, faces).sum())
-
-
 # ------------------------------------------------------------------------------------------
 # The three steps on a synthetic surface.
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_patches_remove_their_share_of_the_area(seed):
-    verts, faces = _ellipsoid()
+    verts, faces = ellipsoid()
     cfg = ScanConfig()
     rng = np.random.default_rng(seed)
     while (out := SC.draw_patches(verts, faces, rng, cfg)) is None:
@@ -61,7 +52,7 @@ def test_patches_remove_their_share_of_the_area(seed):
     piece, info = out
     n = len(info["centers"])
     assert cfg.min_holes <= n <= cfg.max_holes
-    removed = 1.0 - piece.area / _area(verts, faces)
+    removed = 1.0 - piece.area / mesh_area(verts, faces)
     assert n * cfg.min_hole_area - 0.005 <= removed <= n * cfg.max_hole_area + 0.005
     assert 0.05 <= removed <= 0.15  # the documented range of the defaults
     assert info["area_fraction"] == pytest.approx(1.0 - removed, abs=1e-6)
@@ -69,15 +60,15 @@ def test_patches_remove_their_share_of_the_area(seed):
 
 
 def test_no_patches_keeps_the_whole_surface():
-    verts, faces = _ellipsoid(2)
+    verts, faces = ellipsoid(2)
     cfg = ScanConfig(min_holes=0, max_holes=0)
     piece, info = SC.draw_patches(verts, faces, np.random.default_rng(0), cfg)
-    assert piece.area == pytest.approx(_area(verts, faces), rel=1e-12)
+    assert piece.area == pytest.approx(mesh_area(verts, faces), rel=1e-12)
     assert info == {"centers": [], "radii": [], "area_fraction": 1.0}
 
 
 def test_samples_are_body_points_on_the_piece_not_its_vertices():
-    verts, faces = _ellipsoid(3)
+    verts, faces = ellipsoid(3)
     piece = PT.largest_piece(PT.cut_by_field(verts, faces, verts[:, 0] + 0.3))
     points, face, bary = SC.sample_scan(piece, verts, faces, 3000, np.random.default_rng(0))
     assert points.shape == (3000, 3) and bary.min() > -1e-9
@@ -114,7 +105,7 @@ def test_scan_ground_truth_follows_the_body_point_into_another_pose():
     """Poses that are affine images of the template keep barycentric coordinates: the ground
     truth of a sample point is the null vertex nearest to its image under the affine map,
     within one edge length (however much noise the point gets)."""
-    template, faces = _ellipsoid()
+    template, faces = ellipsoid()
     rot = trimesh.transformations.rotation_matrix(0.7, [1.0, 2.0, 0.5])[:3, :3]
     m_pose, t_pose = np.diag([1.3, 0.8, 1.1]) @ rot, np.array([0.2, -0.1, 0.3])
     m_null, t_null = np.diag([0.9, 1.2, 1.0]), np.array([-0.3, 0.0, -0.1])
@@ -129,7 +120,7 @@ def test_scan_ground_truth_follows_the_body_point_into_another_pose():
     gt = SC.scan_ground_truth(face, bary, faces, null, null_v)
     expected = ((points - t_pose) @ np.linalg.inv(m_pose).T) @ m_null.T + t_null  # [P, 3]
     assert np.mean(gt == R.nearest_vertices(expected, null_v)) > 0.99
-    edge = np.sqrt(_area(null_v, null_f) / (0.866 * len(null_v)))
+    edge = np.sqrt(mesh_area(null_v, null_f) / (0.866 * len(null_v)))
     assert np.linalg.norm(null_v[gt] - expected, axis=1).max() < edge
 
 
@@ -375,8 +366,8 @@ def test_ground_truth_agrees_with_the_datasets_template_rows(humans_clean_scan):
             )
             assert len(gt) == len(pv) and gt.min() >= 0 and gt.max() < len(nv)
             fv, _ = read_shape(root / cfg.name / "off" / f"{entry['full_shape']}.off")
-            rows_pose = _rows(root / cfg.name, entry["full_shape"])
-            rows_null = _rows(root / cfg.name, null_pose[entry["null_shape"]])
+            rows_pose = vts_rows(root / cfg.name, entry["full_shape"])
+            rows_null = vts_rows(root / cfg.name, null_pose[entry["null_shape"]])
             hit = np.unique(rows_pose)  # full-shape vertices some template row lands on
             row_of = np.full(len(fv), -1)
             row_of[rows_pose[::-1]] = np.arange(len(rows_pose))[::-1]  # first row of each
@@ -385,10 +376,6 @@ def test_ground_truth_agrees_with_the_datasets_template_rows(humans_clean_scan):
             # a scan point lies inside a face: the rows' route rounds it to a pose vertex first
             assert np.median(err) < 0.8 and np.quantile(err, 0.99) < 2.5, (kind, entry["name"])
             assert np.mean(err < 1.5) > 0.9, (kind, entry["name"])
-
-
-def _rows(folder: Path, name: str) -> np.ndarray:
-    return np.loadtxt(folder / "corres" / f"{name}.vts", dtype=np.int64) - 1
 
 
 def test_noise_moves_the_points_not_their_ground_truth(humans_clean_scan, tmp_path):
@@ -411,30 +398,9 @@ def test_noise_moves_the_points_not_their_ground_truth(humans_clean_scan, tmp_pa
 
 
 def test_the_ground_truth_map_scores_zero(humans_scan, tmp_path):
-    from hydra import compose, initialize_config_dir
-
-    from rfmnet.cli.evaluate import run_evaluation
-
     root, cfg = humans_scan
-    conf = Path(__file__).resolve().parents[2] / "conf"
     for data in ("humans_scan", "humans_scan_ref"):
-        overrides = [
-            "baseline=gt",
-            f"data={data}",
-            f"data.root={root}",
-            f"data.humans.base={cfg.name}",
-            "data.generate=null",
-            "data.k=20",
-            "data.preprocess.k=20",
-            "data.n_workers=1",
-            "data.progress=false",
-            f"paths.cache_dir={tmp_path / 'cache'}",
-            "progress=false",
-            "torch_threads=1",
-        ]
-        with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
-            eval_cfg = compose("eval", overrides=overrides)
-        summary = run_evaluation(eval_cfg, tmp_path / data)
+        summary = gt_summary(data, root, cfg.name, tmp_path / data, tmp_path / "cache")
         kind = "scan" if data == "humans_scan" else "ref"
         assert summary["dataset"] == cfg.scan_names()[kind] and summary["n_pairs"] == 2
         assert summary["geo_err_mean"] < 1e-9
@@ -442,18 +408,9 @@ def test_the_ground_truth_map_scores_zero(humans_scan, tmp_path):
 
 def test_a_second_run_writes_nothing(humans_scan, monkeypatch):
     import rfmnet.data.humans.generate as gen
-    import rfmnet.data.humans.model as model
 
     root, cfg = humans_scan
-    stamps = {p: p.stat().st_mtime_ns for p in root.rglob("*") if p.is_file()}
-
-    def forbidden(*args, **kwargs):
-        raise AssertionError("a complete dataset must not be regenerated")
-
-    monkeypatch.setattr(model, "load_body_model", forbidden)
-    monkeypatch.setattr(gen.SS, "process_subject", forbidden)
-    assert generate_humans(root, cfg) == root / cfg.name
-    assert stamps == {p: p.stat().st_mtime_ns for p in root.rglob("*") if p.is_file()}
+    assert_second_run_writes_nothing(root, cfg, gen.SS, monkeypatch)
 
 
 def test_regenerating_gives_the_same_bytes_without_touching_the_dataset(humans_scan, tmp_path):
