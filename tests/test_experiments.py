@@ -58,6 +58,19 @@ EXPECTED: dict[str, dict] = {
         }
         for kind in ("cuts", "holes")
     },
+    **{  # the same partial path on the embedded humans' partial benchmark
+        f"partial_humans_{kind}": {
+            "data.name": f"HUMANS_{kind}",
+            "data.full_name": "HUMANS_null",
+            "data.pairs": "partial",
+            "data.train_split": "file",
+            "backbone.name": "resmlp",
+            "data.feature": "shot",
+            "fmap.name": "wavelet",
+            "loss.name": "unsup",
+        }
+        for kind in ("cuts", "holes")
+    },
     "table6_eq2_k32": {"k": 32, "refine": None, "fmap.name": "lstsq", "data.k": 128},
     "table6_eq2_k32_zoomout": {"k": 32, "refine": "zoomout", "zoomout.k_start": 32},
     "table6_eq2_k64": {"k": 64, "refine": None, "fmap.name": "lstsq", "data.k": 128},
@@ -102,6 +115,7 @@ def tiny_root(tmp_path_factory) -> Path:
     for seed, v in enumerate(HUMAN_VARIANTS, start=10):
         write_dataset(root, f"HUMANS_{v}", n_shapes=4, split=(2, 2), seed=seed, cloud=v == "cloud")
     write_partial_datasets(root)
+    write_partial_datasets(root, "HUMANS_null", {"HUMANS_cuts": "s00", "HUMANS_holes": "s00"})
     return root
 
 

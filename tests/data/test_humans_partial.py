@@ -2,8 +2,9 @@
 ``partialset``): cuts and holes in the SHREC'16 layout, ground truth on the null shapes.
 
 Unit tests run on synthetic ellipsoids. The integration tests generate a tiny dataset with its
-partial folders once per session (2 test subjects in 2 test poses of ~1,000 vertices, one
-partial shape per kind and pose: ~30 s on idle cores); they need anny's model (see
+partial folders once per session (1 training subject in 2 poses, 2 test subjects in 2 test
+poses, 1 validation subject in 2 poses, ~1,000 vertices, one partial shape per kind and other
+pose of each split: ~30 s on idle cores); they need anny's model (see
 ``tests/data/test_humans.py``).
 """
 
@@ -197,6 +198,12 @@ def test_partial_config_round_trips_and_stays_out_of_old_manifests():
     cfg = HumansConfig(partial=PartialConfig(copies=3))
     again = HumansConfig.from_dict(json.loads(json.dumps(cfg.to_dict())))
     assert again == cfg and again.partial == PartialConfig(copies=3)
+    assert cfg.to_dict()["partial"]["train_copies"] == 1
+    # a test-only benchmark (what generator version 2 wrote) records no train_copies, and a
+    # manifest without it reads back as test-only
+    old = HumansConfig(partial=PartialConfig(train_copies=0)).to_dict()
+    assert "train_copies" not in old["partial"]
+    assert HumansConfig.from_dict(old).partial.train_copies == 0
     assert cfg.without_partial() == HumansConfig()
     assert cfg.partial_names() == {
         "null": "HUMANS_null",
@@ -215,6 +222,9 @@ def test_partial_config_round_trips_and_stays_out_of_old_manifests():
         ({"partial": PartialConfig(min_holes=4, max_holes=2)}, "min_holes"),
         ({"partial": PartialConfig(max_hole_area=0.2)}, "half of the area"),
         ({"partial": PartialConfig(copies=0)}, "copies"),
+        ({"partial": PartialConfig(train_copies=-1)}, "train_copies=-1"),
+        ({"n_train_poses": 1}, "at least 2 poses in the training split"),
+        ({"n_val_poses": 1}, "at least 2 in the validation split"),
         ({"variants": (VariantConfig("_cuts", "iso"),)}, "partial benchmark's folders"),
     ],
 )
@@ -229,12 +239,17 @@ def test_every_partial_name_holds_exactly_one_null_name_as_a_token():
     cfg = HumansConfig(partial=PartialConfig())
     subjects, null_pose, poses = partial_layout(cfg)
     assert subjects == [8, 9, 10, 11] and null_pose == 10 and poses == [11, 12, 13, 14]
-    nulls = [null_name(s) for s in subjects]
-    for s in subjects:
-        for p in poses:
-            for c in range(cfg.partial.copies):
-                tokens = set(partial_name(s, p, c).split("_"))
-                assert [n for n in nulls if n in tokens] == [null_name(s)]
+    layouts = {split: partial_layout(cfg, split=split) for split in ("train", "test", "val")}
+    assert layouts["train"] == (list(range(8)), 0, list(range(1, 10)))
+    assert layouts["val"] == ([12, 13, 14], 15, [16, 17])
+    nulls = [null_name(s) for subjects, _, _ in layouts.values() for s in subjects]
+    assert len(set(nulls)) == 15
+    for subjects, _, poses in layouts.values():
+        for s in subjects:
+            for p in poses:
+                for c in range(cfg.partial.copies):
+                    tokens = set(partial_name(s, p, c).split("_"))
+                    assert [n for n in nulls if n in tokens] == [null_name(s)]
 
 
 # ------------------------------------------------------------------------------------------
@@ -244,11 +259,11 @@ def test_every_partial_name_holds_exactly_one_null_name_as_a_token():
 def _partial_config() -> HumansConfig:
     return small_config(
         n_train_subjects=1,
-        n_train_poses=1,
+        n_train_poses=2,
         n_test_subjects=2,
         n_test_poses=2,
-        n_val_subjects=0,
-        n_val_poses=0,
+        n_val_subjects=1,
+        n_val_poses=2,
         variants=(),
         name="HUMANS_part",
         partial=PartialConfig(copies=1),
@@ -265,6 +280,9 @@ def humans_partial(tmp_path_factory):
     return root, cfg
 
 
+SPLITS = ("train", "test", "val")
+
+
 def _shapes(root: Path, cfg: HumansConfig, kind: str) -> list[dict]:
     return read_manifest(root / cfg.partial_names()[kind])["shapes"]
 
@@ -273,9 +291,13 @@ def test_folders_and_names_follow_the_shrec16_layout(humans_partial):
     root, cfg = humans_partial
     names = cfg.partial_names()
     null = sorted(p.stem for p in (root / names["null"] / "off").glob("*.off"))
-    assert null == ["s01", "s02"] and not (root / names["null"] / "corres").exists()
+    assert null == ["s00", "s01", "s02", "s03"] and not (root / names["null"] / "corres").exists()
+    lists = {split: (root / names["null"] / f"{split}.txt").read_text().split() for split in SPLITS}
+    assert lists == {"train": ["s00"], "test": ["s01", "s02"], "val": ["s03"]}
+    null_pose = {"s00": "p00", "s01": "p02", "s02": "p02", "s03": "p04"}  # each split's first
     for entry in _shapes(root, cfg, "null"):  # the full shape of the dataset, byte for byte
-        assert entry["same_as_full_shape"] and entry["full_shape"] == f"{entry['name']}_p01"
+        assert entry["same_as_full_shape"]
+        assert entry["full_shape"] == f"{entry['name']}_{null_pose[entry['name']]}"
         same = root / cfg.name / "off" / f"{entry['full_shape']}.off"
         assert (
             same.read_bytes()
@@ -283,9 +305,17 @@ def test_folders_and_names_follow_the_shrec16_layout(humans_partial):
         )
     for kind in ("cuts", "holes"):
         folder = root / names[kind]
-        listed = (folder / "test.txt").read_text().split()
-        assert listed == ["s01_p02_c0", "s02_p02_c0"]
+        lists = {split: (folder / f"{split}.txt").read_text().split() for split in SPLITS}
+        assert lists == {
+            "train": ["s00_p01_c0"],  # the training subject in its other training pose
+            "test": ["s01_p03_c0", "s02_p03_c0"],
+            "val": ["s03_p05_c0"],
+        }
+        listed = sorted(n for names_in in lists.values() for n in names_in)
         assert sorted(p.stem for p in (folder / "corres").glob("*.vts")) == listed
+        dataset = {split: (root / cfg.name / f"{split}.txt").read_text().split() for split in SPLITS}
+        for split, names_in in lists.items():  # each in its split's subjects and poses
+            assert {n.rsplit("_", 1)[0] for n in names_in} <= set(dataset[split])
     assert is_complete(root / cfg.name, cfg, verify_hashes=True)
     assert is_complete(root / cfg.name, cfg.without_partial(), verify_hashes=True)
 
@@ -294,7 +324,10 @@ def test_partial_ground_truth_agrees_with_the_datasets_template_rows(humans_part
     """Independent of the barycentric transfer: a partial vertex -> the nearest vertex of the
     full shape of its pose (it is written in that shape's frame) -> a template row of that
     shape's .vts -> the null pose's vertex in that row. The two agree up to the nearest-vertex
-    errors of the rows."""
+    errors of the rows: two nearest-vertex steps of up to about an edge each, through whichever
+    of the ~12 template rows of a vertex comes first (a median of 0 to 0.65 edge lengths on the
+    shapes of this fixture; an exact recomputation from the posed templates agreed on every
+    vertex of every split when the train and val splits were added)."""
     from scipy.spatial import cKDTree
 
     root, cfg = humans_partial
@@ -317,7 +350,7 @@ def test_partial_ground_truth_agrees_with_the_datasets_template_rows(humans_part
             nearest = hit[cKDTree(fv[hit]).query(pv)[1]]
             via_rows = rows_null[row_of[nearest]]
             err = np.linalg.norm(nv[gt] - nv[via_rows], axis=1) / edge
-            assert np.median(err) < 0.5 and np.quantile(err, 0.99) < 2.5, (kind, entry["name"])
+            assert np.median(err) < 0.8 and np.quantile(err, 0.99) < 2.5, (kind, entry["name"])
 
 
 def test_partial_shapes_are_connected_parts_of_their_full_shapes(humans_partial):
@@ -373,7 +406,7 @@ def test_reader_pairs_each_partial_shape_with_its_null_shape(humans_partial):
             progress=False,
             partial_of=full,
         )
-        assert part.names == ["s01_p02_c0", "s02_p02_c0"]
+        assert part.names == ["s01_p03_c0", "s02_p03_c0"]
         for i, name in enumerate(part.names):
             j = part.full_index(i)
             assert full.names[j] == name[:3]
@@ -381,7 +414,39 @@ def test_reader_pairs_each_partial_shape_with_its_null_shape(humans_partial):
             assert len(cx) == len(cy) == part[i].n_verts
             assert cx.min() >= 0 and cy.min() >= 0 and cy.max() < full[j].n_verts
             with pytest.raises(ValueError, match="pair it with its full shape"):
-                part.pair_corres(i, full, 1 - j)
+                part.pair_corres(i, full, (j + 1) % len(full))
+
+
+def test_a_partial_model_trains_and_is_selected_on_its_own_splits(humans_partial, tmp_path):
+    """The training and validation pairs are the training and validation subjects' partial
+    shapes against their own null shapes: no test subject and no test pose in either."""
+    from rfmnet.data.datamodule import ShapePairDataModule
+
+    root, cfg = humans_partial
+    names = cfg.partial_names()
+    dm = ShapePairDataModule(
+        root=str(root),
+        name=names["cuts"],
+        full_name=names["null"],
+        pairs="partial",
+        train_split="file",
+        feature="shot",
+        k=20,
+        preprocess={"k": 20, "gradients": False},
+        cache_dir=str(tmp_path / "cache"),
+        n_workers=1,
+        progress=False,
+    )
+    assert dm.split_names() == {
+        "train": ["s00_p01_c0"],
+        "val": ["s03_p05_c0"],
+        "test": ["s01_p03_c0", "s02_p03_c0"],
+    }
+    dm.setup("fit")
+    for shape_set, expected in ((dm.train_set, ["s00"]), (dm.val_set, ["s03"])):
+        target, pairs = dm.pairs_of(shape_set, train=True)
+        assert [target.names[j] for _, j in pairs] == expected
+        assert shape_set[0].features["shot"].shape[1] == 352  # the partial path's input
 
 
 def test_the_ground_truth_map_scores_zero(humans_partial, tmp_path):
@@ -404,7 +469,7 @@ def test_a_missing_partial_file_regenerates_the_partial_folders_alone(humans_par
     copy = tmp_path / "copy"
     shutil.copytree(root, copy)
     cuts = copy / cfg.partial_names()["cuts"]
-    (cuts / "corres" / "s01_p02_c0.vts").unlink()
+    (cuts / "corres" / "s01_p03_c0.vts").unlink()
     assert not is_complete(copy / cfg.name, cfg)
     assert is_complete(copy / cfg.name, cfg.without_partial())
     full = {p: p.stat().st_mtime_ns for p in (copy / cfg.name).rglob("*") if p.is_file()}
@@ -456,3 +521,18 @@ def test_the_partial_data_configs_ask_for_the_documented_folders(tmp_path, ensur
             build_datamodule(cfg.data)
         assert seen[-1] == expected
         assert set(expected.partial_names().values()) >= {cfg.data.name, cfg.data.full_name}
+
+
+def test_the_partial_training_split_has_its_command_line_flag():
+    from rfmnet.data.humans.__main__ import build_parser, config_from_args
+
+    def parse(*argv):
+        return config_from_args(build_parser().parse_args(list(argv)))
+
+    assert parse("--partial").partial == PartialConfig()
+    assert parse("--partial", "--partial-train-copies", "0").partial.train_copies == 0
+    assert parse("--partial", "--partial-train-copies", "2").partial == PartialConfig(
+        train_copies=2
+    )
+    with pytest.raises(ConfigError, match="needs --partial"):
+        parse("--partial-train-copies", "2")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Mapping
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
@@ -43,7 +44,7 @@ def ensure_embedded_humans(
     vertices: int | None = None,
     variants: bool = True,
     base: str | None = None,
-    partial: bool = False,
+    partial: bool | dict = False,
     scan: bool | dict = False,
     **fields,
 ) -> None:
@@ -56,8 +57,9 @@ def ensure_embedded_humans(
         variants: also write the re-discretized test sets (Table 2).
         base: the dataset folder to generate instead of ``name`` (the partial benchmark's data
             configs: ``name`` is ``<base>_cuts``, one of the folders written beside ``base``).
-        partial: also write the partial benchmark of the test split (``<base>_null``,
-            ``_cuts``, ``_holes``; ``conf/data/humans_cuts.yaml``).
+        partial: also write the partial benchmark (``<base>_null``, ``_cuts``, ``_holes``;
+            ``conf/data/humans_cuts.yaml``): ``true`` for the default
+            :class:`~rfmnet.data.humans.PartialConfig`, or a dict of its fields.
         scan: also write the scan-like benchmark of the test split (``<base>_scan``,
             ``_scan_ref``, ``_scan_null``; ``conf/data/humans_scan.yaml``): ``true`` for the
             default :class:`~rfmnet.data.humans.ScanConfig`, or a dict of its fields.
@@ -78,9 +80,9 @@ def ensure_embedded_humans(
     if not variants:
         kwargs["variants"] = ()
     if partial:
-        kwargs["partial"] = PartialConfig()
+        kwargs["partial"] = _settings(PartialConfig, partial, "partial")
     if scan:
-        kwargs["scan"] = _scan_config(ScanConfig, scan)
+        kwargs["scan"] = _settings(ScanConfig, scan, "scan")
     known = set(HumansConfig.__dataclass_fields__) - {
         "name",
         "target_vertices",
@@ -96,17 +98,18 @@ def ensure_embedded_humans(
     log.debug("humans dataset ready in %.1f s", time.perf_counter() - start)
 
 
-def _scan_config(cls, scan: bool | dict):
-    """The ``ScanConfig`` of ``data.humans.scan`` (``true``, or a dict of its fields)."""
-    if scan is True:
+def _settings(cls, value: bool | dict, key: str):
+    """The ``cls`` (``PartialConfig`` / ``ScanConfig``) of ``data.humans.<key>`` (``true``, or
+    a dict of its fields)."""
+    if value is True:
         return cls()
-    if not isinstance(scan, dict):
-        raise ConfigError(f"data.humans.scan={scan!r}; use true, false or a dict of settings")
+    if not isinstance(value, Mapping):
+        raise ConfigError(f"data.humans.{key}={value!r}; use true, false or a dict of settings")
     known = set(cls.__dataclass_fields__)
-    unknown = sorted(set(scan) - known)
+    unknown = sorted(set(value) - known)
     if unknown:
-        raise ConfigError(f"data.humans.scan: unknown settings {unknown}; known: {sorted(known)}")
-    return cls(**scan)
+        raise ConfigError(f"data.humans.{key}: unknown settings {unknown}; known: {sorted(known)}")
+    return cls(**value)
 
 
 def evaluate_model_on_data(model, data_cfg: DictConfig, out_dir: Path, **kwargs) -> dict:

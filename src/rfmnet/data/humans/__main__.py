@@ -78,10 +78,18 @@ def _add_benchmark_args(p: argparse.ArgumentParser, scan: ScanConfig) -> None:
     p.add_argument(
         "--partial",
         action="store_true",
-        help="also write the partial benchmark of the test split in the SHREC'16 layout: "
-        "<name>_null (each test subject in its first test pose), <name>_cuts and "
-        "<name>_holes (its other test poses cut by planes / with holes, ground truth on the "
-        "null shape); added beside a complete dataset without regenerating it",
+        help="also write the partial benchmark in the SHREC'16 layout: <name>_null (each test "
+        "subject in its first test pose), <name>_cuts and <name>_holes (its other test poses "
+        "cut by planes / with holes, ground truth on the null shape), and the same for the "
+        "training and validation subjects in their splits' poses (train.txt, val.txt); added "
+        "beside a complete dataset without regenerating it",
+    )
+    p.add_argument(
+        "--partial-train-copies",
+        type=int,
+        default=None,
+        help="--partial: partial shapes per kind, subject and pose of the training and "
+        f"validation splits (default: {PartialConfig().train_copies}; 0: the test split only)",
     )
     p.add_argument(
         "--scan",
@@ -147,8 +155,13 @@ def config_from_args(args: argparse.Namespace) -> HumansConfig:
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if args.no_variants:
         overrides["variants"] = ()
+    if args.partial_train_copies is not None and not args.partial:
+        raise ConfigError("--partial-train-copies needs --partial")
     if args.partial:
-        overrides["partial"] = PartialConfig()
+        copies = args.partial_train_copies
+        overrides["partial"] = (
+            PartialConfig() if copies is None else PartialConfig(train_copies=copies)
+        )
     scan = {
         "points": args.scan_points,
         "noise": args.scan_noise,

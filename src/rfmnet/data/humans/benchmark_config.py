@@ -21,14 +21,19 @@ NULL_SUFFIX = "_null"
 
 @dataclass(frozen=True)
 class PartialConfig:
-    """The partial benchmark of the test split, in the SHREC'16 layout (cuts and holes).
+    """The partial benchmark, in the SHREC'16 layout (cuts and holes): the test split's, and
+    training and validation splits to train and select a partial model on.
 
     Every test subject gets one full shape, its *null shape*, in one test pose (written to
     ``<name>_null`` as ``sSS``: the subject's id, so that it is a ``_``-separated token of the
     partial shapes' names); every other test pose of that subject gives ``copies`` partial shapes
     of each kind, ``sSS_pPP_cK`` (in ``<name>_cuts`` and ``<name>_holes``), each remeshed from
     its part of the posed template, with the ground truth of every partial vertex on the null
-    shape (:mod:`rfmnet.data.humans.partial`).
+    shape (:mod:`rfmnet.data.humans.partial`). With ``train_copies > 0`` every training and
+    every validation subject gets the same: its null shape in its split's first pose, and
+    ``train_copies`` partial shapes of each kind in every other pose of its split (listed in
+    ``train.txt`` and ``val.txt`` beside the test split's ``test.txt``; the splits share no
+    subject and no pose, as the dataset's).
 
     - ``cuts``: 1 to ``max_planes`` random planes, each keeping one side (the largest connected
       part after each); the part kept covers ``min_fraction`` to ``max_fraction`` of the area.
@@ -49,6 +54,8 @@ class PartialConfig:
         max_hole_area: holes: largest area fraction of a disc.
         max_draws: random draws per partial shape before giving up (a draw is cheap: the
             remeshing follows only an accepted one).
+        train_copies: partial shapes per kind, subject and other pose of the training and
+            validation splits (0: the test split only, what generator version 2 wrote).
     """
 
     null_pose: int = 0
@@ -61,9 +68,19 @@ class PartialConfig:
     min_hole_area: float = 0.01
     max_hole_area: float = 0.04
     max_draws: int = 100
+    train_copies: int = 1
 
-    def validate(self, n_test_poses: int) -> None:
-        """Raise ``ConfigError`` when the settings cannot work (``n_test_poses``: the config's)."""
+    def validate(self, n_test_poses: int, n_train_poses: int = 2, n_val_poses: int = 0) -> None:
+        """Raise ``ConfigError`` when the settings cannot work (the pose counts: the config's)."""
+        if self.train_copies < 0:
+            raise ConfigError(f"partial: train_copies={self.train_copies} must be at least 0")
+        if self.train_copies and (n_train_poses < 2 or n_val_poses == 1):
+            raise ConfigError(
+                f"partial: train_copies={self.train_copies} needs at least 2 poses in the "
+                f"training split (got {n_train_poses}) and none or at least 2 in the validation "
+                f"split (got {n_val_poses}): a null pose and another one; or set train_copies=0 "
+                "(the test split only)"
+            )
         if n_test_poses < 2 or not 0 <= self.null_pose < n_test_poses:
             raise ConfigError(
                 f"partial: null_pose={self.null_pose} must be one of the {n_test_poses} test "

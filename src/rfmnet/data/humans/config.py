@@ -104,6 +104,8 @@ _ADDED_LATER = {
     "partial": None,
     "scan": None,
 }
+#: the same for the fields of ``partial`` (PartialConfig)
+_PARTIAL_ADDED_LATER = {"train_copies": 0}
 
 
 @dataclass(frozen=True)
@@ -139,9 +141,10 @@ class HumansConfig:
             (default): every subject is an adult, the folders of earlier versions byte for byte.
         child_min_age: youngest child (years).
         child_max_age: oldest child (years).
-        partial: the partial benchmark of the test split (``<name>_null``, ``<name>_cuts``,
-            ``<name>_holes``; see :class:`PartialConfig`), or ``None`` (default: none). The
-            dataset and its variants do not depend on it: its own manifests record it.
+        partial: the partial benchmark (``<name>_null``, ``<name>_cuts``, ``<name>_holes``: the
+            test split's, with ``train_copies`` also the training and validation splits'; see
+            :class:`PartialConfig`), or ``None`` (default: none). The dataset and its variants
+            do not depend on it: its own manifests record it.
         scan: the scan-like benchmark of the test split (``<name>_scan``, ``<name>_scan_ref``,
             ``<name>_scan_null``; see :class:`ScanConfig`), or ``None`` (default: none);
             independent of the dataset and of ``partial`` as ``partial`` is.
@@ -180,8 +183,9 @@ class HumansConfig:
             v if isinstance(v, VariantConfig) else VariantConfig(**v) for v in self.variants
         )
         object.__setattr__(self, "variants", variants)
-        if isinstance(self.partial, dict):
-            object.__setattr__(self, "partial", PartialConfig(**self.partial))
+        if isinstance(self.partial, dict):  # a manifest without train_copies predates it: 0
+            partial = _PARTIAL_ADDED_LATER | self.partial
+            object.__setattr__(self, "partial", PartialConfig(**partial))
         if isinstance(self.scan, dict):
             object.__setattr__(self, "scan", ScanConfig(**self.scan))
 
@@ -269,7 +273,7 @@ class HumansConfig:
         for variant in self.variants:
             variant.validate()
         if self.partial is not None:
-            self.partial.validate(self.n_test_poses)
+            self.partial.validate(self.n_test_poses, self.n_train_poses, self.n_val_poses)
             check_no_clash(suffixes, {NULL_SUFFIX, *(f"_{k}" for k in PARTIAL_KINDS)}, "partial")
         if self.scan is not None:
             self.scan.validate(self.n_test_poses)
@@ -280,6 +284,9 @@ class HumansConfig:
         out = dataclasses.asdict(self)
         out["variants"] = [dataclasses.asdict(v) for v in self.variants]
         out["partial"] = None if self.partial is None else dataclasses.asdict(self.partial)
+        for key, value in _PARTIAL_ADDED_LATER.items():
+            if out["partial"] is not None and out["partial"][key] == value:
+                del out["partial"][key]
         out["scan"] = None if self.scan is None else dataclasses.asdict(self.scan)
         for key, value in _ADDED_LATER.items():  # folders made before them stay complete
             if out[key] == value:

@@ -105,13 +105,17 @@ def estimate_seconds(config: HumansConfig, n_workers: int, model_cached: bool) -
 
 
 def partial_seconds(config: HumansConfig) -> float:
-    """Rough CPU seconds of the partial benchmark (remeshing every test shape of a subject
-    again, and its partial shapes)."""
-    n_poses, n_subjects = config.n_test_poses, config.n_test_subjects
-    n_partial = (n_poses - 1) * len(PARTIAL_KINDS) * config.partial.copies
+    """Rough CPU seconds of the partial benchmark (remeshing every shape of a subject again, and
+    its partial shapes), over the splits it writes."""
     remesh = _SECONDS_PER_1K_ISO * config.target_vertices / 1000
     per_partial = PS.SECONDS_PER_PARTIAL * config.target_vertices / 5000
-    return n_subjects * (n_poses * remesh + n_partial * per_partial)
+    total = 0.0
+    for split in PS.partial_splits(config):
+        subjects, _, others = PS.partial_layout(config, split=split)
+        copies = config.partial.copies if split == "test" else config.partial.train_copies
+        n_partial = len(others) * len(PARTIAL_KINDS) * copies
+        total += len(subjects) * ((len(others) + 1) * remesh + n_partial * per_partial)
+    return total
 
 
 def scan_seconds(config: HumansConfig) -> float:

@@ -208,7 +208,8 @@ def write_benchmark_manifests(
     versions: dict,
     layout,
 ) -> None:
-    """Each benchmark folder's ``test.txt`` and manifest, written last.
+    """Each benchmark folder's split lists (``test.txt``; ``train.txt`` and ``val.txt`` for the
+    shapes whose manifest entry says that ``split``) and manifest, written last.
 
     Args:
         root: data root.
@@ -227,8 +228,10 @@ def write_benchmark_manifests(
         folder = Path(root) / folder_name
         shapes = [s for r in results for s in r.shapes.get(kind, [])]
         files = {k: v for r in results for k, v in r.files.get(kind, {}).items()}
-        atomic_write_text(folder / "test.txt", "\n".join(s["name"] for s in shapes) + "\n")
-        files[f"{folder_name}/test.txt"] = sha256_file(folder / "test.txt")
+        for split in dict.fromkeys(s.get("split", "test") for s in shapes):  # test first
+            names_in = [s["name"] for s in shapes if s.get("split", "test") == split]
+            atomic_write_text(folder / f"{split}.txt", "\n".join(names_in) + "\n")
+            files[f"{folder_name}/{split}.txt"] = sha256_file(folder / f"{split}.txt")
         manifest = {
             "generator": "rfmnet.data.humans",
             "generator_version": GENERATOR_VERSION,

@@ -1,6 +1,6 @@
-"""The partial benchmark's folders (SHREC'16 layout): one job per test subject, the worker that
-writes its shapes, and the folders' manifests (the geometry: :mod:`rfmnet.data.humans.partial`;
-the pool: :func:`rfmnet.data.humans.generate.generate_humans`)::
+"""The partial benchmark's folders (SHREC'16 layout): one job per subject, the worker that writes
+its shapes, and the folders' manifests (the geometry: :mod:`rfmnet.data.humans.partial`; the
+pool: :func:`rfmnet.data.humans.generate.generate_humans`)::
 
     <root>/HUMANS_null/off/s08.off        subject s08 in the null pose (the first test pose): the
                                           full shape HUMANS/off/s08_p10.off, byte for byte
@@ -10,6 +10,11 @@ the pool: :func:`rfmnet.data.humans.generate.generate_humans`)::
                                           body point of partial vertex i
     <root>/HUMANS_holes/...               the same poses and subjects, with holes
     <root>/HUMANS_{null,cuts,holes}/test.txt, manifest.json
+    <root>/HUMANS_{null,cuts,holes}/train.txt, val.txt
+                                          with ``train_copies``: the same for every training
+                                          subject (null shape: its first training pose, partial
+                                          shapes: its other training poses) and every validation
+                                          subject (likewise in the validation poses)
 
 A null shape's name is its subject's id, a ``_``-separated token of each of its partial shapes'
 names and of no other (the rule by which :class:`~rfmnet.data.shapeset.ShapeSet` finds a partial
@@ -67,15 +72,42 @@ def partial_name(subject: int, pose: int, copy: int) -> str:
 
 
 def partial_layout(
-    config: HumansConfig, null_pose: int | None = None
+    config: HumansConfig, null_pose: int | None = None, split: str = "test"
 ) -> tuple[list[int], int, list[int]]:
-    """``(test subjects, null pose, the other test poses)`` of the partial benchmark (of the
-    scan benchmark with ``null_pose=config.scan.null_pose``)."""
-    s0, p0 = config.n_train_subjects, config.n_train_poses
-    subjects = list(range(s0, s0 + config.n_test_subjects))
-    poses = list(range(p0, p0 + config.n_test_poses))
-    null = poses.pop(config.partial.null_pose if null_pose is None else null_pose)
+    """``(subjects, null pose, the other poses)`` of a split of the partial benchmark (of the scan
+    benchmark with ``null_pose=config.scan.null_pose``); ``null_pose`` indexes the split's poses
+    (``None``: the partial config's for the test split, the first pose for the others)."""
+    first = {
+        "train": (0, config.n_train_subjects, 0, config.n_train_poses),
+        "test": (
+            config.n_train_subjects,
+            config.n_test_subjects,
+            config.n_train_poses,
+            config.n_test_poses,
+        ),
+        "val": (
+            config.n_train_subjects + config.n_test_subjects,
+            config.n_val_subjects,
+            config.n_train_poses + config.n_test_poses,
+            config.n_val_poses,
+        ),
+    }
+    s0, n_s, p0, n_p = first[split]
+    subjects = list(range(s0, s0 + n_s))
+    poses = list(range(p0, p0 + n_p))
+    if null_pose is None:
+        null_pose = config.partial.null_pose if split == "test" else 0
+    null = poses.pop(null_pose)
     return subjects, null, poses
+
+
+def partial_splits(config: HumansConfig) -> list[str]:
+    """The splits the partial benchmark writes: the test split first (its shapes, files and
+    lists are those of generator version 2), then training and validation with
+    ``train_copies``."""
+    if not config.partial.train_copies:
+        return ["test"]
+    return ["test", "train"] + (["val"] if config.n_val_subjects else [])
 
 
 @dataclass
@@ -102,9 +134,12 @@ class BenchmarkJob:
 
 @dataclass
 class SubjectJob(BenchmarkJob):
-    """The partial benchmark of one test subject."""
+    """The partial benchmark of one subject of ``split``, ``copies`` partial shapes per kind and
+    other pose."""
 
     partial: PartialConfig
+    split: str
+    copies: int
 
 
 @dataclass
@@ -120,16 +155,21 @@ class SubjectResult:
 def subject_jobs(
     config: HumansConfig, poser: Poser, manifest: dict, root: Path, faces: np.ndarray
 ) -> list[SubjectJob]:
-    """One job per test subject, posed in the parent at the attempts ``manifest`` (the
-    dataset's) records.
+    """One job per subject of each split the benchmark writes (:func:`partial_splits`: the
+    test subjects first), posed in the parent at the attempts ``manifest`` (the dataset's)
+    records.
 
     Raises:
-        ShapeError: the manifest lacks a test shape, or posing does not reproduce its pose.
+        ShapeError: the manifest lacks a shape, or posing does not reproduce its pose.
     """
-    return benchmark_jobs(
-        SubjectJob, config, poser, manifest, root, faces, None, config.partial_names(),
-        partial=config.partial,
-    )  # fmt: skip
+    jobs = []
+    for split in partial_splits(config):
+        copies = config.partial.copies if split == "test" else config.partial.train_copies
+        jobs += benchmark_jobs(
+            SubjectJob, config, poser, manifest, root, faces, None, config.partial_names(),
+            split=split, partial=config.partial, copies=copies,
+        )  # fmt: skip
+    return jobs
 
 
 def benchmark_jobs(
@@ -141,16 +181,20 @@ def benchmark_jobs(
     faces: np.ndarray,
     null_pose: int | None,
     names: dict[str, str],
+    split: str = "test",
     **settings,
 ) -> list:
-    """One ``job_type`` (a :class:`BenchmarkJob`) per test subject, posed in the parent at the
-    attempts ``manifest`` records; ``null_pose`` indexes the test poses (``None``: the partial
-    config's), ``names`` maps kinds to folder names, ``settings`` are the job type's own fields.
+    """One ``job_type`` (a :class:`BenchmarkJob`) per subject of ``split``, posed in the parent
+    at the attempts ``manifest`` records; ``null_pose`` indexes the split's poses (``None``: see
+    :func:`partial_layout`), ``names`` maps kinds to folder names, ``settings`` are the job
+    type's own fields (``split`` is passed on when the job type has that field).
 
     Raises:
-        ShapeError: the manifest lacks a test shape, or posing does not reproduce its pose.
+        ShapeError: the manifest lacks a shape, or posing does not reproduce its pose.
     """
-    subjects, null, poses = partial_layout(config, null_pose)
+    if "split" in {f.name for f in dataclasses.fields(job_type)}:
+        settings["split"] = split
+    subjects, null, poses = partial_layout(config, null_pose, split)
     return [
         job_type(
             subject=s,
@@ -222,7 +266,7 @@ def process_subject(job: SubjectJob) -> SubjectResult:
     name = null_name(job.subject)
     vn, _, _ = normalize(null_verts, null_faces)
     result.files["null"] = _write(Path(job.folders["null"]), name, vn, null_faces, None)
-    entry = {"name": name, "subject": name, "pose": f"p{job.null_pose:02d}"}
+    entry = {"name": name, "subject": name, "pose": f"p{job.null_pose:02d}", "split": job.split}
     entry |= {"full_shape": null_pose, "n_vertices": len(null_verts)}
     entry["same_as_full_shape"] = _same_file(
         Path(job.folders["null"]), Path(job.base_folder), name, null_pose
@@ -231,12 +275,13 @@ def process_subject(job: SubjectJob) -> SubjectResult:
     for pose in job.poses:
         full = _full_remesh(job, shape_name(job.subject, pose))  # the frame to write in
         for kind_index, kind in enumerate(PARTIAL_KINDS):
-            for copy in range(job.partial.copies):
+            for copy in range(job.copies):
                 files, entry = _partial_shape(
                     job, kind, kind_index, pose, copy, full, job.posed[null_pose], null_verts
                 )
                 result.files[kind].update(files)
-                result.shapes.setdefault(kind, []).append(entry | {"null_shape": name})
+                entry |= {"null_shape": name, "split": job.split}
+                result.shapes.setdefault(kind, []).append(entry)
     return result
 
 
@@ -356,7 +401,8 @@ def _same_file(folder: Path, base: Path, name: str, base_name: str) -> bool:
 def write_partial_manifests(
     config: HumansConfig, root: Path, results: list[SubjectResult], versions: dict
 ) -> None:
-    """Each partial folder's ``test.txt`` and manifest (null first, the partial kinds after)."""
+    """Each partial folder's split lists (``test.txt``, with ``train_copies`` also ``train.txt``
+    and ``val.txt``) and manifest (null first, the partial kinds after)."""
     write_benchmark_manifests(
         root,
         config.partial_names(),
@@ -378,7 +424,8 @@ def _layout_note(config: HumansConfig, kind: str) -> str:
             "(no corres/: the ground truth is in the partial folders)"
         )
     return (
-        f"sSS_pPP_cK: copy K of subject sSS in test pose pPP, {kind}; its full shape is "
+        f"sSS_pPP_cK: copy K of subject sSS in pose pPP, {kind} (the split: the list file "
+        f"that names it); its full shape is "
         f"{null}/off/sSS.off; corres/NAME.vts line i: 1-based vertex of that null shape at the "
         "body point of vertex i; written in the frame of the full shape "
         f"{config.name}/off/sSS_pPP.off"
