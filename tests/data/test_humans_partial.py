@@ -313,7 +313,9 @@ def test_folders_and_names_follow_the_shrec16_layout(humans_partial):
         }
         listed = sorted(n for names_in in lists.values() for n in names_in)
         assert sorted(p.stem for p in (folder / "corres").glob("*.vts")) == listed
-        dataset = {split: (root / cfg.name / f"{split}.txt").read_text().split() for split in SPLITS}
+        dataset = {
+            split: (root / cfg.name / f"{split}.txt").read_text().split() for split in SPLITS
+        }
         for split, names_in in lists.items():  # each in its split's subjects and poses
             assert {n.rsplit("_", 1)[0] for n in names_in} <= set(dataset[split])
     assert is_complete(root / cfg.name, cfg, verify_hashes=True)
