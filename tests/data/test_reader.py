@@ -544,3 +544,38 @@ def test_dist_mat_is_ignored_when_repairs_reindex_the_shape(tmp_path, caplog):
     assert "ignored because preprocessing repaired the mesh" in caplog.text
     d = oracle.distances(np.array([0]), np.array([5]))
     assert np.isfinite(d).all() and d[0] > 0
+
+
+def test_a_partial_shape_keeps_its_area_fraction_and_a_smaller_spectrum(tmp_path):
+    """A partial shape is scaled by its full shape's area, not its own (SPEC "Partial shapes"):
+    a part of 25-35 % of a shape keeps that fraction of the area, and with it the paper's
+    ``k_M < k_N``. Scaled to unit area on its own (what the reader did before), its spectrum
+    would span the full shape's and ``k_M`` would be ``k_N``."""
+    from synthdata import write_partial_datasets
+
+    from rfmnet.fmap.partial import partial_k
+    from rfmnet.geometry.preprocess import load_shape
+
+    write_partial_datasets(tmp_path, "FULL", {"PART": "cuts"})
+    pre = PreprocessConfig(k=30, gradients=False, components="keep")
+    full = ShapeSet(tmp_path, "FULL", split="all", preprocess=pre, cache_dir=None, n_workers=1)
+    part = ShapeSet(
+        tmp_path, "PART", split="all", preprocess=pre, cache_dir=None, n_workers=1, partial_of=full
+    )
+    checked = 0
+    for i, shape in enumerate(part.shapes):
+        whole = full[part.full_index(i)]
+        assert whole.mass.sum() == pytest.approx(1.0, rel=1e-4)
+        fraction = shape.area / whole.area  # areas as read
+        if shape.n_verts == whole.n_verts:  # the stand-ins' second "half" is the whole shape
+            assert shape.mass.sum() == pytest.approx(1.0, rel=1e-4)
+            continue
+        checked += 1
+        assert 0.2 < fraction < 0.9
+        assert shape.mass.sum() == pytest.approx(fraction, rel=1e-4)
+        k_m = partial_k(shape.evals, whole.evals, 30)
+        assert k_m < 30
+        alone = load_shape(tmp_path / "PART" / "off" / f"{part.names[i]}.off", pre)  # on its own
+        assert alone.mass.sum() == pytest.approx(1.0, rel=1e-4)
+        np.testing.assert_allclose(alone.evals[1:] / fraction, shape.evals[1:], rtol=1e-3)
+    assert checked == 2

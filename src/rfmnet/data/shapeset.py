@@ -9,6 +9,7 @@ the one whose name appears as a ``_``-separated token of its name (``cuts_cat_sh
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 from pathlib import Path
@@ -74,7 +75,7 @@ class ShapeSet:
         self.partial_of = partial_of
         paths = [self.files.shapes[n] for n in self.names]
         self.shapes: list[SpectralShape] = preprocess_files(
-            paths, self.preprocess, self.cache, n_workers, progress, desc=f"{name} ({which})"
+            paths, self._configs(), self.cache, n_workers, progress, desc=f"{name} ({which})"
         )
         self._attach_corres(require_corres)
         if partial_of is not None:  # full shapes: ground-truth rows are their own vertices
@@ -83,6 +84,20 @@ class ShapeSet:
                     n_raw = len(full.vertex_map) if full.vertex_map is not None else full.n_verts
                     full.corres = _through(full.vertex_map, np.arange(n_raw))
         self._oracles: dict[int, GeodesicOracle] = {}
+
+    def _configs(self) -> list[PreprocessConfig]:
+        """Each shape's preprocessing: a partial shape is scaled by its full shape's area (as
+        read), not its own, so that it keeps its area fraction (SPEC "Partial shapes": the
+        slanted diagonal of ``C`` and ``k_M`` depend on it, and SHOT's radius is the full
+        shape's)."""
+        if self.partial_of is None or not self.preprocess.normalize:
+            return [self.preprocess] * len(self.names)
+        return [
+            dataclasses.replace(
+                self.preprocess, reference_area=float(self.partial_of[self.full_index(i)].area)
+            )
+            for i in range(len(self.names))
+        ]
 
     def __len__(self) -> int:
         return len(self.shapes)

@@ -45,6 +45,11 @@ class PreprocessConfig:
             (this project's operators before 2026-12-18, which checkpoints without this option
             were trained with; see :func:`rfmnet.geometry.gradients.vertex_normals`).
         normalize: centre and scale to unit area (SPEC); off only for already normalized data.
+        reference_area: with ``normalize``, scale by this area (as read) instead of the shape's
+            own: the shape is centred and divided by ``sqrt(reference_area)``. A partial shape
+            gets its full shape's area (:class:`rfmnet.data.shapeset.ShapeSet` sets it), so that
+            it keeps its area fraction, as the partial ``k_M`` rule and SHOT's radius need (SPEC
+            "Partial shapes"); ``None``: the shape's own area.
         noise: robustness studies: Gaussian noise of standard deviation ``noise * sqrt(area)``
             added to every coordinate after normalization (seeded by the shape name and
             ``noise_seed``, so every run perturbs a shape the same way). Ground truth is
@@ -63,6 +68,7 @@ class PreprocessConfig:
     cloud_gradient: str = "knn"
     mesh_normals: str = "unit"
     normalize: bool = True
+    reference_area: float | None = None
     noise: float = 0.0
     noise_seed: int = 0
     as_cloud: bool = False
@@ -148,11 +154,17 @@ def _placed(
     name: str, v: np.ndarray, f: np.ndarray, cfg: PreprocessConfig
 ) -> tuple[np.ndarray, float]:
     """``(verts [V, 3], area)``: the vertices centred and scaled to unit area (with
-    ``cfg.normalize``; ``area``: the area before, else 1), then with the seeded noise of
-    ``cfg.noise``."""
+    ``cfg.normalize``; ``area``: the area before, else 1; with ``cfg.reference_area``, scaled by
+    that area instead), then with the seeded noise of ``cfg.noise``."""
     area = 1.0
     if cfg.normalize:
         v, area, _ = normalize(v, f, n_neighbors=cfg.cloud_neighbors)
+        if cfg.reference_area is not None:
+            if not np.isfinite(cfg.reference_area) or cfg.reference_area <= 0:
+                raise ShapeError(
+                    f"{name}: reference_area={cfg.reference_area} must be a positive area"
+                )
+            v = v * np.sqrt(area / cfg.reference_area)
     if cfg.noise < 0:
         raise ShapeError(f"data.preprocess.noise={cfg.noise}: must be >= 0")
     if cfg.noise > 0:
@@ -191,7 +203,7 @@ def _features(v: np.ndarray, f: np.ndarray, cfg: PreprocessConfig) -> dict:
 
 #: options added after cache format 2, with the value that reproduces the operators made before
 #: them: left out of the key at that value, so the entries cached before stay valid
-_KEYLESS_DEFAULTS = {"cloud_gradient": "knn", "mesh_normals": "area"}
+_KEYLESS_DEFAULTS = {"cloud_gradient": "knn", "mesh_normals": "area", "reference_area": None}
 
 #: options that change nothing on a point cloud (left out of a cloud's key)
 _MESH_ONLY = ("mesh_normals",)
@@ -276,7 +288,7 @@ def _worker_init() -> None:
         pass
 
 
-def _load_one(args):
+def _load_one(args):  # (item, cfg, cache root)
     item, cfg, root = args
     if isinstance(item, tuple):  # in-memory geometry: (name, verts, faces)
         name, verts, faces = item
@@ -286,7 +298,7 @@ def _load_one(args):
 
 def preprocess_files(
     items: list,
-    cfg: PreprocessConfig,
+    cfg: PreprocessConfig | list[PreprocessConfig],
     cache: OperatorCache | None = None,
     n_workers: int | None = None,
     progress: bool = True,
@@ -301,7 +313,7 @@ def preprocess_files(
     Args:
         items: shape files (paths), or in-memory geometry as ``(name, verts [V, 3],
             faces [F, 3])`` tuples, or a mix.
-        cfg: options.
+        cfg: options, or one per item (e.g. the partial shapes' ``reference_area``).
         cache: operator cache; workers write entries, the results come back in order.
         n_workers: processes (default: all cores; 0 or 1: in this process).
         progress: show a tqdm bar.
@@ -317,7 +329,10 @@ def preprocess_files(
     n_workers = max(1, min(n_workers, len(items)))
     root = None if cache is None else cache.root
     items = [item if isinstance(item, tuple) else Path(item) for item in items]
-    jobs = [(item, cfg, root) for item in items]
+    cfgs = cfg if isinstance(cfg, list) else [cfg] * len(items)
+    if len(cfgs) != len(items):
+        raise ValueError(f"{len(cfgs)} preprocessing configs for {len(items)} shapes")
+    jobs = [(item, c, root) for item, c in zip(items, cfgs, strict=True)]
     bar = tqdm(total=len(items), desc=desc, disable=not progress or len(items) < 2, leave=False)
     try:
         if n_workers == 1:

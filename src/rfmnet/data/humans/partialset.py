@@ -112,7 +112,7 @@ def partial_splits(config: HumansConfig) -> list[str]:
 
 @dataclass
 class BenchmarkJob:
-    """One test subject's share of a benchmark written beside the dataset (plain data: pickled
+    """One subject's share of a benchmark written beside the dataset (plain data: pickled
     to a worker); the partial and the scan benchmarks' jobs add their settings.
 
     Arrays: ``posed[name] [V, 3]`` the posed template of each of the subject's test shapes
