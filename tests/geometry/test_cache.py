@@ -238,10 +238,12 @@ def test_options_added_later_keep_the_earlier_keys_at_their_old_behaviour():
     from rfmnet.geometry.preprocess import PreprocessConfig, key_options
 
     old = replace(PreprocessConfig(), mesh_normals="area")  # the operators of format 2
-    later = ("cloud_gradient", "mesh_normals")
+    later = ("cloud_gradient", "mesh_normals", "reference_area")
     before = {k: v for k, v in asdict(old).items() if k not in later}  # format 2's options
     assert key_options(old) == before
     assert key_options(replace(old, cloud_gradient="ring"))["cloud_gradient"] == "ring"
+    # a partial shape scaled by its full shape's area is another entry than the same file alone
+    assert key_options(replace(old, reference_area=2.5))["reference_area"] == 2.5
     # the default normals are new operators for meshes (a new key), nothing new for clouds
     assert key_options(PreprocessConfig())["mesh_normals"] == "unit"
     assert key_options(PreprocessConfig(), cloud=True) == before
