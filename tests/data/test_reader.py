@@ -579,3 +579,24 @@ def test_a_partial_shape_keeps_its_area_fraction_and_a_smaller_spectrum(tmp_path
         assert alone.mass.sum() == pytest.approx(1.0, rel=1e-4)
         np.testing.assert_allclose(alone.evals[1:] / fraction, shape.evals[1:], rtol=1e-3)
     assert checked == 2
+
+
+def test_a_partial_point_cloud_keeps_its_own_unit_area(tmp_path):
+    """A cloud's area is an estimate from its points (noise inflates it), so the full shape's
+    scale is for meshes only: a faceless shape ignores ``reference_area``, in its geometry and
+    in its cache key."""
+    from dataclasses import replace
+
+    from rfmnet.geometry.cache import OperatorCache
+    from rfmnet.geometry.preprocess import preprocess_cached
+
+    rng = np.random.default_rng(0)
+    pts = rng.standard_normal((400, 3))
+    pts /= np.linalg.norm(pts, axis=1, keepdims=True)  # a sphere's points
+    no_faces = np.zeros((0, 3), np.int64)
+    pre = PreprocessConfig(k=10, gradients=False)
+    cache = OperatorCache(tmp_path)
+    own = preprocess_cached(pts, no_faces, pre, cache)
+    scaled = preprocess_cached(pts, no_faces, replace(pre, reference_area=40.0), cache)
+    np.testing.assert_array_equal(own.verts, scaled.verts)
+    assert len(list(tmp_path.rglob("*.npz"))) == 1  # one cache entry for both

@@ -49,7 +49,10 @@ class PreprocessConfig:
             own: the shape is centred and divided by ``sqrt(reference_area)``. A partial shape
             gets its full shape's area (:class:`rfmnet.data.shapeset.ShapeSet` sets it), so that
             it keeps its area fraction, as the partial ``k_M`` rule and SHOT's radius need (SPEC
-            "Partial shapes"); ``None``: the shape's own area.
+            "Partial shapes"); ``None``: the shape's own area. Meshes only: a point cloud's area
+            is an estimate from its points, which noise inflates (1.31-1.38 times the full
+            shape's area on the partial scans of ``HUMANS_scan``, which keep 88-95 % of it), so
+            a cloud is still scaled to unit area on its own.
         noise: robustness studies: Gaussian noise of standard deviation ``noise * sqrt(area)``
             added to every coordinate after normalization (seeded by the shape name and
             ``noise_seed``, so every run perturbs a shape the same way). Ground truth is
@@ -159,7 +162,7 @@ def _placed(
     area = 1.0
     if cfg.normalize:
         v, area, _ = normalize(v, f, n_neighbors=cfg.cloud_neighbors)
-        if cfg.reference_area is not None:
+        if cfg.reference_area is not None and len(f) > 0:  # a cloud's area is an estimate
             if not np.isfinite(cfg.reference_area) or cfg.reference_area <= 0:
                 raise ShapeError(
                     f"{name}: reference_area={cfg.reference_area} must be a positive area"
@@ -257,7 +260,10 @@ def preprocess_cached(
         name: used in messages and stored in the shape (also on a cache hit).
     """
     cloud = cfg.as_cloud or len(faces) == 0
-    key = cache_key(verts, faces, key_options(cfg, cloud=cloud))
+    opts = key_options(cfg, cloud=cloud)
+    if len(faces) == 0:  # no effect on a point cloud (see PreprocessConfig.reference_area)
+        opts.pop("reference_area", None)
+    key = cache_key(verts, faces, opts)
     if cache is not None:
         shape = cache.load(key)
         if shape is not None:
