@@ -328,8 +328,7 @@ def test_partial_ground_truth_agrees_with_the_datasets_template_rows(humans_part
     shape's .vts -> the null pose's vertex in that row. The two agree up to the nearest-vertex
     errors of the rows: two nearest-vertex steps of up to about an edge each, through whichever
     of the ~12 template rows of a vertex comes first (a median of 0 to 0.65 edge lengths on the
-    shapes of this fixture; an exact recomputation from the posed templates agreed on every
-    vertex of every split when the train and val splits were added)."""
+    shapes of this fixture). The exact check is the next test."""
     from scipy.spatial import cKDTree
 
     root, cfg = humans_partial
@@ -353,6 +352,39 @@ def test_partial_ground_truth_agrees_with_the_datasets_template_rows(humans_part
             via_rows = rows_null[row_of[nearest]]
             err = np.linalg.norm(nv[gt] - nv[via_rows], axis=1) / edge
             assert np.median(err) < 0.8 and np.quantile(err, 0.99) < 2.5, (kind, entry["name"])
+
+
+def test_partial_ground_truth_is_exact_on_the_posed_templates(humans_partial):
+    """Every split's .vts recomputed from the written files alone: each partial vertex, put back
+    in its pose's frame, -> the closest point of the posed template (KD-tree closest points, not
+    the generator's remembered faces) -> that body point in the null pose -> the nearest vertex
+    of the null shape. It must agree with the .vts on every vertex."""
+    from rfmnet.data.humans import partialset as PS
+    from rfmnet.data.humans.model import load_body_model
+    from rfmnet.geometry.normalize import normalize
+
+    root, cfg = humans_partial
+    jobs = PS.posed_jobs(cfg, load_body_model(cfg.topology), root, PS.subject_jobs)
+    assert sorted({job.split for job in jobs}) == ["test", "train", "val"]
+    checked = 0
+    for job in jobs:
+        null = f"s{job.subject:02d}_p{job.null_pose:02d}"
+        null_verts, _ = PS._full_remesh(job, null)
+        for kind in ("cuts", "holes"):
+            for pose in job.poses:
+                full = f"s{job.subject:02d}_p{pose:02d}"
+                _, area, center = normalize(*PS._full_remesh(job, full))
+                folder = root / cfg.partial_names()[kind]
+                name = PS.partial_name(job.subject, pose, 0)
+                pv, _ = read_shape(folder / "off" / f"{name}.off")
+                posed_pv = pv * np.sqrt(area) + center  # back in the pose's frame
+                face, bary, _ = closest_points(job.posed[full], job.faces, posed_pv)
+                body = PT.transfer(face, bary, job.faces, job.posed[null])
+                expected = PT.nearest_vertices(body, null_verts)
+                gt = np.loadtxt(folder / "corres" / f"{name}.vts", dtype=np.int64) - 1
+                np.testing.assert_array_equal(gt, expected, err_msg=f"{kind} {name}")
+                checked += 1
+    assert checked == 8  # 4 partial shapes per kind: 1 training, 2 test, 1 validation
 
 
 def test_partial_shapes_are_connected_parts_of_their_full_shapes(humans_partial):

@@ -244,6 +244,8 @@ def test_options_added_later_keep_the_earlier_keys_at_their_old_behaviour():
     assert key_options(replace(old, cloud_gradient="ring"))["cloud_gradient"] == "ring"
     # a partial shape scaled by its full shape's area is another entry than the same file alone
     assert key_options(replace(old, reference_area=2.5))["reference_area"] == 2.5
+    assert key_options(replace(old, reference_area=2.5), cloud=True)["reference_area"] == 2.5
+    assert key_options(replace(old, reference_area=2.5), cloud=True, faceless=True) == before
     # the default normals are new operators for meshes (a new key), nothing new for clouds
     assert key_options(PreprocessConfig())["mesh_normals"] == "unit"
     assert key_options(PreprocessConfig(), cloud=True) == before

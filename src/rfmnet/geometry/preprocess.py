@@ -211,18 +211,24 @@ _KEYLESS_DEFAULTS = {"cloud_gradient": "knn", "mesh_normals": "area", "reference
 #: options that change nothing on a point cloud (left out of a cloud's key)
 _MESH_ONLY = ("mesh_normals",)
 
+#: options that change nothing on a file without faces (a mesh read ``as_cloud`` still has its
+#: exact area when it is placed, so only a faceless file ignores them)
+_FACES_ONLY = ("reference_area",)
 
-def key_options(cfg: PreprocessConfig, cloud: bool = False) -> dict:
+
+def key_options(cfg: PreprocessConfig, cloud: bool = False, faceless: bool = False) -> dict:
     """The options that make a shape's cache key (:func:`rfmnet.geometry.cache.cache_key`).
 
     Args:
         cfg: options.
         cloud: the shape is a point cloud (no faces, or ``cfg.as_cloud``): mesh-only options
             are left out, so clouds share their cache entries across them.
+        faceless: the file has no faces: ``reference_area`` is left out too.
     """
     opts = asdict(cfg)
     for name, value in _KEYLESS_DEFAULTS.items():
-        if opts.get(name) == value or (cloud and name in _MESH_ONLY):
+        dropped = (cloud and name in _MESH_ONLY) or (faceless and name in _FACES_ONLY)
+        if name in opts and (opts[name] == value or dropped):
             del opts[name]
     return opts
 
@@ -260,10 +266,7 @@ def preprocess_cached(
         name: used in messages and stored in the shape (also on a cache hit).
     """
     cloud = cfg.as_cloud or len(faces) == 0
-    opts = key_options(cfg, cloud=cloud)
-    if len(faces) == 0:  # no effect on a point cloud (see PreprocessConfig.reference_area)
-        opts.pop("reference_area", None)
-    key = cache_key(verts, faces, opts)
+    key = cache_key(verts, faces, key_options(cfg, cloud=cloud, faceless=len(faces) == 0))
     if cache is not None:
         shape = cache.load(key)
         if shape is not None:

@@ -70,6 +70,11 @@ class PartialConfig:
     max_draws: int = 100
     train_copies: int = 1
 
+    def copies_of(self, split: str) -> int:
+        """Partial shapes per kind, subject and other pose of ``split`` (``test``: ``copies``;
+        ``train`` / ``val``: ``train_copies``)."""
+        return self.copies if split == "test" else self.train_copies
+
     def validate(self, n_test_poses: int, n_train_poses: int = 2, n_val_poses: int = 0) -> None:
         """Raise ``ConfigError`` when the settings cannot work (the pose counts: the config's)."""
         if self.train_copies < 0:

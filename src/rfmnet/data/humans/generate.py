@@ -112,8 +112,7 @@ def partial_seconds(config: HumansConfig) -> float:
     total = 0.0
     for split in PS.partial_splits(config):
         subjects, _, others = PS.partial_layout(config, split=split)
-        copies = config.partial.copies if split == "test" else config.partial.train_copies
-        n_partial = len(others) * len(PARTIAL_KINDS) * copies
+        n_partial = len(others) * len(PARTIAL_KINDS) * config.partial.copies_of(split)
         total += len(subjects) * ((len(others) + 1) * remesh + n_partial * per_partial)
     return total
 

@@ -130,16 +130,19 @@ class BenchmarkJob:
     max_surface_distance: float
     folders: dict[str, str]  # kind ("null", "cuts", ...) -> folder
     base_folder: str  # the dataset's folder (the null shape must equal its file)
+    split: str  # the subject's split: train, test or val (the scan benchmark: test)
 
 
 @dataclass
 class SubjectJob(BenchmarkJob):
-    """The partial benchmark of one subject of ``split``, ``copies`` partial shapes per kind and
-    other pose."""
+    """The partial benchmark of one subject of ``split``."""
 
     partial: PartialConfig
-    split: str
-    copies: int
+
+    @property
+    def copies(self) -> int:
+        """Partial shapes per kind and other pose."""
+        return self.partial.copies_of(self.split)
 
 
 @dataclass
@@ -162,14 +165,22 @@ def subject_jobs(
     Raises:
         ShapeError: the manifest lacks a shape, or posing does not reproduce its pose.
     """
-    jobs = []
-    for split in partial_splits(config):
-        copies = config.partial.copies if split == "test" else config.partial.train_copies
-        jobs += benchmark_jobs(
-            SubjectJob, config, poser, manifest, root, faces, None, config.partial_names(),
-            split=split, partial=config.partial, copies=copies,
+    return [
+        job
+        for split in partial_splits(config)
+        for job in benchmark_jobs(
+            SubjectJob,
+            config,
+            poser,
+            manifest,
+            root,
+            faces,
+            None,
+            config.partial_names(),
+            split=split,
+            partial=config.partial,
         )  # fmt: skip
-    return jobs
+    ]
 
 
 def benchmark_jobs(
@@ -187,13 +198,11 @@ def benchmark_jobs(
     """One ``job_type`` (a :class:`BenchmarkJob`) per subject of ``split``, posed in the parent
     at the attempts ``manifest`` records; ``null_pose`` indexes the split's poses (``None``: see
     :func:`partial_layout`), ``names`` maps kinds to folder names, ``settings`` are the job
-    type's own fields (``split`` is passed on when the job type has that field).
+    type's own fields.
 
     Raises:
         ShapeError: the manifest lacks a shape, or posing does not reproduce its pose.
     """
-    if "split" in {f.name for f in dataclasses.fields(job_type)}:
-        settings["split"] = split
     subjects, null, poses = partial_layout(config, null_pose, split)
     return [
         job_type(
@@ -208,6 +217,7 @@ def benchmark_jobs(
             max_surface_distance=config.max_surface_distance,
             folders={k: str(Path(root) / n) for k, n in names.items()},
             base_folder=str(Path(root) / config.name),
+            split=split,
             **settings,
         )
         for s in subjects
