@@ -28,9 +28,10 @@ def vts_rows(folder: Path, name: str) -> np.ndarray:
     return np.loadtxt(folder / "corres" / f"{name}.vts", dtype=np.int64) - 1
 
 
-def gt_summary(data: str, root: Path, base: str, out: Path, cache: Path) -> dict:
+def gt_summary(data: str, root: Path, base: str, out: Path, cache: Path, *extra: str) -> dict:
     """``eval.py baseline=gt`` on benchmark data config ``data`` of the tiny dataset ``base``
-    under ``root`` (k = 20, no generation, one thread): the summary dict."""
+    under ``root`` (k = 20, no generation, one thread, then the overrides ``extra``): the
+    summary dict."""
     from hydra import compose, initialize_config_dir
 
     from rfmnet.cli.evaluate import run_evaluation
@@ -48,6 +49,7 @@ def gt_summary(data: str, root: Path, base: str, out: Path, cache: Path) -> dict
         f"paths.cache_dir={cache}",
         "progress=false",
         "torch_threads=1",
+        *extra,
     ]
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         eval_cfg = compose("eval", overrides=overrides)

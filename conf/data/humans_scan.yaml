@@ -6,7 +6,9 @@
 # surface (not at the mesh's vertices), 2-4 missing geodesic patches (5-14 % of the area) and
 # Gaussian noise of 0.5 % of the bounding-box diagonal (rfmnet.data.humans.ScanConfig); the .vts
 # lists one 1-based null-shape vertex per point, exact through its sample point's template face
-# and barycentric coordinates. Test only: evaluate a model trained on data=humans, e.g.
+# and barycentric coordinates. The validation subjects get the same in their poses (val.txt:
+# scans to choose a checkpoint or a setting on; ScanConfig.val_copies). No training split:
+# evaluate a model trained on data=humans, e.g.
 #   python eval.py ckpt_path=pretrained marginals=area data=humans_scan
 # and the same pairs with the clean mesh in place of each scan: data=humans_scan_ref. Generated on
 # first use beside data/HUMANS (which is generated too if absent), or by
@@ -18,7 +20,7 @@ defaults:
 name: ${.humans.base}_scan
 full_name: ${.humans.base}_scan_null
 pairs: partial
-train_split: file          # the folder holds test shapes only: training on it is an error
+train_split: file          # the folder holds test and validation shapes only: training on it is an error
 generate: humans
 humans:                    # the generator settings of data=humans, plus the scan benchmark
   base: HUMANS             # the dataset whose test split is scanned (its folders: HUMANS_*)

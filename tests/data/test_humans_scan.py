@@ -130,6 +130,11 @@ def test_scan_ground_truth_follows_the_body_point_into_another_pose():
 
 def test_scan_config_round_trips_and_keeps_the_other_benchmarks_keys():
     assert "scan" not in HumansConfig().to_dict()  # the folders written before it match
+    # val_copies came later: 0 stays out of the key, so the test-only folders still match
+    old = HumansConfig(scan=ScanConfig(val_copies=0)).to_dict()
+    assert "val_copies" not in old["scan"]
+    assert HumansConfig.from_dict(old).scan == ScanConfig(val_copies=0)
+    assert HumansConfig(scan=ScanConfig()).to_dict()["scan"]["val_copies"] == 2
     cfg = HumansConfig(partial=PartialConfig(), scan=ScanConfig(noise=0.01))
     again = HumansConfig.from_dict(json.loads(json.dumps(cfg.to_dict())))
     assert again == cfg and again.scan == ScanConfig(noise=0.01)
@@ -159,6 +164,8 @@ def test_scan_config_round_trips_and_keeps_the_other_benchmarks_keys():
         ({"scan": ScanConfig(min_holes=-1)}, "0 <= min_holes"),
         ({"scan": ScanConfig(max_hole_area=0.2)}, "half of the area"),
         ({"scan": ScanConfig(min_hole_area=0.0)}, "0 < min_hole_area"),
+        ({"scan": ScanConfig(val_copies=-1)}, "val_copies=-1"),
+        ({"n_val_poses": 1}, "none or at least 2 poses in the validation split"),
         ({"variants": (VariantConfig("_scan_ref", "iso"),)}, "scan benchmark's folders"),
     ],
 )
@@ -177,6 +184,7 @@ def test_command_line_options():
     assert parse("--scan") == HumansConfig(scan=ScanConfig())
     got = parse("--scan", "--scan-noise", "0", "--scan-holes", "0", "0", "--scan-points", "3000")
     assert got.scan == ScanConfig(noise=0.0, min_holes=0, max_holes=0, points=3000)
+    assert parse("--scan", "--scan-val-copies", "0").scan == ScanConfig(val_copies=0)
     with pytest.raises(ConfigError, match="need --scan"):
         parse("--scan-noise", "0.01")
     with pytest.raises(ConfigError, match="noise=0.5"):
@@ -465,6 +473,57 @@ def test_a_tampered_file_is_caught_by_the_hashes(humans_scan, tmp_path):
     assert is_complete(copy / cfg.name, other, verify_hashes=True)
     assert _files(copy / cfg.name) == full
     assert vts.read_text() == (root / vts.relative_to(copy)).read_text()
+
+
+@pytest.fixture(scope="session")
+def humans_scan_val(tmp_path_factory):
+    """The tiny dataset with a validation subject in 2 poses, and one validation scan."""
+    pytest.importorskip("anny")
+    pytest.importorskip("pymeshlab")
+    root = tmp_path_factory.mktemp("humans_scan_val")
+    cfg = dataclasses.replace(
+        _scan_config(), n_val_subjects=1, n_val_poses=2, scan=ScanConfig(copies=1, val_copies=1)
+    )
+    generate_humans(root, cfg, n_workers=2, progress=False)
+    return root, cfg
+
+
+def test_validation_scans_are_the_validation_subjects_and_leave_the_test_split_as_it_was(
+    humans_scan, humans_scan_val, tmp_path
+):
+    root, cfg = humans_scan_val
+    names = cfg.scan_names()
+    lists = {
+        kind: {s: (root / names[kind] / f"{s}.txt").read_text().split() for s in ("test", "val")}
+        for kind in names
+    }
+    assert lists["null"] == {"test": ["s01", "s02"], "val": ["s03"]}
+    for kind in ("scan", "ref"):  # the validation subject in its other validation pose
+        assert lists[kind] == {"test": ["s01_p02_c0", "s02_p02_c0"], "val": ["s03_p04_c0"]}
+    null = {e["name"]: e for e in _entries(root, cfg, "null")}
+    assert null["s03"]["full_shape"] == "s03_p03" and null["s03"]["split"] == "val"
+    assert null["s03"]["same_as_full_shape"]
+    dataset_val = (root / cfg.name / "val.txt").read_text().split()
+    assert {"s03_p03", "s03_p04"} == set(dataset_val)
+    # the test split's scans, references and null shapes: the same bytes as without validation
+    old_root, old_cfg = humans_scan
+    for kind, folder in names.items():
+        for name in lists[kind]["test"]:
+            for sub, ext in (("off", "off"), ("corres", "vts"))[: 1 if kind == "null" else 2]:
+                path = Path(folder) / sub / f"{name}.{ext}"
+                assert (root / path).read_bytes() == (old_root / path).read_bytes(), path
+        assert (root / folder / "test.txt").read_bytes() == (
+            old_root / old_cfg.scan_names()[kind] / "test.txt"
+        ).read_bytes()
+    assert is_complete(root / cfg.name, cfg, verify_hashes=True)
+    # the validation pairs score zero with their ground truth, and a data module finds them
+    summary = gt_summary(
+        "humans_scan", root, cfg.name, tmp_path / "val", tmp_path / "cache",
+        "data.test_split=[s03_p04_c0]",
+    )  # fmt: skip
+    assert summary["n_pairs"] == 1 and summary["geo_err_mean"] < 1e-9
+    without = dataclasses.replace(cfg, scan=ScanConfig(copies=1, val_copies=0))
+    assert not is_complete(root / cfg.name, without)  # another key: written again on request
 
 
 def test_reader_loads_the_scans_as_clouds_paired_with_their_null_shapes(humans_scan):

@@ -96,8 +96,16 @@ def _add_benchmark_args(p: argparse.ArgumentParser, scan: ScanConfig) -> None:
         action="store_true",
         help="also write the scan-like benchmark of the test split: <name>_scan (its other test "
         "poses as point clouds with missing patches and noise, ground truth on the null shape), "
-        "<name>_scan_ref (the clean meshes on the same pairs) and <name>_scan_null; added "
-        "beside a complete dataset without regenerating it",
+        "<name>_scan_ref (the clean meshes on the same pairs) and <name>_scan_null, and the "
+        "same for the validation subjects in their poses (val.txt); added beside a complete "
+        "dataset without regenerating it",
+    )
+    p.add_argument(
+        "--scan-val-copies",
+        type=int,
+        default=None,
+        help="--scan: scans per subject and pose of the validation split "
+        f"(default: {scan.val_copies}; 0: the test split only)",
     )
     p.add_argument(
         "--scan-points",
@@ -167,6 +175,7 @@ def config_from_args(args: argparse.Namespace) -> HumansConfig:
         "noise": args.scan_noise,
         "min_holes": None if args.scan_holes is None else args.scan_holes[0],
         "max_holes": None if args.scan_holes is None else args.scan_holes[1],
+        "val_copies": args.scan_val_copies,
     }
     scan = {k: v for k, v in scan.items() if v is not None}
     if scan and not args.scan:

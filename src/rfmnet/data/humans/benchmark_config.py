@@ -148,6 +148,11 @@ class ScanConfig:
     scan's pose (the dataset's ``<name>/off/sSS_pPP.off``, byte for byte) with the ground truth
     of every vertex on the same null shape: the same pairs, scored on a mesh.
 
+    With ``val_copies > 0`` every validation subject gets the same in the validation poses (its
+    null shape in its first validation pose, ``val_copies`` scans of every other one), listed in
+    ``val.txt`` beside ``test.txt``: scans to choose a checkpoint or a setting on without the
+    test split.
+
     Attributes:
         null_pose: which test pose (0: the first) the full shapes wear.
         copies: scans per subject and other test pose (each another draw).
@@ -158,6 +163,8 @@ class ScanConfig:
         min_hole_area: smallest area fraction of a patch.
         max_hole_area: largest area fraction of a patch.
         max_draws: random draws of the patches per scan before giving up.
+        val_copies: scans per validation subject and other validation pose (0: the test split
+            only, what the folders written before this field hold).
     """
 
     null_pose: int = 0
@@ -169,9 +176,22 @@ class ScanConfig:
     min_hole_area: float = 0.025
     max_hole_area: float = 0.035
     max_draws: int = 100
+    val_copies: int = 2
 
-    def validate(self, n_test_poses: int) -> None:
-        """Raise ``ConfigError`` when the settings cannot work (``n_test_poses``: the config's)."""
+    def copies_of(self, split: str) -> int:
+        """Scans per subject and other pose of ``split`` (``test``: ``copies``; ``val``:
+        ``val_copies``)."""
+        return self.copies if split == "test" else self.val_copies
+
+    def validate(self, n_test_poses: int, n_val_poses: int = 0) -> None:
+        """Raise ``ConfigError`` when the settings cannot work (the pose counts: the config's)."""
+        if self.val_copies < 0:
+            raise ConfigError(f"scan: val_copies={self.val_copies} must be at least 0")
+        if self.val_copies and n_val_poses == 1:
+            raise ConfigError(
+                f"scan: val_copies={self.val_copies} needs none or at least 2 poses in the "
+                "validation split (a null pose and another one), got 1; or set val_copies=0"
+            )
         if n_test_poses < 2 or not 0 <= self.null_pose < n_test_poses:
             raise ConfigError(
                 f"scan: null_pose={self.null_pose} must be one of the {n_test_poses} test poses, "

@@ -104,8 +104,8 @@ _ADDED_LATER = {
     "partial": None,
     "scan": None,
 }
-#: the same for the fields of ``partial`` (PartialConfig)
-_PARTIAL_ADDED_LATER = {"train_copies": 0}
+#: the same for the fields of ``partial`` (PartialConfig) and ``scan`` (ScanConfig)
+_BENCHMARK_ADDED_LATER = {"partial": {"train_copies": 0}, "scan": {"val_copies": 0}}
 
 
 @dataclass(frozen=True)
@@ -183,11 +183,13 @@ class HumansConfig:
             v if isinstance(v, VariantConfig) else VariantConfig(**v) for v in self.variants
         )
         object.__setattr__(self, "variants", variants)
-        if isinstance(self.partial, dict):  # a manifest without train_copies predates it: 0
-            partial = _PARTIAL_ADDED_LATER | self.partial
+        # a manifest without a field added later predates it: the value that changes nothing
+        if isinstance(self.partial, dict):
+            partial = _BENCHMARK_ADDED_LATER["partial"] | self.partial
             object.__setattr__(self, "partial", PartialConfig(**partial))
         if isinstance(self.scan, dict):
-            object.__setattr__(self, "scan", ScanConfig(**self.scan))
+            scan = _BENCHMARK_ADDED_LATER["scan"] | self.scan
+            object.__setattr__(self, "scan", ScanConfig(**scan))
 
     @property
     def n_subjects(self) -> int:
@@ -276,7 +278,7 @@ class HumansConfig:
             self.partial.validate(self.n_test_poses, self.n_train_poses, self.n_val_poses)
             check_no_clash(suffixes, {NULL_SUFFIX, *(f"_{k}" for k in PARTIAL_KINDS)}, "partial")
         if self.scan is not None:
-            self.scan.validate(self.n_test_poses)
+            self.scan.validate(self.n_test_poses, self.n_val_poses)
             check_no_clash(suffixes, SCAN_SUFFIXES.values(), "scan")
 
     def to_dict(self) -> dict[str, Any]:
@@ -284,10 +286,11 @@ class HumansConfig:
         out = dataclasses.asdict(self)
         out["variants"] = [dataclasses.asdict(v) for v in self.variants]
         out["partial"] = None if self.partial is None else dataclasses.asdict(self.partial)
-        for key, value in _PARTIAL_ADDED_LATER.items():
-            if out["partial"] is not None and out["partial"][key] == value:
-                del out["partial"][key]
         out["scan"] = None if self.scan is None else dataclasses.asdict(self.scan)
+        for benchmark, added in _BENCHMARK_ADDED_LATER.items():
+            for key, value in added.items():
+                if out[benchmark] is not None and out[benchmark][key] == value:
+                    del out[benchmark][key]
         for key, value in _ADDED_LATER.items():  # folders made before them stay complete
             if out[key] == value:
                 del out[key]

@@ -118,12 +118,15 @@ def partial_seconds(config: HumansConfig) -> float:
 
 
 def scan_seconds(config: HumansConfig) -> float:
-    """Rough CPU seconds of the scan benchmark (remeshing every test shape of a subject again,
-    its scans and their references)."""
-    n_poses, n_subjects = config.n_test_poses, config.n_test_subjects
+    """Rough CPU seconds of the scan benchmark (remeshing every shape of a subject again, its
+    scans and their references), over the splits it writes."""
     remesh = _SECONDS_PER_1K_ISO * config.target_vertices / 1000
-    n_scans = (n_poses - 1) * config.scan.copies
-    return n_subjects * (n_poses * remesh + n_scans * SS.SECONDS_PER_SCAN)
+    total = 0.0
+    for split in SS.scan_splits(config):
+        subjects, _, others = PS.partial_layout(config, 0, split)
+        n_scans = len(others) * config.scan.copies_of(split)
+        total += len(subjects) * ((len(others) + 1) * remesh + n_scans * SS.SECONDS_PER_SCAN)
+    return total
 
 
 # ------------------------------------------------------------------------------------------

@@ -15,6 +15,10 @@ beside a complete dataset (the geometry: :mod:`rfmnet.data.humans.scan`)::
                                           p11 (HUMANS/off/s08_p11.off, byte for byte), with its
                                           corres/s08_p11_c0.vts on the same null shape
     <root>/HUMANS_scan{,_ref,_null}/test.txt, manifest.json
+    <root>/HUMANS_scan{,_ref,_null}/val.txt
+                                          with ``val_copies``: the same for every validation
+                                          subject (null shape: its first validation pose, scans:
+                                          its other validation poses)
 
 ``data=humans_scan`` and ``data=humans_scan_ref`` therefore score the same pairs, one with a scan
 and one with a mesh as the source. A scan is written in the frame of its pose's full shape (so it
@@ -66,21 +70,44 @@ SECONDS_PER_SCAN = 2.0
 
 @dataclass
 class ScanJob(PS.BenchmarkJob):
-    """The scan benchmark of one test subject (``folders``: ``scan``, ``ref``, ``null``; the null
-    and reference meshes must equal the dataset's files)."""
+    """The scan benchmark of one subject of ``split`` (``folders``: ``scan``, ``ref``, ``null``;
+    the null and reference meshes must equal the dataset's files)."""
 
     scan: ScanConfig
+
+    @property
+    def copies(self) -> int:
+        """Scans per other pose."""
+        return self.scan.copies_of(self.split)
+
+
+def scan_splits(config: HumansConfig) -> list[str]:
+    """The splits the scan benchmark writes: the test split first (its shapes and lists are
+    those written before ``val_copies``), then the validation split with ``val_copies``."""
+    return ["test"] + (["val"] if config.scan.val_copies and config.n_val_subjects else [])
 
 
 def scan_jobs(
     config: HumansConfig, poser: Poser, manifest: dict, root: Path, faces: np.ndarray
 ) -> list[ScanJob]:
-    """One job per test subject, posed in the parent at the attempts ``manifest`` (the
-    dataset's) records."""
-    return PS.benchmark_jobs(
-        ScanJob, config, poser, manifest, root, faces, config.scan.null_pose,
-        config.scan_names(), scan=config.scan,
-    )  # fmt: skip
+    """One job per subject of each split the benchmark writes (the test subjects first), posed
+    in the parent at the attempts ``manifest`` (the dataset's) records."""
+    return [
+        job
+        for split in scan_splits(config)
+        for job in PS.benchmark_jobs(
+            ScanJob,
+            config,
+            poser,
+            manifest,
+            root,
+            faces,
+            config.scan.null_pose if split == "test" else 0,
+            config.scan_names(),
+            split=split,
+            scan=config.scan,
+        )  # fmt: skip
+    ]
 
 
 def process_subject(job: ScanJob) -> PS.SubjectResult:
@@ -99,7 +126,7 @@ def process_subject(job: ScanJob) -> PS.SubjectResult:
     null_folder = Path(job.folders["null"])
     vn, _, _ = normalize(null_verts, null_faces)
     result.files["null"] = PS._write(null_folder, name, vn, null_faces, None)
-    entry = {"name": name, "subject": name, "pose": f"p{job.null_pose:02d}"}
+    entry = {"name": name, "subject": name, "pose": f"p{job.null_pose:02d}", "split": job.split}
     entry |= {"full_shape": null_pose, "n_vertices": len(null_verts)}
     entry["same_as_full_shape"] = PS._same_file(null_folder, base, name, null_pose)
     result.shapes["null"] = [entry]
@@ -111,7 +138,7 @@ def process_subject(job: ScanJob) -> PS.SubjectResult:
         whole = PT.Piece(template, job.faces, np.arange(len(job.faces)))
         ref_gt = PT.ground_truth(fv, whole, template, job.faces, null_template, null_verts)
         ref_folder = Path(job.folders["ref"])
-        for copy in range(job.scan.copies):
+        for copy in range(job.copies):
             scan_name = PS.partial_name(job.subject, pose, copy)
             points, gt, info = _scan(job, pose, copy, template, null_template, null_verts)
             scan = (points - center) / np.sqrt(area)
@@ -124,6 +151,7 @@ def process_subject(job: ScanJob) -> PS.SubjectResult:
                 "copy": copy,
                 "full_shape": pose_name,
                 "null_shape": name,
+                "split": job.split,
             }
             result.shapes.setdefault("scan", []).append(common | info)
             same = PS._same_file(ref_folder, base, scan_name, pose_name)
