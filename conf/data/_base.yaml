@@ -36,6 +36,7 @@ max_test_pairs: null
 max_train_pairs: null
 cloud_augment: 0.0         # training: probability that a pair's shape is swapped for a cloud resampled from it
 cloud_copies: 1            # cloud twins per training shape
+cloud_scan: null           # make the twins scan-like: true (missing patches, noise of the scan benchmark) or a dict of ScanConfig fields
 seed: 0
 progress: true
 generate: null             # "humans": generate the embedded dataset when it is absent

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import scipy.spatial
 import torch
+from benchdata import ellipsoid
 
 from rfmnet.data.datamodule import EpochSampler, ShapePairDataModule
 from rfmnet.errors import ConfigError
@@ -98,3 +99,55 @@ def test_bad_settings_are_config_errors(make_dataset):
     dm = _dm(folder, cloud_augment=0.5)
     with pytest.raises(ConfigError, match="fmnet_sup"):
         dm.add_loss_inputs(dm.train_pairs()[(0, 0)], {"geo_rows"})
+
+
+def test_scan_twins_lose_their_patches_and_carry_noise(make_dataset):
+    folder = make_dataset("AUG", n_shapes=2, subdivisions=3)
+    scan = {"noise": 0.01, "min_holes": 2, "max_holes": 2, "min_hole_area": 0.05}
+    scan["max_hole_area"] = 0.06
+    dm = _dm(folder, cloud_augment=1.0, cloud_scan=scan)
+    clean = _dm(folder, cloud_augment=1.0)
+    for t in range(2):
+        mesh, twin, plain = dm.train_set[t], dm.train_clouds[t], clean.train_clouds[t]
+        assert twin.is_cloud and twin.name.endswith("~scan0")
+        # two patches of 5-6 % each: the twin has 88-90 % of the mesh's density's points
+        assert 0.86 * mesh.n_verts <= twin.n_verts <= 0.91 * mesh.n_verts, twin.n_verts
+        # the rows inside a patch have no ground truth on the twin, the others do
+        lost = twin.corres < 0
+        assert 0.07 <= lost.mean() <= 0.16, lost.mean()
+        assert (plain.corres >= 0).all()
+    item = dm.train_pairs()[(0, 1)]
+    assert item["x"]["name"].endswith("~scan0") and item["x"]["faces"].shape[0] == 0
+
+
+def test_scan_like_clouds_are_the_clean_sample_plus_the_noise():
+    from rfmnet.data.augment import scan_like
+    from rfmnet.data.humans import ScanConfig
+
+    verts, faces = ellipsoid(4)
+    diagonal = np.linalg.norm(verts.max(0) - verts.min(0))
+    clean, kept = scan_like(verts, faces, np.random.default_rng(3), ScanConfig(noise=0))
+    noisy, kept2 = scan_like(verts, faces, np.random.default_rng(3), ScanConfig(noise=0.01))
+    np.testing.assert_array_equal(kept, kept2)  # the same patches and points ...
+    step = noisy - clean  # ... moved by the noise alone, sigma 1 % of the diagonal per axis
+    assert abs(step.std() / diagonal - 0.01) < 0.0005 and abs(step.mean()) < 0.001 * diagonal
+    # 2-4 patches of 2.5-3.5 % of the area: the points and the kept vertices agree on it
+    fraction = len(clean) / len(verts)
+    assert 0.85 < fraction < 0.96 and abs(kept.mean() - fraction) < 0.02, (fraction, kept.mean())
+    # a lost vertex is farther from every point than a kept one (it lies in a patch)
+    tree = scipy.spatial.cKDTree(clean)
+    d = tree.query(verts)[0]
+    assert np.median(d[~kept]) > 3 * np.median(d[kept])
+
+
+def test_scan_twin_settings_are_checked(make_dataset):
+    folder = make_dataset("AUG", n_shapes=3, subdivisions=2)
+    root = str(folder.parent)
+    with pytest.raises(ConfigError, match="cloud_augment"):
+        ShapePairDataModule(name="AUG", root=root, cloud_scan=True)
+    with pytest.raises(ConfigError, match="unknown fields \\['nosie'\\]"):
+        ShapePairDataModule(name="AUG", root=root, cloud_augment=0.5, cloud_scan={"nosie": 0.1})
+    with pytest.raises(ConfigError, match="noise"):
+        ShapePairDataModule(name="AUG", root=root, cloud_augment=0.5, cloud_scan={"noise": 0.5})
+    off = ShapePairDataModule(name="AUG", root=root, cloud_augment=0.5, cloud_scan=False)
+    assert off.cloud_scan is None

@@ -9,20 +9,32 @@ own area estimate) and cached like any shape. Their ground truth comes from the 
 row's point is the cloud point nearest to the mesh's ground-truth vertex, the rule the embedded
 ``HUMANS_cloud`` variant is written with. :class:`~rfmnet.data.pairs.PairDataset` swaps a
 training pair's shapes for twins with a probability (``data.cloud_augment``).
+
+With ``scan`` (``data.cloud_scan``), every twin is a scan-like cloud instead, made as the
+embedded scan benchmark makes its scans (:class:`~rfmnet.data.humans.ScanConfig`): missing
+geodesic patches cut out of the mesh (:func:`rfmnet.data.humans.partial.draw_holes`), points
+sampled uniformly by area on what is left (the mesh's density: ``kept area fraction x V``
+points), and isotropic Gaussian noise of ``scan.noise`` times the mesh's bounding-box diagonal.
+Mesh vertices inside a patch get no ground truth on the twin (-1).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import zlib
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.spatial
 
+from rfmnet.errors import ShapeError
 from rfmnet.geometry.cache import OperatorCache
 from rfmnet.geometry.preprocess import PreprocessConfig, preprocess_files
 from rfmnet.geometry.sampling import sample_surface
 from rfmnet.geometry.shape import SpectralShape
+
+if TYPE_CHECKING:  # the generator's settings; imported where a scan twin is made
+    from rfmnet.data.humans.benchmark_config import ScanConfig
 
 
 class CloudTwins:
@@ -40,6 +52,8 @@ class CloudTwins:
         cache: operator cache of the twins.
         n_workers: preprocessing processes (default all cores).
         progress: progress bar.
+        scan: make scan-like twins (missing patches and noise, see the module docstring) with
+            these settings (``null_pose`` and ``copies`` are not used); ``None``: clean clouds.
     """
 
     def __init__(
@@ -51,6 +65,7 @@ class CloudTwins:
         cache: OperatorCache | None = None,
         n_workers: int | None = None,
         progress: bool = True,
+        scan: ScanConfig | None = None,
     ):
         self.n_base, self.copies = len(base), int(copies)
         cfg = dataclasses.replace(preprocess, as_cloud=False)
@@ -62,10 +77,17 @@ class CloudTwins:
                     nearest.append(None)
                     continue
                 rng = np.random.default_rng([zlib.crc32(name.encode()), int(seed), c])
-                points, _, _ = sample_surface(shape.verts, shape.faces, shape.n_verts, rng)
-                items.append((f"{name}~cloud{c}", points, np.zeros((0, 3), np.int64)))
+                if scan is None:
+                    points, _, _ = sample_surface(shape.verts, shape.faces, shape.n_verts, rng)
+                    kept = np.ones(shape.n_verts, bool)
+                    tag = "cloud"
+                else:
+                    points, kept = scan_like(shape.verts, shape.faces, rng, scan, name)
+                    tag = "scan"
+                items.append((f"{name}~{tag}{c}", points, np.zeros((0, 3), np.int64)))
                 # the cloud point nearest to every mesh vertex (ground truth carried over)
-                nearest.append(scipy.spatial.cKDTree(points).query(shape.verts)[1])
+                near = scipy.spatial.cKDTree(points).query(shape.verts)[1]
+                nearest.append(np.where(kept, near, -1))
         todo = [i for i, item in enumerate(items) if item is not None]
         made = preprocess_files(
             [items[i] for i in todo], cfg, cache, n_workers, progress, desc="cloud twins"
@@ -96,11 +118,51 @@ class CloudTwins:
         return self.shapes[i].corres, other.shapes[j].corres
 
 
+def scan_like(
+    verts: np.ndarray,
+    faces: np.ndarray,
+    rng: np.random.Generator,
+    scan: ScanConfig,
+    name: str = "shape",
+) -> tuple[np.ndarray, np.ndarray]:
+    """A scan-like cloud of a mesh (see the module docstring): ``(points [n, 3], kept [V])``,
+    ``kept`` the mesh vertices outside every missing patch.
+
+    Raises:
+        ShapeError: no draw of the patches is accepted in ``scan.max_draws`` (e.g. a mesh of
+            many small components, whose discs detach parts).
+    """
+    from rfmnet.data.humans.partial import draw_holes, face_areas
+
+    verts = np.asarray(verts, np.float64)
+    faces = np.asarray(faces, np.int64)
+    for _ in range(scan.max_draws):
+        out = draw_holes(verts, faces, rng, scan)
+        if out is not None:
+            break
+    else:
+        raise ShapeError(
+            f"{name}: no draw of the scan twin's missing patches was accepted in "
+            f"{scan.max_draws} tries; lower data.cloud_scan.max_holes or max_hole_area"
+        )
+    piece = out[0]
+    full = float(face_areas(verts, faces).sum())
+    n = max(1, round(len(verts) * piece.area / full))
+    points, _, _ = sample_surface(piece.verts, piece.faces, n, rng)
+    if scan.noise > 0:
+        diagonal = float(np.linalg.norm(verts.max(axis=0) - verts.min(axis=0)))
+        points = points + rng.normal(scale=scan.noise * diagonal, size=points.shape)
+    # a kept mesh vertex is copied into the piece exactly; a removed one is not in it
+    gap = scipy.spatial.cKDTree(piece.verts).query(verts)[0]
+    return points, gap <= 1e-12 * np.sqrt(full)
+
+
 def _carry(corres: np.ndarray, nearest: np.ndarray, vertex_map: np.ndarray | None) -> np.ndarray:
     """A mesh's ground-truth rows ``[R]`` moved to its twin: ``nearest [V]`` is the raw cloud
     point of each mesh vertex, ``vertex_map`` the twin's raw-to-preprocessed map (-1 kept)."""
     out = np.full(len(corres), -1, np.int64)
     ok = corres >= 0
+    ok[ok] = nearest[corres[ok]] >= 0  # rows whose vertex the twin lost (a missing patch)
     raw = nearest[corres[ok]]
     out[ok] = raw if vertex_map is None else vertex_map[raw]
     return out

@@ -17,6 +17,7 @@ Python::
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import random
 from collections.abc import Collection
@@ -79,6 +80,32 @@ def _check_cloud_augment(cloud_augment: float, cloud_copies: int, pairs: str) ->
         )
 
 
+def scan_settings(cloud_scan: bool | dict | None, cloud_augment: float):
+    """The ``ScanConfig`` of ``data.cloud_scan`` (``None`` when off), checked."""
+    if cloud_scan is None or cloud_scan is False:
+        return None
+    from rfmnet.data.humans.benchmark_config import ScanConfig
+
+    if cloud_scan is True:
+        fields = {}
+    elif isinstance(cloud_scan, dict):
+        fields = dict(cloud_scan)
+    else:
+        raise ConfigError(f"data.cloud_scan={cloud_scan!r}: use null, true or a dict of fields")
+    known = {f.name for f in dataclasses.fields(ScanConfig)} - {"null_pose", "copies", "points"}
+    unknown = sorted(set(fields) - known)
+    if unknown:
+        raise ConfigError(f"data.cloud_scan: unknown fields {unknown}; known: {sorted(known)}")
+    if not float(cloud_augment) > 0:
+        raise ConfigError(
+            "data.cloud_scan makes the twins of data.cloud_augment scan-like, which is 0: set "
+            "data.cloud_augment (e.g. 0.5)"
+        )
+    scan = ScanConfig(**fields)
+    scan.validate(n_test_poses=2)
+    return scan
+
+
 class ShapePairDataModule(L.LightningDataModule):
     """Pairs of preprocessed shapes for training and evaluation.
 
@@ -118,6 +145,11 @@ class ShapePairDataModule(L.LightningDataModule):
             replaced by a point cloud resampled from it (:mod:`rfmnet.data.augment`; 0: off).
             The shapes of a pair are drawn independently, so mesh-cloud pairs occur too.
         cloud_copies: point-cloud twins per training shape (each a new sample of its surface).
+        cloud_scan: make the twins scan-like (missing patches, noise; see
+            :mod:`rfmnet.data.augment`): ``true`` for the scan benchmark's defaults
+            (:class:`~rfmnet.data.humans.ScanConfig`: 2-4 patches of 2.5-3.5 % of the area,
+            noise 0.5 % of the bounding-box diagonal), or a dict of those fields; ``None`` /
+            ``false``: clean clouds.
     """
 
     def __init__(
@@ -149,6 +181,7 @@ class ShapePairDataModule(L.LightningDataModule):
         progress: bool = True,
         cloud_augment: float = 0.0,
         cloud_copies: int = 1,
+        cloud_scan: bool | dict | None = None,
     ):
         super().__init__()
         self.name = name
@@ -170,6 +203,7 @@ class ShapePairDataModule(L.LightningDataModule):
         self.max_train_pairs, self.seed, self.progress = max_train_pairs, seed, progress
         self.cloud_augment, self.cloud_copies = float(cloud_augment), int(cloud_copies)
         _check_cloud_augment(cloud_augment, cloud_copies, pairs)
+        self.cloud_scan = scan_settings(cloud_scan, cloud_augment)
         self.shuffle_seed = seed if shuffle_seed is None else int(shuffle_seed)
         self.train_sampler: EpochSampler | None = None
         self.train_set: ShapeSet | None = None
@@ -277,6 +311,7 @@ class ShapePairDataModule(L.LightningDataModule):
                     cache=self.train_set.cache,
                     n_workers=self.n_workers,
                     progress=self.progress,
+                    scan=self.cloud_scan,
                 )
             if self.has_validation and self.val_set is None:
                 self.val_set = self._set(self.root, self.name, splits["val"], "val", full)
