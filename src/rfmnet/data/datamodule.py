@@ -22,7 +22,7 @@ import logging
 import random
 from collections.abc import Collection
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import lightning as L
 import torch
@@ -35,6 +35,9 @@ from rfmnet.data.shapeset import ShapeSet
 from rfmnet.data.splits import make_pairs, resolve_split
 from rfmnet.errors import ConfigError
 from rfmnet.geometry.preprocess import PreprocessConfig
+
+if TYPE_CHECKING:  # the generator's settings; imported where cloud_scan is set
+    from rfmnet.data.humans.benchmark_config import ScanConfig
 
 log = logging.getLogger(__name__)
 
@@ -80,7 +83,7 @@ def _check_cloud_augment(cloud_augment: float, cloud_copies: int, pairs: str) ->
         )
 
 
-def scan_settings(cloud_scan: bool | dict | None, cloud_augment: float):
+def scan_settings(cloud_scan: bool | dict | None, cloud_augment: float) -> ScanConfig | None:
     """The ``ScanConfig`` of ``data.cloud_scan`` (``None`` when off), checked."""
     if cloud_scan is None or cloud_scan is False:
         return None
