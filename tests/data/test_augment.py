@@ -101,7 +101,7 @@ def test_bad_settings_are_config_errors(make_dataset):
         dm.add_loss_inputs(dm.train_pairs()[(0, 0)], {"geo_rows"})
 
 
-def test_scan_twins_lose_their_patches_and_carry_noise(make_dataset):
+def test_scan_twins_lose_their_patches_and_the_rows_inside_them(make_dataset):
     folder = make_dataset("AUG", n_shapes=2, subdivisions=3)
     scan = {"noise": 0.01, "min_holes": 2, "max_holes": 2, "min_hole_area": 0.05}
     scan["max_hole_area"] = 0.06
@@ -147,6 +147,11 @@ def test_scan_twin_settings_are_checked(make_dataset):
         ShapePairDataModule(name="AUG", root=root, cloud_scan=True)
     with pytest.raises(ConfigError, match="unknown fields \\['nosie'\\]"):
         ShapePairDataModule(name="AUG", root=root, cloud_augment=0.5, cloud_scan={"nosie": 0.1})
+    for layout in ("val_copies", "copies", "null_pose", "points"):  # not a twin's settings
+        with pytest.raises(ConfigError, match=f"unknown fields \\['{layout}'\\]"):
+            ShapePairDataModule(name="AUG", root=root, cloud_augment=0.5, cloud_scan={layout: 1})
+    with pytest.raises(ConfigError, match="max_draws=0"):
+        ShapePairDataModule(name="AUG", root=root, cloud_augment=0.5, cloud_scan={"max_draws": 0})
     with pytest.raises(ConfigError, match="noise"):
         ShapePairDataModule(name="AUG", root=root, cloud_augment=0.5, cloud_scan={"noise": 0.5})
     off = ShapePairDataModule(name="AUG", root=root, cloud_augment=0.5, cloud_scan=False)

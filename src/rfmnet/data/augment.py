@@ -27,7 +27,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 import scipy.spatial
 
-from rfmnet.errors import ShapeError
 from rfmnet.geometry.cache import OperatorCache
 from rfmnet.geometry.preprocess import PreprocessConfig, preprocess_files
 from rfmnet.geometry.sampling import sample_surface
@@ -53,7 +52,8 @@ class CloudTwins:
         n_workers: preprocessing processes (default all cores).
         progress: progress bar.
         scan: make scan-like twins (missing patches and noise, see the module docstring) with
-            these settings (``null_pose`` and ``copies`` are not used); ``None``: clean clouds.
+            these settings (``ScanConfig.MAKING`` and ``max_draws``; the benchmark's layout
+            fields are not used); ``None``: clean clouds.
     """
 
     def __init__(
@@ -132,26 +132,20 @@ def scan_like(
         ShapeError: no draw of the patches is accepted in ``scan.max_draws`` (e.g. a mesh of
             many small components, whose discs detach parts).
     """
-    from rfmnet.data.humans.partial import draw_holes, face_areas
+    from rfmnet.data.humans import scan as SC
+    from rfmnet.data.humans.partial import face_areas
 
     verts = np.asarray(verts, np.float64)
     faces = np.asarray(faces, np.int64)
-    for _ in range(scan.max_draws):
-        out = draw_holes(verts, faces, rng, scan)
-        if out is not None:
-            break
-    else:
-        raise ShapeError(
-            f"{name}: no draw of the scan twin's missing patches was accepted in "
-            f"{scan.max_draws} tries; lower data.cloud_scan.max_holes or max_hole_area"
-        )
-    piece = out[0]
     full = float(face_areas(verts, faces).sum())
-    n = max(1, round(len(verts) * piece.area / full))
+    piece, _, _ = SC.draw_patches_until_accepted(
+        verts, faces, rng, scan,
+        what=f"{name} (scan twin)",
+        fix="lower data.cloud_scan.max_holes or max_hole_area, or raise max_draws",
+    )  # fmt: skip
+    n = SC.scan_point_count(scan, len(verts), piece.area / full)
     points, _, _ = sample_surface(piece.verts, piece.faces, n, rng)
-    if scan.noise > 0:
-        diagonal = float(np.linalg.norm(verts.max(axis=0) - verts.min(axis=0)))
-        points = points + rng.normal(scale=scan.noise * diagonal, size=points.shape)
+    points = SC.add_noise(points, scan.noise * SC.bbox_diagonal(verts), rng)
     # a kept mesh vertex is copied into the piece exactly; a removed one is not in it
     gap = scipy.spatial.cKDTree(piece.verts).query(verts)[0]
     return points, gap <= 1e-12 * np.sqrt(full)

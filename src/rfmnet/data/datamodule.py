@@ -17,7 +17,6 @@ Python::
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import random
 from collections.abc import Collection
@@ -95,7 +94,7 @@ def scan_settings(cloud_scan: bool | dict | None, cloud_augment: float) -> ScanC
         fields = dict(cloud_scan)
     else:
         raise ConfigError(f"data.cloud_scan={cloud_scan!r}: use null, true or a dict of fields")
-    known = {f.name for f in dataclasses.fields(ScanConfig)} - {"null_pose", "copies", "points"}
+    known = {*ScanConfig.MAKING, "max_draws"} - {"points"}  # a twin has the mesh's density
     unknown = sorted(set(fields) - known)
     if unknown:
         raise ConfigError(f"data.cloud_scan: unknown fields {unknown}; known: {sorted(known)}")
@@ -105,7 +104,7 @@ def scan_settings(cloud_scan: bool | dict | None, cloud_augment: float) -> ScanC
             "data.cloud_augment (e.g. 0.5)"
         )
     scan = ScanConfig(**fields)
-    scan.validate(n_test_poses=2)
+    scan.validate_making()
     return scan
 
 

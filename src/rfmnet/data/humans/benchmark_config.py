@@ -197,10 +197,18 @@ class ScanConfig:
                 f"scan: null_pose={self.null_pose} must be one of the {n_test_poses} test poses, "
                 "and the scans need at least one other (n_test_poses >= 2)"
             )
-        if self.copies < 1 or self.max_draws < 1:
-            raise ConfigError(
-                f"scan: copies={self.copies} and max_draws={self.max_draws} must be at least 1"
-            )
+        if self.copies < 1:
+            raise ConfigError(f"scan: copies={self.copies} must be at least 1")
+        self.validate_making()
+
+    #: the fields that say how one scan is made from a surface (the rest lay out the benchmark)
+    MAKING = ("points", "noise", "min_holes", "max_holes", "min_hole_area", "max_hole_area")
+
+    def validate_making(self) -> None:
+        """Raise ``ConfigError`` when a scan cannot be made with these settings (the fields of
+        ``MAKING`` and ``max_draws``; :meth:`validate` checks these and the layout)."""
+        if self.max_draws < 1:
+            raise ConfigError(f"scan: max_draws={self.max_draws} must be at least 1")
         if self.points is not None and self.points < 200:
             raise ConfigError(f"scan: points={self.points} is too low (use at least 200)")
         if not 0 <= self.noise <= 0.05:

@@ -25,6 +25,7 @@ import numpy as np
 from rfmnet.data.humans import partial as PT
 from rfmnet.data.humans.config import ScanConfig
 from rfmnet.data.humans.remesh import nearest_vertices
+from rfmnet.errors import ShapeError
 from rfmnet.geometry.sampling import sample_surface
 
 
@@ -39,6 +40,29 @@ def draw_patches(
         draw is rejected (see :func:`~rfmnet.data.humans.partial.draw_holes`): draw again.
     """
     return PT.draw_holes(verts, faces, rng, config)
+
+
+def draw_patches_until_accepted(
+    verts: np.ndarray,
+    faces: np.ndarray,
+    rng: np.random.Generator,
+    config: ScanConfig,
+    what: str,
+    fix: str,
+) -> tuple[PT.Piece, dict, int]:
+    """The first accepted draw of :func:`draw_patches` in ``config.max_draws``: ``(piece,
+    info, number of draws)``.
+
+    Raises:
+        ShapeError: no draw accepted; the message names ``what`` and suggests ``fix``.
+    """
+    for n in range(1, config.max_draws + 1):
+        out = draw_patches(verts, faces, rng, config)
+        if out is not None:
+            return out[0], out[1], n
+    raise ShapeError(
+        f"{what}: no draw of the missing patches accepted in {config.max_draws}; {fix}"
+    )
 
 
 def scan_point_count(config: ScanConfig, target_vertices: int, kept_fraction: float) -> int:

@@ -55,7 +55,6 @@ from rfmnet.data.humans.manifest import (
 )
 from rfmnet.data.humans.pool import map_in_pool, progress_bar
 from rfmnet.data.humans.poser import Poser, seeded_rng, shape_name
-from rfmnet.errors import ShapeError
 from rfmnet.geometry.normalize import normalize
 
 logger = logging.getLogger("rfmnet.data.humans.generate")
@@ -195,15 +194,11 @@ def _draw_patches(
 ) -> tuple[PT.Piece, dict, int]:
     """The first accepted draw of a scan's missing patches: ``(piece, info, number of draws)``."""
     rng = seeded_rng(job.seed, _SCAN, job.subject, pose, copy, _PATCHES)
-    for n in range(1, job.scan.max_draws + 1):
-        out = SC.draw_patches(template, job.faces, rng, job.scan)
-        if out is not None:
-            return out[0], out[1], n
-    raise ShapeError(
-        f"{PS.partial_name(job.subject, pose, copy)} (scan): no draw of the missing patches "
-        f"accepted in {job.scan.max_draws}; lower HumansConfig.scan.max_holes or max_hole_area, "
-        "or raise max_draws"
-    )
+    return SC.draw_patches_until_accepted(
+        template, job.faces, rng, job.scan,
+        what=f"{PS.partial_name(job.subject, pose, copy)} (scan)",
+        fix="lower HumansConfig.scan.max_holes or max_hole_area, or raise max_draws",
+    )  # fmt: skip
 
 
 def generate_scan(root: Path, config: HumansConfig, model, n_workers: int, progress: bool) -> None:
