@@ -1,4 +1,4 @@
-# python match.py SRC TGT [ckpt_path=PATH|pretrained] [out=DIR] [refine=zoomout|tta]
+# python match.py SRC TGT [ckpt_path=PATH|pretrained|pretrained_scan] [out=DIR] [refine=zoomout|tta]
 # (or src=SRC tgt=TGT): match two shape files (OFF/PLY/OBJ, meshes or point clouds)
 defaults:
   - _self_
@@ -6,7 +6,7 @@ defaults:
 
 src: ???                # source shape file
 tgt: ???                # target shape file (may be the source file)
-ckpt_path: pretrained   # a checkpoint of train.py, or "pretrained" (rfmnet/pretrained)
+ckpt_path: pretrained   # a checkpoint of train.py, or "pretrained" | "pretrained_scan" (rfmnet/pretrained)
 out: null               # results folder (new or empty); null: the run dir (hydra.run.dir),
                         # which keeps Hydra's match.log and .hydra/ either way
 refine: null            # null | zoomout | mwp: refinement of the pointwise map;

@@ -19,7 +19,7 @@ defaults:
 seed: 0
 k: 128                          # eigenpairs used by the functional map
 ckpt_path: null                 # resume: a checkpoint path, or "last" (this run dir's last.ckpt)
-init_from: null                 # fine-tune: start a new run from a checkpoint's weights (or "pretrained")
+init_from: null                 # fine-tune: start a new run from a checkpoint's weights (or "pretrained", "pretrained_scan")
 test_after_fit: true            # evaluate the best checkpoint on the test pairs when done
 nonfinite_policy: skip          # skip | raise: what a NaN/Inf loss or gradient does
 max_skips_in_a_row: 50          # that many skipped steps in a row stop the run (broken data)

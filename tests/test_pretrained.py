@@ -9,7 +9,12 @@ from synthdata import template_mesh
 from rfmnet.geometry.io import write_off
 from rfmnet.lit.predict import load_model
 from rfmnet.matching import match_shapes
-from rfmnet.pretrained import PRETRAINED_CKPT, PRETRAINED_DIR, resolve_checkpoint
+from rfmnet.pretrained import (
+    PRETRAINED_CKPT,
+    PRETRAINED_DIR,
+    PRETRAINED_SCAN_CKPT,
+    resolve_checkpoint,
+)
 
 GROUPS = ("data", "backbone", "fmap", "loss", "optim", "trainer", "callbacks", "paths")
 
@@ -41,3 +46,32 @@ def test_the_pretrained_model_matches_a_shape_to_a_moved_copy_of_itself(tmp_path
     err = np.linalg.norm(verts[result["p2p"]] - verts, axis=1).mean()
     diag = np.linalg.norm(verts.max(0) - verts.min(0))
     assert fixed > 0.5 and err < 0.05 * diag, (fixed, err / diag)
+
+
+def test_the_scan_checkpoint_is_shipped_small_and_is_the_xyz_run_with_scan_twins():
+    assert resolve_checkpoint("pretrained_scan") == str(PRETRAINED_SCAN_CKPT)
+    assert PRETRAINED_SCAN_CKPT.stat().st_size < 5_000_000
+    ckpt = torch.load(PRETRAINED_SCAN_CKPT, map_location="cpu", weights_only=False)
+    assert "optimizer_states" not in ckpt
+    cfg = ckpt["hyper_parameters"]["config"]
+    assert set(GROUPS) <= set(cfg) and cfg["seed"] == 0 and cfg["k"] == 128
+    assert cfg["data"]["name"] == "HUMANS" and cfg["trainer"]["max_steps"] == 1000
+    assert cfg["backbone"]["input_features"] == "xyz" and cfg["data"]["feature"] == "xyz"
+    assert cfg["data"]["cloud_scan"] is True and cfg["data"]["cloud_augment"] == 0.5
+    model = load_model(PRETRAINED_SCAN_CKPT)
+    assert model.k == 128 and not model.training
+    card = (PRETRAINED_DIR / "README.md").read_text()
+    assert "humans_scan_xyz.ckpt" in card and f"step {ckpt['global_step']}" in card
+
+
+def test_the_scan_model_matches_a_shape_to_a_scaled_and_shifted_copy_of_itself(tmp_path):
+    # xyz input: scale and placement are normalized away, a rotation is not (model card)
+    verts, faces = template_mesh(3)
+    write_off(tmp_path / "a.off", verts, faces)
+    write_off(tmp_path / "b.off", 3.0 * verts + 1.0, faces)
+    result = match_shapes(
+        tmp_path / "a.off", tmp_path / "b.off", "pretrained_scan", tmp_path / "out"
+    )
+    err = np.linalg.norm(verts[result["p2p"]] - verts, axis=1).mean()
+    diag = np.linalg.norm(verts.max(0) - verts.min(0))
+    assert err < 0.05 * diag, err / diag
