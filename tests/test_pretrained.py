@@ -61,7 +61,8 @@ def test_the_scan_checkpoint_is_shipped_small_and_is_the_xyz_run_with_scan_twins
     model = load_model(PRETRAINED_SCAN_CKPT)
     assert model.k == 128 and not model.training
     card = (PRETRAINED_DIR / "README.md").read_text()
-    assert "humans_scan_xyz.ckpt" in card and f"step {ckpt['global_step']}" in card
+    section = card.split("# Pretrained checkpoint for scans: `humans_scan_xyz.ckpt`")[1]
+    assert f"step {ckpt['global_step']}, uniform" in section and "validation scans" in section
 
 
 def test_the_scan_model_matches_a_shape_to_a_scaled_and_shifted_copy_of_itself(tmp_path):
