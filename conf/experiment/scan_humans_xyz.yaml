@@ -7,7 +7,8 @@
 # local. xyz is not rotation invariant: use it on shapes in the training bodies' frame (z up), as
 # the embedded scans are. Choose its checkpoint on the validation scans
 # (python eval.py ckpt_path=... data=humans_scan data.test_split=list:data/HUMANS_scan/val.txt).
-# What it scores: docs/results, "Scans: DiffusionNet on xyz trained with scan-like twins".
+# What it scores: docs/results, "Scans: DiffusionNet on xyz trained with scan-like twins"; a
+# control without data.cloud_scan (clean twins) scored as well on the scans: the input matters.
 defaults:
   - override /data: humans
 
