@@ -1,11 +1,14 @@
-"""The shipped pretrained checkpoint (src/rfmnet/pretrained): present, small, complete, usable."""
+"""The shipped pretrained checkpoints (src/rfmnet/pretrained): present, small, complete, usable."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 from synthdata import template_mesh
 
+import rfmnet.pretrained as pretrained
+from rfmnet.errors import ConfigError
 from rfmnet.geometry.io import write_off
 from rfmnet.lit.predict import load_model
 from rfmnet.matching import match_shapes
@@ -13,23 +16,31 @@ from rfmnet.pretrained import (
     PRETRAINED_CKPT,
     PRETRAINED_DIR,
     PRETRAINED_SCAN_CKPT,
+    pretrained_checkpoints,
     resolve_checkpoint,
 )
 
 GROUPS = ("data", "backbone", "fmap", "loss", "optim", "trainer", "callbacks", "paths")
 
 
-def test_the_checkpoint_is_shipped_small_and_stores_its_whole_config():
-    assert resolve_checkpoint("pretrained") == str(PRETRAINED_CKPT)
-    assert PRETRAINED_CKPT.stat().st_size < 5_000_000
-    ckpt = torch.load(PRETRAINED_CKPT, map_location="cpu", weights_only=False)
+def _shipped(name: str, path) -> tuple[dict, dict]:
+    """Check what every shipped checkpoint must be; return ``(checkpoint, its run's config)``."""
+    assert resolve_checkpoint(name) == str(path)
+    assert path.stat().st_size < 5_000_000
+    ckpt = torch.load(path, map_location="cpu", weights_only=False)
     assert "optimizer_states" not in ckpt  # evaluation-only (rfmnet.pretrained.export)
     cfg = ckpt["hyper_parameters"]["config"]
     assert set(GROUPS) <= set(cfg) and cfg["seed"] == 0 and cfg["k"] == 128
     assert cfg["data"]["name"] == "HUMANS" and cfg["trainer"]["max_steps"] == 1000
     assert cfg["fmap"]["name"] == "wavelet" and cfg["loss"]["name"] == "unsup"
-    model = load_model(PRETRAINED_CKPT)
+    model = load_model(path)
     assert model.k == 128 and not model.training
+    return ckpt, cfg
+
+
+def test_the_checkpoint_is_shipped_small_and_stores_its_whole_config():
+    ckpt, cfg = _shipped("pretrained", PRETRAINED_CKPT)
+    assert cfg["backbone"]["input_features"] == "hks"
     # the model card states what the file is: its step and its validation error
     card = (PRETRAINED_DIR / "README.md").read_text()
     assert f"step {ckpt['global_step']}" in card and "validation" in card
@@ -49,17 +60,9 @@ def test_the_pretrained_model_matches_a_shape_to_a_moved_copy_of_itself(tmp_path
 
 
 def test_the_scan_checkpoint_is_shipped_small_and_is_the_xyz_run_with_scan_twins():
-    assert resolve_checkpoint("pretrained_scan") == str(PRETRAINED_SCAN_CKPT)
-    assert PRETRAINED_SCAN_CKPT.stat().st_size < 5_000_000
-    ckpt = torch.load(PRETRAINED_SCAN_CKPT, map_location="cpu", weights_only=False)
-    assert "optimizer_states" not in ckpt
-    cfg = ckpt["hyper_parameters"]["config"]
-    assert set(GROUPS) <= set(cfg) and cfg["seed"] == 0 and cfg["k"] == 128
-    assert cfg["data"]["name"] == "HUMANS" and cfg["trainer"]["max_steps"] == 1000
+    ckpt, cfg = _shipped("pretrained_scan", PRETRAINED_SCAN_CKPT)
     assert cfg["backbone"]["input_features"] == "xyz" and cfg["data"]["feature"] == "xyz"
     assert cfg["data"]["cloud_scan"] is True and cfg["data"]["cloud_augment"] == 0.5
-    model = load_model(PRETRAINED_SCAN_CKPT)
-    assert model.k == 128 and not model.training
     card = (PRETRAINED_DIR / "README.md").read_text()
     section = card.split("# Pretrained checkpoint for scans: `humans_scan_xyz.ckpt`")[1]
     assert f"step {ckpt['global_step']}, uniform" in section and "validation scans" in section
@@ -76,3 +79,15 @@ def test_the_scan_model_matches_a_shape_to_a_scaled_and_shifted_copy_of_itself(t
     err = np.linalg.norm(verts[result["p2p"]] - verts, axis=1).mean()
     diag = np.linalg.norm(verts.max(0) - verts.min(0))
     assert err < 0.05 * diag, err / diag
+
+
+@pytest.mark.parametrize("name", sorted(pretrained_checkpoints()))
+def test_a_missing_shipped_checkpoint_is_an_error_naming_its_file(name, tmp_path, monkeypatch):
+    attr = {"pretrained": "PRETRAINED_CKPT", "pretrained_scan": "PRETRAINED_SCAN_CKPT"}[name]
+    missing = tmp_path / "nowhere" / f"{name}.ckpt"
+    monkeypatch.setattr(pretrained, attr, missing)
+    with pytest.raises(ConfigError, match="not installed") as err:
+        resolve_checkpoint(name)
+    assert f"ckpt_path={name}" in str(err.value) and str(missing) in str(err.value)
+    others = set(pretrained_checkpoints()) - {name}
+    assert all(resolve_checkpoint(o) != str(missing) for o in others)  # the others unaffected

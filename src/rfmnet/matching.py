@@ -97,8 +97,8 @@ def match_shapes(
     Args:
         src_path: source shape file (``.off`` / ``.ply`` / ``.obj``).
         tgt_path: target shape file (may be the same file).
-        ckpt_path: a Lightning checkpoint of this project, or ``"pretrained"``
-            (:func:`rfmnet.pretrained.resolve_checkpoint`).
+        ckpt_path: a Lightning checkpoint of this project, or a shipped name, ``"pretrained"``
+            or ``"pretrained_scan"`` (:func:`rfmnet.pretrained.resolve_checkpoint`).
         out_dir: where the files go: a folder that does not exist yet or is empty.
         refine: ``None`` | ``"zoomout"`` | ``"mwp"`` (:func:`rfmnet.fmap.refine.refine_map`), or
             ``"tta"``: adapt a copy of the model to the pair first

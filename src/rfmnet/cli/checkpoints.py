@@ -232,7 +232,8 @@ def load_initial_weights(model: torch.nn.Module, path: str | Path) -> int:
     """Start a new run from a checkpoint's weights (``init_from=``): fine-tuning, not a resume.
 
     Only the network's weights are taken; the optimizer, the schedule, the step count, the
-    data order and the config are the new run's own. ``path`` may be ``pretrained``.
+    data order and the config are the new run's own. ``path`` may be a shipped name
+    (``pretrained``, ``pretrained_scan``).
 
     Returns:
         The checkpoint's step (for the log).
