@@ -30,6 +30,7 @@ from torch.utils.data import DataLoader, Sampler
 from rfmnet.data.augment import CloudTwins
 from rfmnet.data.layout import default_data_root, locate_dataset
 from rfmnet.data.pairs import PairDataset, add_geo_rows
+from rfmnet.data.rotate import augment_rotation, eval_rotation, turn_shapes
 from rfmnet.data.shapeset import ShapeSet
 from rfmnet.data.splits import make_pairs, resolve_split
 from rfmnet.errors import ConfigError
@@ -152,6 +153,14 @@ class ShapePairDataModule(L.LightningDataModule):
             (:class:`~rfmnet.data.humans.ScanConfig`: 2-4 patches of 2.5-3.5 % of the area,
             noise 0.5 % of the bounding-box diagonal), or a dict of those fields; ``None`` /
             ``false``: clean clouds.
+        rotate_augment: training only: turn each shape of a training pair by a random angle
+            about this axis (``x`` | ``y`` | ``z``; ``so3``: any rotation), drawn anew at
+            every visit (:mod:`rfmnet.data.rotate`); for ``xyz`` inputs. ``None``: off.
+        test_rotate: robustness: turn every test shape by this many degrees about
+            ``test_rotate_axis``, or ``random`` (each shape by its own angle, seeded by its
+            name and ``seed``); ``None``: off. Every method evaluated on the module sees the
+            turned shapes (for partial pairs: the partial shapes; their full targets stay).
+        test_rotate_axis: the axis of ``test_rotate`` (``so3`` with ``random``: any rotation).
     """
 
     def __init__(
@@ -184,6 +193,9 @@ class ShapePairDataModule(L.LightningDataModule):
         cloud_augment: float = 0.0,
         cloud_copies: int = 1,
         cloud_scan: bool | dict | None = None,
+        rotate_augment: str | None = None,
+        test_rotate: float | str | None = None,
+        test_rotate_axis: str = "z",
     ):
         super().__init__()
         self.name = name
@@ -207,6 +219,8 @@ class ShapePairDataModule(L.LightningDataModule):
         _check_cloud_augment(cloud_augment, cloud_copies, pairs)
         self.cloud_scan = scan_settings(cloud_scan, cloud_augment)
         self.shuffle_seed = seed if shuffle_seed is None else int(shuffle_seed)
+        self.rotation = augment_rotation(rotate_augment, feature, self.shuffle_seed)
+        self.turn = eval_rotation(test_rotate, test_rotate_axis, seed)
         self.train_sampler: EpochSampler | None = None
         self.train_set: ShapeSet | None = None
         self.train_clouds: CloudTwins | None = None
@@ -321,6 +335,8 @@ class ShapePairDataModule(L.LightningDataModule):
             self.test_set = self._set(
                 self.test_root, self.test_name, self.test_split, "test", self._full(self.test_root)
             )
+            if self.turn is not None:
+                turn_shapes(self.test_set.shapes, self.turn)
 
     @property
     def has_validation(self) -> bool:
@@ -362,6 +378,7 @@ class ShapePairDataModule(L.LightningDataModule):
             clouds=self.train_clouds,
             cloud_prob=self.cloud_augment,
             cloud_seed=self.shuffle_seed,
+            rotation=self.rotation,
         )
 
     def val_pairs(self) -> PairDataset | None:

@@ -7,6 +7,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from rfmnet.data.rotate import Rotation, rotate_tensors
 from rfmnet.data.shapeset import ShapeSet
 from rfmnet.errors import ConfigError
 from rfmnet.geometry.shape import SpectralShape
@@ -72,6 +73,10 @@ class PairDataset(Dataset):
     ``cloud_prob``, drawn from ``(cloud_seed, pass, idx)`` alone: the same in a resumed run,
     and independent of the random state that dropout uses. A plain ``idx`` is never replaced.
 
+    Rotation augmentation (training, :mod:`rfmnet.data.rotate`): with ``rotation``, each shape
+    of a ``(pass, idx)`` item is turned by its own draw from ``(pass, idx, side)``, after the
+    cloud swap; a plain ``idx`` is never turned.
+
     Args:
         set_x: source shapes.
         set_y: target shapes (may be ``set_x``).
@@ -81,6 +86,7 @@ class PairDataset(Dataset):
         clouds: :class:`~rfmnet.data.augment.CloudTwins` of ``set_x``.
         cloud_prob: probability of replacing each shape of a pair by a twin.
         cloud_seed: seed of those draws.
+        rotation: training rotations (:class:`~rfmnet.data.rotate.Rotation`), ``None``: off.
     """
 
     def __init__(
@@ -93,12 +99,14 @@ class PairDataset(Dataset):
         clouds=None,
         cloud_prob: float = 0.0,
         cloud_seed: int = 0,
+        rotation: Rotation | None = None,
     ):
         self.set_x, self.set_y, self.pairs = set_x, set_y, list(pairs)
         self.k, self.feature = k, feature
         if clouds is not None and set_x is not set_y:
             raise ConfigError("point-cloud augmentation needs pairs within one shape set")
         self.clouds, self.cloud_prob, self.cloud_seed = clouds, float(cloud_prob), int(cloud_seed)
+        self.rotation = rotation
         self._tensors: dict[tuple[int, int], dict] = {}  # (id(set), index) -> tensors
 
     def __len__(self) -> int:
@@ -129,8 +137,13 @@ class PairDataset(Dataset):
         return idx, sides[0], sides[1]
 
     def __getitem__(self, idx) -> dict:
+        visit = idx if isinstance(idx, tuple) else None
         idx, (set_x, i), (set_y, j) = self._sides(idx)
         x, y = dict(self._shape(set_x, i)), dict(self._shape(set_y, j))
+        if self.rotation is not None and visit is not None:
+            key = (int(visit[0]), int(visit[1]))
+            x = rotate_tensors(x, self.rotation.matrix(*key, 0), self.feature)
+            y = rotate_tensors(y, self.rotation.matrix(*key, 1), self.feature)
         x.pop("corres", None)
         y.pop("corres", None)
         sx, sy = set_x[i], set_y[j]

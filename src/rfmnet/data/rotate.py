@@ -1,0 +1,146 @@
+"""Rigid rotations of a pair's shapes: a training augmentation for inputs that depend on the
+orientation (``xyz``), and turned test shapes that measure how much a model depends on it.
+
+DiffusionNet on ``xyz`` reads the coordinates themselves, so a model trained on upright bodies
+facing one way fails on the same bodies turned about the vertical axis (docs/results: 2.55 at
+0 degrees, 53.8 at 90). HKS, WKS and SHOT do not change under a rotation.
+
+A rotation acts on the vertices only: :func:`rotate_tensors` turns a training pair's tensors
+(the vertices and, for ``xyz``, the features), :func:`turn_shapes` the test shapes. The
+Laplacian, its eigenbasis, the mass and the gradient operators of a rotated shape are those of
+the shape itself (rotations keep lengths and angles; DiffusionNet's
+gradient features do not depend on the tangent frames' choice), so nothing is preprocessed or
+cached again. The shapes are centred by preprocessing: they turn about their centre.
+
+:class:`Rotation` is one setting: an axis (``x``, ``y``, ``z``, or ``so3`` for any rotation)
+and an angle in degrees, or ``None`` for a random angle (uniform; on ``so3`` a uniform random
+rotation) drawn from a seed and a key: the key is ``(pass, item, side)`` in training, so a
+resumed run draws the same rotations, and the shape's name at test time, so every model sees a
+test shape turned the same way.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import zlib
+
+import numpy as np
+import torch
+
+from rfmnet.errors import ConfigError
+
+AXES = ("x", "y", "z", "so3")
+_SALT = 0x524F54  # keeps the rotation draws apart from the cloud-twin draws of the same item
+
+
+def axis_rotation(axis: str, degrees: float) -> np.ndarray:
+    """The ``[3, 3]`` rotation by ``degrees`` about coordinate axis ``axis`` (right-handed)."""
+    a = AXES.index(axis) if axis in AXES[:3] else None
+    if a is None:
+        raise ConfigError(f"rotation axis {axis!r}: a fixed angle needs one of x, y, z")
+    t = np.deg2rad(float(degrees))
+    c, s = np.cos(t), np.sin(t)
+    i, j = [b for b in range(3) if b != a]
+    if a == 1:  # about y: z -> x is the positive turn
+        i, j = j, i
+    R = np.eye(3)
+    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
+    return R
+
+
+def random_rotation(axis: str, rng: np.random.Generator) -> np.ndarray:
+    """A random ``[3, 3]`` rotation: a uniform angle about ``axis``, or uniform on SO(3)
+    (``so3``: a normalized Gaussian quaternion)."""
+    if axis != "so3":
+        return axis_rotation(axis, rng.uniform(0.0, 360.0))
+    w, x, y, z = (q := rng.normal(size=4)) / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class Rotation:
+    """A rotation setting (see the module docstring).
+
+    Args:
+        axis: ``x`` | ``y`` | ``z`` | ``so3``.
+        degrees: a fixed angle about ``axis``; ``None``: a random one per key.
+        seed: seed of the random draws.
+    """
+
+    axis: str = "z"
+    degrees: float | None = None
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.axis not in AXES:
+            raise ConfigError(f"rotation axis {self.axis!r}: use one of {', '.join(AXES)}")
+        if self.degrees is not None and self.axis == "so3":
+            raise ConfigError("a fixed angle needs an axis (x, y or z), not so3")
+
+    def matrix(self, *key: int) -> np.ndarray:
+        """The rotation of ``key`` (fixed angle: the same for every key)."""
+        if self.degrees is not None:
+            return axis_rotation(self.axis, self.degrees)
+        return random_rotation(self.axis, np.random.default_rng([_SALT, self.seed, *key]))
+
+    def of_shape(self, name: str) -> np.ndarray:
+        """The rotation of the test shape called ``name``."""
+        return self.matrix(zlib.crc32(name.encode()))
+
+
+def rotate_tensors(t: dict, R: np.ndarray, feature: str) -> dict:
+    """A copy of one shape's tensors (:func:`rfmnet.data.pairs.shape_tensors`) turned by ``R``:
+    ``verts`` and, for ``feature == "xyz"``, ``feat``; every other entry is shared."""
+    out = dict(t)
+    Rt = torch.as_tensor(R.T, dtype=t["verts"].dtype)
+    out["verts"] = t["verts"] @ Rt
+    if feature == "xyz":
+        out["feat"] = t["feat"] @ Rt.to(t["feat"].dtype)
+    return out
+
+
+def turn_shapes(shapes: list, rotation: Rotation) -> None:
+    """Replace every ``SpectralShape`` of the list ``shapes`` (in place, the list; the shapes
+    themselves are not modified) by a copy turned by the rotation of its name."""
+    for i, s in enumerate(shapes):
+        R = rotation.of_shape(s.name).astype(s.verts.dtype)
+        shapes[i] = dataclasses.replace(s, verts=s.verts @ R.T)
+
+
+def augment_rotation(axis: str | None, feature: str, seed: int) -> Rotation | None:
+    """The training rotation of ``data.rotate_augment`` (``None``: off).
+
+    Raises:
+        ConfigError: an unknown axis, or an input that no rotation changes.
+    """
+    if axis in (None, False, "none", "null"):
+        return None
+    if feature != "xyz":
+        raise ConfigError(
+            f"data.rotate_augment={axis} turns the xyz inputs; the backbone reads {feature!r}, "
+            "which a rotation does not change: set data.rotate_augment=null or "
+            "backbone.input_features=xyz"
+        )
+    return Rotation(str(axis), None, int(seed))
+
+
+def eval_rotation(spec, axis: str = "z", seed: int = 0) -> Rotation | None:
+    """The test-shape rotation of ``data.test_rotate``: a number of degrees about ``axis``
+    (``data.rotate_axis``), ``random`` (each shape its own angle), or ``None`` (off)."""
+    if spec in (None, False, "none", "null"):
+        return None
+    if isinstance(spec, str) and spec == "random":
+        return Rotation(str(axis), None, int(seed))
+    try:
+        degrees = float(spec)
+    except (TypeError, ValueError):
+        raise ConfigError(
+            f"data.test_rotate={spec!r}: give an angle in degrees (e.g. 90), random, or null"
+        ) from None
+    return Rotation(str(axis), degrees, int(seed))
