@@ -181,3 +181,32 @@ def test_marginals_override_the_checkpoints_sinkhorn_and_are_recorded(tiny_ckpt,
     assert own["n_pairs"] == area["n_pairs"] == N_SHAPES * (N_SHAPES - 1)
     with pytest.raises(ConfigError, match="unknown Sinkhorn marginals 'vertex'"):
         run_evaluation(_cfg([f"ckpt_path={tiny_ckpt}", "marginals=vertex", *data]), tmp_path / "x")
+
+
+def test_turned_test_shapes_leave_a_rotation_invariant_model_unchanged(
+    tiny_ckpt, dataset, tmp_path
+):
+    """``data.test_rotate`` turns the shapes every method sees (``rfmnet.data.rotate``); the
+    HKS model reads nothing a rotation changes, so its maps stay the same pair by pair."""
+    data = [*_data(dataset), "data.k=16", "data.preprocess.k=16", "n_color_pairs=0"]
+    runs = {}
+    for name, extra in {
+        "upright": [],
+        "quarter": ["data.test_rotate=90"],
+        "any": ["data.test_rotate=random", "data.test_rotate_axis=so3"],
+    }.items():
+        run_evaluation(
+            _cfg([f"ckpt_path={tiny_ckpt}", "save_maps=true", *data, *extra]), tmp_path / name
+        )
+        runs[name] = {
+            p.name: np.loadtxt(p) for p in sorted((tmp_path / name / "maps").glob("*.txt"))
+        }
+    assert len(runs["upright"]) == N_SHAPES * (N_SHAPES - 1)
+    for name in ("quarter", "any"):
+        assert runs[name].keys() == runs["upright"].keys()
+        for pair, p2p in runs["upright"].items():
+            assert np.array_equal(runs[name][pair], p2p), (name, pair)
+    with pytest.raises(ConfigError, match="test_rotate"):
+        run_evaluation(
+            _cfg([f"ckpt_path={tiny_ckpt}", *data, "data.test_rotate=half"]), tmp_path / "x"
+        )

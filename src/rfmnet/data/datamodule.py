@@ -461,9 +461,8 @@ class ShapePairDataModule(L.LightningDataModule):
 
     def train_dataloader(self) -> DataLoader:
         pairs = self.train_pairs()
-        self.train_sampler = EpochSampler(
-            len(pairs), self.shuffle_seed, tag_pass=pairs.clouds is not None
-        )
+        augmented = pairs.clouds is not None or pairs.rotation is not None
+        self.train_sampler = EpochSampler(len(pairs), self.shuffle_seed, tag_pass=augmented)
         return self._loader(pairs, self.train_sampler)
 
     def val_dataloader(self) -> DataLoader | list:
