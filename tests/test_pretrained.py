@@ -8,6 +8,7 @@ import torch
 from synthdata import template_mesh
 
 import rfmnet.pretrained as pretrained
+from rfmnet.data.rotate import axis_rotation
 from rfmnet.errors import ConfigError
 from rfmnet.geometry.io import write_off
 from rfmnet.lit.predict import load_model
@@ -79,6 +80,41 @@ def test_the_scan_model_matches_a_shape_to_a_scaled_and_shifted_copy_of_itself(t
     err = np.linalg.norm(verts[result["p2p"]] - verts, axis=1).mean()
     diag = np.linalg.norm(verts.max(0) - verts.min(0))
     assert err < 0.05 * diag, err / diag
+
+
+def test_up_y_shows_the_model_shapes_standing_along_y_as_if_along_z(tmp_path, monkeypatch):
+    # the same two shapes, once in the training bodies' frame (z up), once with y up: up=y
+    # turns the second pair back, so the xyz model reads the same coordinates and maps alike
+    import rfmnet.matching as matching
+
+    seen, predict = [], matching._predict
+    monkeypatch.setattr(
+        matching,
+        "_predict",
+        lambda model, x, y, *a: seen.append((x, y)) or predict(model, x, y, *a),
+    )
+    verts, faces = template_mesh(3)
+    other = 2.0 * verts + np.array([0.0, 0.1, 0.0])
+    other[:, 2] += 0.05 * np.sin(3 * verts[:, 0])
+    to_y = axis_rotation("x", -90)  # z -> y
+    for name, v in {"a": verts, "b": other, "ay": verts @ to_y.T, "by": other @ to_y.T}.items():
+        write_off(tmp_path / f"{name}.off", v, faces)
+    upright = match_shapes(
+        tmp_path / "a.off", tmp_path / "b.off", "pretrained_scan", tmp_path / "z"
+    )
+    lying = match_shapes(
+        tmp_path / "ay.off", tmp_path / "by.off", "pretrained_scan", tmp_path / "y", up="y"
+    )
+    match_shapes(tmp_path / "ay.off", tmp_path / "by.off", "pretrained_scan", tmp_path / "n")
+    (xz, yz), (xy, yy), (xn, _) = seen
+    np.testing.assert_allclose(xy.verts, xz.verts, atol=1e-5)
+    np.testing.assert_allclose(yy.verts, yz.verts, atol=1e-5)
+    assert not np.allclose(xn.verts, xz.verts, atol=1e-2)  # without up=y: another input
+    assert (lying["p2p"] == upright["p2p"]).mean() > 0.99 and lying["up"] == "y"
+    with pytest.raises(ConfigError, match="up='w'"):
+        match_shapes(
+            tmp_path / "a.off", tmp_path / "b.off", "pretrained_scan", tmp_path / "w", up="w"
+        )
 
 
 @pytest.mark.parametrize("name", sorted(pretrained_checkpoints()))

@@ -50,6 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from rfmnet.atomic import atomic_write_text
+from rfmnet.data.rotate import up_rotation
 from rfmnet.errors import ConfigError, ShapeError
 from rfmnet.geometry.preprocess import PreprocessConfig
 
@@ -91,6 +92,7 @@ def match_shapes(
     components: str | None = None,
     cache_dir: str | os.PathLike | None = None,
     own_dir: bool = False,
+    up: str = "z",
 ) -> dict:
     """Match ``src_path`` to ``tgt_path`` with a checkpoint and write the result files.
 
@@ -116,6 +118,10 @@ def match_shapes(
             ``~/.cache/rfmnet/operators``; ``None``: no cache.
         own_dir: ``out_dir`` was made for this run (``match.py``'s Hydra run dir, which holds
             Hydra's own files): skip the emptiness check.
+        up: the axis both shapes stand along (``x`` | ``y`` | ``z``, or ``-x`` ...): the model
+            sees them turned so that it is ``+z``, the training bodies' up
+            (:func:`rfmnet.data.rotate.up_rotation`). It matters to models that read the
+            coordinates (``pretrained_scan``); HKS, WKS and SHOT do not change.
 
     Returns:
         The summary (as written to ``summary.json``) with ``p2p`` ``[V_src]`` int64 (0-based
@@ -129,6 +135,7 @@ def match_shapes(
     from rfmnet.lit.predict import set_marginals
 
     tta_cfg = _tta_config(refine, tta)
+    turn = up_rotation(up)  # before any work
     if marginals not in (None, "checkpoint"):
         check_marginals(marginals)  # before any work
     out_dir = Path(out_dir)
@@ -146,6 +153,9 @@ def match_shapes(
         marginals = set_marginals(model, marginals)
         cfg = checkpoint_preprocessing(model, components=components)
     x, y = _preprocess_pair(src, tgt, raw_x, raw_y, cfg, _cache(cache_dir), same, times)
+    if not np.array_equal(turn, np.eye(3)):  # the centred shapes, turned so that up is +z
+        x = replace(x, verts=x.verts @ turn.T.astype(x.verts.dtype))
+        y = x if same else replace(y, verts=y.verts @ turn.T.astype(y.verts.dtype))
     model, p2p, C, losses = _predict(model, x, y, same, refine, zoomout, tta_cfg, times)
 
     # [V_src] target-file vertex of every source-file vertex
@@ -163,6 +173,7 @@ def match_shapes(
             "marginals": marginals,
         },
         "preprocess": asdict(cfg),
+        "up": str(up),
         "refine": "tta" if tta_cfg is not None else refine,
         "C_shape": list(C.shape),
     }

@@ -7,7 +7,13 @@ import pytest
 import torch
 
 from rfmnet.data.datamodule import ShapePairDataModule
-from rfmnet.data.rotate import Rotation, axis_rotation, eval_rotation, random_rotation
+from rfmnet.data.rotate import (
+    Rotation,
+    axis_rotation,
+    eval_rotation,
+    random_rotation,
+    up_rotation,
+)
 from rfmnet.errors import ConfigError
 
 
@@ -32,6 +38,16 @@ def test_a_quarter_turn_moves_the_next_axis_and_fixes_its_own(axis, moved, onto)
     a = "xyz".index(axis)
     np.testing.assert_allclose(R @ np.eye(3)[a], np.eye(3)[a], atol=1e-12)
     np.testing.assert_allclose(axis_rotation(axis, 30) @ axis_rotation(axis, 60), R, atol=1e-12)
+
+
+@pytest.mark.parametrize("up", ["x", "y", "z", "-x", "-y", "-z", "+y"])
+def test_the_up_turn_puts_the_named_axis_on_plus_z(up):
+    R = up_rotation(up)
+    axis = np.eye(3)["xyz".index(up[-1])] * (-1 if up.startswith("-") else 1)
+    assert _is_rotation(R)
+    np.testing.assert_allclose(R @ axis, [0, 0, 1], atol=1e-12)
+    with pytest.raises(ConfigError, match="stand along"):
+        up_rotation("up")
 
 
 def test_random_rotations_are_uniform_about_their_axis_and_on_so3():

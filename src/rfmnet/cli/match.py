@@ -56,6 +56,7 @@ def run_matching(cfg: DictConfig, run_dir: Path) -> dict:
             components=components,
             cache_dir=cfg.get("cache_dir"),
             own_dir=not out,
+            up=str(cfg.get("up", "z")),
         )
 
 

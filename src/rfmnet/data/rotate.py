@@ -105,6 +105,24 @@ def rotate_tensors(t: dict, R: np.ndarray, feature: str) -> dict:
     return out
 
 
+def up_rotation(up: str) -> np.ndarray:
+    """The ``[3, 3]`` rotation that turns axis ``up`` (``x``, ``y``, ``z``, ``-x``, ``-y``,
+    ``-z``) onto ``+z``, the up axis of the embedded humans (the turn of least angle; ``z``: the
+    identity)."""
+    turns = {
+        "z": ("x", 0.0),
+        "-z": ("x", 180.0),
+        "y": ("x", 90.0),
+        "-y": ("x", -90.0),
+        "x": ("y", -90.0),
+        "-x": ("y", 90.0),
+    }
+    key = str(up).lstrip("+")
+    if key not in turns:
+        raise ConfigError(f"up={up!r}: the axis the shapes stand along, one of x, y, z, -x, -y, -z")
+    return axis_rotation(*turns[key])
+
+
 def turn_shapes(shapes: list, rotation: Rotation) -> None:
     """Replace every ``SpectralShape`` of the list ``shapes`` (in place, the list; the shapes
     themselves are not modified) by a copy turned by the rotation of its name."""
