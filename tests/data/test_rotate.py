@@ -135,3 +135,16 @@ def test_turned_test_shapes_are_rigid_copies_and_every_split_else_is_upright(mak
     np.testing.assert_array_equal(_dm(folder, "test").test_set[0].verts, upright.test_set[0].verts)
     turned = _dm(folder, "fit", test_rotate=90)
     np.testing.assert_array_equal(turned.train_set[0].verts, _dm(folder).train_set[0].verts)
+
+
+def test_pairs_turned_together_stay_aligned(make_dataset):
+    folder = make_dataset("ROT", n_shapes=3, subdivisions=2)
+    dm = _dm(folder, feature="xyz", rotate_augment="z", rotate_pairs="together")
+    base = _dm(folder, feature="xyz").train_pairs()
+    for n, item in enumerate(dm.train_dataloader()):
+        i = dm.train_sampler.order(0)[n]
+        R = torch.tensor(dm.rotation.matrix(0, i, 0).T).float()
+        for side in ("x", "y"):  # one turn, the draw of side 0, for both shapes
+            torch.testing.assert_close(item[side]["feat"], base[i][side]["feat"] @ R)
+    with pytest.raises(ConfigError, match="rotate_pairs"):
+        ShapePairDataModule(name="ROT", root=str(folder.parent), rotate_pairs="both")

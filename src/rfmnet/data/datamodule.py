@@ -160,6 +160,8 @@ class ShapePairDataModule(L.LightningDataModule):
             ``test_rotate_axis``, or ``random`` (each shape by its own angle, seeded by its
             name and ``seed``); ``None``: off. Every method evaluated on the module sees the
             turned shapes (for partial pairs: the partial shapes; their full targets stay).
+        rotate_pairs: ``each``: every shape of a training pair turned by its own draw;
+            ``together``: both by one draw, so the pair stays aligned (its shapes in one frame).
         test_rotate_axis: the axis of ``test_rotate`` (``so3`` with ``random``: any rotation).
     """
 
@@ -196,6 +198,7 @@ class ShapePairDataModule(L.LightningDataModule):
         rotate_augment: str | None = None,
         test_rotate: float | str | None = None,
         test_rotate_axis: str = "z",
+        rotate_pairs: str = "each",
     ):
         super().__init__()
         self.name = name
@@ -221,6 +224,9 @@ class ShapePairDataModule(L.LightningDataModule):
         self.shuffle_seed = seed if shuffle_seed is None else int(shuffle_seed)
         self.rotation = augment_rotation(rotate_augment, feature, self.shuffle_seed)
         self.turn = eval_rotation(test_rotate, test_rotate_axis, seed)
+        if rotate_pairs not in ("each", "together"):
+            raise ConfigError(f"data.rotate_pairs={rotate_pairs!r}: use each or together")
+        self.rotate_pairs = rotate_pairs
         self.train_sampler: EpochSampler | None = None
         self.train_set: ShapeSet | None = None
         self.train_clouds: CloudTwins | None = None
@@ -379,6 +385,7 @@ class ShapePairDataModule(L.LightningDataModule):
             cloud_prob=self.cloud_augment,
             cloud_seed=self.shuffle_seed,
             rotation=self.rotation,
+            rotate_together=self.rotate_pairs == "together",
         )
 
     def val_pairs(self) -> PairDataset | None:

@@ -74,8 +74,9 @@ class PairDataset(Dataset):
     and independent of the random state that dropout uses. A plain ``idx`` is never replaced.
 
     Rotation augmentation (training, :mod:`rfmnet.data.rotate`): with ``rotation``, each shape
-    of a ``(pass, idx)`` item is turned by its own draw from ``(pass, idx, side)``, after the
-    cloud swap; a plain ``idx`` is never turned.
+    of a ``(pass, idx)`` item is turned by its own draw from ``(pass, idx, side)``, or with
+    ``rotate_together`` both by the draw of side 0 (the pair stays aligned), after the cloud
+    swap; a plain ``idx`` is never turned.
 
     Args:
         set_x: source shapes.
@@ -87,6 +88,7 @@ class PairDataset(Dataset):
         cloud_prob: probability of replacing each shape of a pair by a twin.
         cloud_seed: seed of those draws.
         rotation: training rotations (:class:`~rfmnet.data.rotate.Rotation`), ``None``: off.
+        rotate_together: turn both shapes of a pair by the same rotation.
     """
 
     def __init__(
@@ -100,13 +102,14 @@ class PairDataset(Dataset):
         cloud_prob: float = 0.0,
         cloud_seed: int = 0,
         rotation: Rotation | None = None,
+        rotate_together: bool = False,
     ):
         self.set_x, self.set_y, self.pairs = set_x, set_y, list(pairs)
         self.k, self.feature = k, feature
         if clouds is not None and set_x is not set_y:
             raise ConfigError("point-cloud augmentation needs pairs within one shape set")
         self.clouds, self.cloud_prob, self.cloud_seed = clouds, float(cloud_prob), int(cloud_seed)
-        self.rotation = rotation
+        self.rotation, self.rotate_together = rotation, bool(rotate_together)
         self._tensors: dict[tuple[int, int], dict] = {}  # (id(set), index) -> tensors
 
     def __len__(self) -> int:
@@ -143,7 +146,9 @@ class PairDataset(Dataset):
         if self.rotation is not None and visit is not None:
             key = (int(visit[0]), int(visit[1]))
             x = rotate_tensors(x, self.rotation.matrix(*key, 0), self.feature)
-            y = rotate_tensors(y, self.rotation.matrix(*key, 1), self.feature)
+            y = rotate_tensors(
+                y, self.rotation.matrix(*key, int(not self.rotate_together)), self.feature
+            )
         x.pop("corres", None)
         y.pop("corres", None)
         sx, sy = set_x[i], set_y[j]
