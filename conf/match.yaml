@@ -12,7 +12,7 @@ out: null               # results folder (new or empty); null: the run dir (hydr
 refine: null            # null | zoomout | mwp: refinement of the pointwise map;
                         # tta: adapt a copy of the model to the pair first (then: tta.then)
 up: z                   # the axis both shapes stand along (x | y | z | -x | -y | -z): turned to z, the
-                        # training bodies' up, for models on xyz (pretrained_scan); FAUST_r / SCAPE_r: y
+                        # training bodies' up, for models on xyz (pretrained_scan); FAUST's frame: y
 marginals: checkpoint   # Sinkhorn marginals: checkpoint (the model's own) | uniform | area (vertex areas)
 tta:                    # refine=tta: Adam steps on the pair with Eq. 7 (the checkpoint stays)
   steps: 10

@@ -40,7 +40,7 @@ cloud_scan: null           # make the twins scan-like: true (missing patches, no
 rotate_augment: null       # training, xyz inputs: turn each shape of a pair by a random angle about this axis (x | y | z; so3: any rotation)
 rotate_pairs: each         # each: every shape of a pair its own turn; together: one turn for both (the pair stays aligned)
 test_rotate: null          # robustness: turn every test shape by this many degrees about test_rotate_axis, or random (each shape its own angle)
-test_rotate_axis: z        # the embedded humans stand along z; FAUST_r / SCAPE_r along y
+test_rotate_axis: z        # the embedded humans stand along z (FAUST's frame: y, check your data)
 seed: 0
 progress: true
 generate: null             # "humans": generate the embedded dataset when it is absent
