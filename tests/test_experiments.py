@@ -71,13 +71,14 @@ EXPECTED: dict[str, dict] = {
         }
         for kind in ("cuts", "holes")
     },
-    "scan_humans_xyz": {  # DiffusionNet on xyz with scan-like cloud twins (issue 15)
+    "scan_humans_xyz": {  # DiffusionNet on xyz with clean cloud twins (issue 15)
         "data.name": "HUMANS",
         "backbone.name": "diffusionnet",
         "backbone.input_features": "xyz",
         "data.feature": "xyz",
         "data.cloud_augment": 0.5,
-        "data.cloud_scan": True,
+        "data.cloud_scan": None,
+        "data.rotate_augment": None,
     },
     "table6_eq2_k32": {"k": 32, "refine": None, "fmap.name": "lstsq", "data.k": 128},
     "table6_eq2_k32_zoomout": {"k": 32, "refine": "zoomout", "zoomout.k_start": 32},

@@ -60,10 +60,10 @@ def test_the_pretrained_model_matches_a_shape_to_a_moved_copy_of_itself(tmp_path
     assert fixed > 0.5 and err < 0.05 * diag, (fixed, err / diag)
 
 
-def test_the_scan_checkpoint_is_shipped_small_and_is_the_xyz_run_with_scan_twins():
+def test_the_scan_checkpoint_is_shipped_small_and_is_the_xyz_run_with_clean_twins():
     ckpt, cfg = _shipped("pretrained_scan", PRETRAINED_SCAN_CKPT)
     assert cfg["backbone"]["input_features"] == "xyz" and cfg["data"]["feature"] == "xyz"
-    assert cfg["data"]["cloud_scan"] is True and cfg["data"]["cloud_augment"] == 0.5
+    assert cfg["data"]["cloud_scan"] is None and cfg["data"]["cloud_augment"] == 0.5
     card = (PRETRAINED_DIR / "README.md").read_text()
     section = card.split("# Pretrained checkpoint for scans: `humans_scan_xyz.ckpt`")[1]
     assert f"step {ckpt['global_step']}, uniform" in section and "validation scans" in section

@@ -2,7 +2,7 @@
 
 ``humans_default.ckpt`` (``pretrained``) is the default run (DiffusionNet on HKS + wavelet fmap +
 unsupervised loss) trained on the embedded humans dataset; ``humans_scan_xyz.ckpt``
-(``pretrained_scan``) the same network on xyz coordinates, trained with scan-like cloud twins
+(``pretrained_scan``) the same network on xyz coordinates, trained with point-cloud twins
 (``experiment=scan_humans_xyz``), for scans and partial shapes in the training bodies' frame.
 ``README.md`` here is their model card. They are package data: a wheel or an editable install
 finds them next to this file. Should one be missing (a stripped copy), a command that needs it
