@@ -11,6 +11,9 @@ k: 128                  # eigenpairs (a checkpoint's own k wins)
 baseline: null          # gt | zoomout | untrained (with ckpt_path); null with ckpt_path
 ckpt_path: null
 seed: 0                 # initialization of baseline=untrained (the training seed: its start)
+orient: null            # search: turn each source about orient_axis by the best of orient_angles turns (lowest Eq. 7 loss) before mapping (xyz models)
+orient_angles: 16
+orient_axis: z
 refine: checkpoint      # checkpoint (the model's own) | null | zoomout | mwp | tta (test-time adaptation)
 marginals: checkpoint   # Sinkhorn marginals: checkpoint (the model's own) | uniform | area (vertex areas)
 tta:                    # refine=tta: fine-tune a copy of the model on each test pair with Eq. 7

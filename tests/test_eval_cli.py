@@ -210,3 +210,35 @@ def test_turned_test_shapes_leave_a_rotation_invariant_model_unchanged(
         run_evaluation(
             _cfg([f"ckpt_path={tiny_ckpt}", *data, "data.test_rotate=half"]), tmp_path / "x"
         )
+
+
+def test_the_orientation_search_keeps_a_rotation_invariant_models_maps(
+    tiny_ckpt, dataset, tmp_path
+):
+    """``orient=search`` (``rfmnet.lit.orient``): the HKS model scores every turn alike, so the
+    first, no turn, is kept for every pair and the maps are those of the plain evaluation."""
+    data = [
+        *_data(dataset),
+        "data.k=16",
+        "data.preprocess.k=16",
+        "n_color_pairs=0",
+        "save_maps=true",
+    ]
+    run_evaluation(_cfg([f"ckpt_path={tiny_ckpt}", *data]), tmp_path / "plain")
+    summary = run_evaluation(
+        _cfg([f"ckpt_path={tiny_ckpt}", *data, "orient=search", "orient_angles=4"]),
+        tmp_path / "search",
+    )
+    n = N_SHAPES * (N_SHAPES - 1)
+    assert summary["orient"] == {"axis": "z", "angles": 4, "chosen": {"0": n}}
+    assert summary["method"] == "rfmnet+orient"
+    for p in sorted((tmp_path / "plain" / "maps").glob("*.txt")):
+        assert np.array_equal(np.loadtxt(p), np.loadtxt(tmp_path / "search" / "maps" / p.name))
+    for bad, match in [
+        (["orient=best"], "orient=best"),
+        (["orient=search", "refine=tta"], "refine=tta"),
+    ]:
+        with pytest.raises(ConfigError, match=match):
+            run_evaluation(_cfg([f"ckpt_path={tiny_ckpt}", *data, *bad]), tmp_path / "x")
+    with pytest.raises(ConfigError, match="ckpt_path"):
+        run_evaluation(_cfg(["baseline=zoomout", *data, "orient=search"]), tmp_path / "y")

@@ -117,6 +117,22 @@ def test_up_y_shows_the_model_shapes_standing_along_y_as_if_along_z(tmp_path, mo
         )
 
 
+def test_the_orientation_search_turns_the_source_to_face_the_target(tmp_path):
+    # the target is the source turned by 90 degrees about z: the xyz model fails on the pair
+    # as it is, and the search (16 turns, judged by Eq. 7) finds the turn that undoes it
+    verts, faces = template_mesh(3)
+    write_off(tmp_path / "a.off", verts, faces)
+    write_off(tmp_path / "b.off", verts @ axis_rotation("z", 90).T, faces)
+    args = (tmp_path / "a.off", tmp_path / "b.off", "pretrained_scan")
+    plain = match_shapes(*args, tmp_path / "plain")
+    found = match_shapes(*args, tmp_path / "search", orient={"axis": "z", "angles": 16})
+    assert found["orient"]["angle"] == 90.0 and len(found["orient"]["losses"]) == 16
+    assert found["orient"]["losses"][4] == min(found["orient"]["losses"])
+    right = (found["p2p"] == np.arange(len(verts))).mean()
+    assert right > 0.5 and right > 2 * (plain["p2p"] == np.arange(len(verts))).mean()
+    assert plain["orient"] is None
+
+
 @pytest.mark.parametrize("name", sorted(pretrained_checkpoints()))
 def test_a_missing_shipped_checkpoint_is_an_error_naming_its_file(name, tmp_path, monkeypatch):
     attr = {"pretrained": "PRETRAINED_CKPT", "pretrained_scan": "PRETRAINED_SCAN_CKPT"}[name]

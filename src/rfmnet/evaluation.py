@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 from omegaconf import DictConfig, open_dict
 
+from rfmnet.errors import ConfigError
 from rfmnet.metrics import write_pair_csv
 from rfmnet.metrics.evaluate import evaluate_with, evaluation_pairs
 
@@ -52,6 +53,7 @@ def evaluate_model(
     rows: int | None = None,
     rows_seed: int = 0,
     tta=None,
+    orient: dict | None = None,
 ) -> dict:
     """Evaluate a trained ``RFMNetModule`` on ``dm``'s test pairs (see :func:`evaluate_with`).
 
@@ -59,13 +61,25 @@ def evaluate_model(
         tta: a :class:`~rfmnet.lit.adapt.TTAConfig`: adapt the model at test time first
             (``refine=tta``; the per-step losses go to ``tta_losses.csv``, the settings and the
             adaptation time per pair to the summary); ``None``: predict with the model as is.
+        orient: ``{"axis", "angles"}``: turn each source by the best of ``angles`` turns about
+            ``axis`` first (``orient=search``, :mod:`rfmnet.lit.orient`; the chosen angles go
+            to the summary); not with ``tta``.
         Others: see :func:`evaluate_with`.
     """
-    from rfmnet.lit.predict import checkpoint_predictor, tta_predictor
+    from rfmnet.lit.predict import checkpoint_predictor, orient_predictor, tta_predictor
 
     set_x, set_y, pairs = evaluation_pairs(dm)
     own = {"marginals": getattr(model.fmap, "marginals", None)}  # the Sinkhorn's, if any
-    if tta is None:
+    if orient is not None:
+        if tta is not None:
+            raise ConfigError("orient=search and refine=tta together: not in eval.py; pick one")
+        predict = orient_predictor(model, dm, set_x, set_y, orient)
+
+        def extra() -> dict:
+            angles, counts = np.unique([r["angle"] for r in predict.records], return_counts=True)
+            chosen = {f"{a:g}": int(c) for a, c in zip(angles, counts, strict=True)}
+            return {**own, "orient": {**orient, "chosen": chosen}}
+    elif tta is None:
         predict = checkpoint_predictor(None, dm, set_x, set_y, model=model)
 
         def extra() -> dict:

@@ -93,6 +93,7 @@ def match_shapes(
     cache_dir: str | os.PathLike | None = None,
     own_dir: bool = False,
     up: str = "z",
+    orient: Mapping | None = None,
 ) -> dict:
     """Match ``src_path`` to ``tgt_path`` with a checkpoint and write the result files.
 
@@ -122,6 +123,9 @@ def match_shapes(
             sees them turned so that it is ``+z``, the training bodies' up
             (:func:`rfmnet.data.rotate.up_rotation`). It matters to models that read the
             coordinates (``pretrained_scan``); HKS, WKS and SHOT do not change.
+        orient: ``{"axis", "angles"}``: turn the source (after ``up``) by the best of
+            ``angles`` turns about ``axis``, judged by the Eq. 7 loss of its map
+            (:mod:`rfmnet.lit.orient`), for shapes facing different ways; ``None``: off.
 
     Returns:
         The summary (as written to ``summary.json``) with ``p2p`` ``[V_src]`` int64 (0-based
@@ -156,6 +160,9 @@ def match_shapes(
     if not np.array_equal(turn, np.eye(3)):  # the centred shapes, turned so that up is +z
         x = replace(x, verts=x.verts @ turn.T.astype(x.verts.dtype))
         y = x if same else replace(y, verts=y.verts @ turn.T.astype(y.verts.dtype))
+    searched = None
+    if orient is not None and not same:
+        x, searched = _oriented(model, x, y, orient, times)
     model, p2p, C, losses = _predict(model, x, y, same, refine, zoomout, tta_cfg, times)
 
     # [V_src] target-file vertex of every source-file vertex
@@ -174,6 +181,7 @@ def match_shapes(
         },
         "preprocess": asdict(cfg),
         "up": str(up),
+        "orient": searched,
         "refine": "tta" if tta_cfg is not None else refine,
         "C_shape": list(C.shape),
     }
@@ -218,6 +226,20 @@ def _predict(model, x, y, same: bool, refine, zoomout, tta_cfg, times: dict[str,
     with _stage(times, "map"):
         p2p, C = model.predict_map({"x": tx, "y": ty, "index": (0, 0)}, refine, dict(zoomout or {}))
     return model, p2p, C, losses
+
+
+def _oriented(model, x, y, orient: Mapping, times: dict[str, float]) -> tuple:
+    """``(x turned, record)``: the source turned by the orientation search's choice."""
+    from rfmnet.lit.orient import search_turn
+    from rfmnet.lit.predict import model_tensors
+
+    n = int(orient.get("angles", 16))
+    with _stage(times, "orient", f"orientation search ({n} turns)"):
+        R, record = search_turn(
+            model, model_tensors(model, x), model_tensors(model, y), orient.get("axis", "z"), n
+        )
+    log.info("orientation search: source turned by %g degrees", record["angle"])
+    return replace(x, verts=x.verts @ R.T.astype(x.verts.dtype)), record
 
 
 def _adapted(model, x, y, cfg) -> tuple:

@@ -68,6 +68,8 @@ def _run_evaluation(cfg: DictConfig, out_dir: Path, overrides: list[str] | None 
         raise ConfigError(
             f"refine={refine} refines a model's maps: pass ckpt_path=PATH (baselines take none)"
         )
+    if cfg.get("orient") and cfg.ckpt_path is None:
+        raise ConfigError("orient=search turns the shapes a model maps: pass ckpt_path=PATH")
     if cfg.ckpt_path is not None:
         from rfmnet.lit.predict import load_model, set_marginals, untrained_like
 
@@ -76,11 +78,14 @@ def _run_evaluation(cfg: DictConfig, out_dir: Path, overrides: list[str] | None 
             model = untrained_like(model, seed=int(cfg.get("seed", 0)))
         set_marginals(model, cfg.get("marginals"))
         tta, suffix = _refinement(cfg, model, refine)
+        orient = orient_settings(cfg)
+        suffix += "+orient" if orient else ""
         return evaluate_model_on_data(
             model,
             _checkpoint_data(cfg, model, overrides),
             out_dir,
             tta=tta,
+            orient=orient,
             method=cfg.method or (cfg.baseline or "rfmnet") + suffix,
             norm=cfg.norm,
             progress=cfg.progress,
@@ -103,6 +108,20 @@ def _run_evaluation(cfg: DictConfig, out_dir: Path, overrides: list[str] | None 
         n_color_pairs=0,
         **rows,
     )
+
+
+def orient_settings(cfg) -> dict | None:
+    """``{"axis", "angles"}`` of ``orient=search`` (``None``: ``orient=null``)."""
+    orient = cfg.get("orient")
+    if orient in (None, False):
+        return None
+    angles = int(cfg.get("orient_angles", 16))
+    if orient != "search" or angles < 1:
+        raise ConfigError(
+            f"orient={orient}, orient_angles={angles}: use orient=search (or null) with "
+            "orient_angles >= 1"
+        )
+    return {"axis": str(cfg.get("orient_axis", "z")), "angles": angles}
 
 
 def _refinement(cfg: DictConfig, model, refine):

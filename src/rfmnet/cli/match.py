@@ -12,6 +12,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
+from rfmnet.cli.evaluate import orient_settings
 from rfmnet.errors import ConfigError
 from rfmnet.runtime import torch_settings
 
@@ -57,6 +58,7 @@ def run_matching(cfg: DictConfig, run_dir: Path) -> dict:
             cache_dir=cfg.get("cache_dir"),
             own_dir=not out,
             up=str(cfg.get("up", "z")),
+            orient=orient_settings(cfg),
         )
 
 

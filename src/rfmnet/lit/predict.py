@@ -96,6 +96,39 @@ def checkpoint_predictor(ckpt_path, dm, set_x: ShapeSet, set_y: ShapeSet, model=
     return predict
 
 
+def orient_predictor(model: RFMNetModule, dm, set_x: ShapeSet, set_y: ShapeSet, orient: dict):
+    """``predict(i, j) -> p2p [m]`` after the orientation search of :mod:`rfmnet.lit.orient`
+    (``orient``: ``{"axis", "angles"}``): the source turned by the best of the angles is mapped.
+
+    Returns:
+        ``predict``, with attribute ``records``: per pair, the chosen angle and every loss.
+    """
+    from rfmnet.data.rotate import rotate_tensors
+    from rfmnet.lit.orient import search_turn
+
+    model.eval()
+    cache: dict = {}
+    records: list[dict] = []
+
+    def tensors(shape_set: ShapeSet, i: int) -> dict:
+        key = (id(shape_set), i)
+        if key not in cache:
+            cache[key] = shape_inputs(model, shape_set[i], dm.k)
+        return cache[key]
+
+    def predict(i: int, j: int) -> np.ndarray:
+        x, y = tensors(set_x, i), tensors(set_y, j)
+        R, record = search_turn(model, x, y, orient["axis"], orient["angles"])
+        turned = rotate_tensors({k: v for k, v in x.items() if k != "learned"}, R, model.feature)
+        with torch.no_grad():
+            turned["learned"] = model.features(turned)
+        records.append({"pair": f"{set_x.names[i]}->{set_y.names[j]}", **record})
+        return model.predict_p2p({"x": turned, "y": y, "index": (i, j)})
+
+    predict.records = records
+    return predict
+
+
 def tta_predictor(model: RFMNetModule, dm, set_x: ShapeSet, set_y: ShapeSet, pairs, cfg):
     """``predict(i, j) -> p2p [m]`` with test-time adaptation (:mod:`rfmnet.lit.adapt`).
 

@@ -1,0 +1,58 @@
+"""Orientation search at test time (``orient=search``): which turn of the source shape about the
+up axis makes the pair the model maps best, judged without labels.
+
+A model on xyz coordinates (``pretrained_scan``) fails when the two shapes face different ways
+(docs/results, "Scans: orientation"). :func:`search_turn` turns the source by ``n`` angles evenly
+spaced about ``axis``, maps each turned source to the target, and keeps the turn whose map has
+the lowest unsupervised loss (Eq. 7, the loss the model was trained with): a wrong turn gives the
+model inputs unlike its training pairs and a map that is far from an isometry. It costs ``n``
+forward passes per pair and needs no gradient. A rotation-invariant input (HKS) scores every
+turn alike, and the first, no turn, is kept.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from rfmnet.data.rotate import axis_rotation, rotate_tensors
+
+
+def search_turn(model, x: dict, y: dict, axis: str = "z", n: int = 8) -> tuple[np.ndarray, dict]:
+    """``(R [3, 3], record)``: the turn of ``x`` about ``axis`` (one of ``n`` angles, 0 first)
+    whose map to ``y`` has the lowest Eq. 7 loss, and ``{"angle", "angles", "losses"}``.
+
+    Args:
+        model: an ``RFMNetModule`` whose fmap gives the Sinkhorn soft map (``check_adaptable``).
+        x: the source's tensors (:func:`~rfmnet.lit.predict.model_tensors`; learned features,
+            if present, are recomputed for every turn).
+        y: the target's tensors.
+        axis: the up axis (``x``, ``y``, ``z``).
+        n: the number of angles (``360 / n`` degrees apart).
+    """
+    from rfmnet.lit.adapt import check_adaptable
+
+    check_adaptable(model)
+    bare = {k: v for k, v in x.items() if k != "learned"}
+    angles = [360.0 * a / int(n) for a in range(int(n))]
+    losses = []
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.no_grad():
+            for angle in angles:
+                batch = {
+                    "x": rotate_tensors(bare, axis_rotation(axis, angle), model.feature),
+                    "y": y,
+                }
+                out, fx, fy, sx, sy = model(batch)
+                loss, _ = model.compute_loss(batch, out, fx, fy, sx, sy)
+                losses.append(float(loss))
+    finally:
+        model.train(was_training)
+    best = int(np.nanargmin(losses))
+    return axis_rotation(axis, angles[best]), {
+        "angle": angles[best],
+        "angles": angles,
+        "losses": losses,
+    }
