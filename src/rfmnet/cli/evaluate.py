@@ -15,6 +15,7 @@ from omegaconf import DictConfig, OmegaConf
 from rfmnet.baselines import baseline_predictor
 from rfmnet.cli.builders import build_datamodule, evaluate_model_on_data
 from rfmnet.errors import ConfigError
+from rfmnet.lit.orient import orient_settings
 from rfmnet.metrics.evaluate import evaluate_with, evaluation_pairs
 from rfmnet.pretrained import resolve_checkpoint
 from rfmnet.runtime import torch_settings
@@ -108,20 +109,6 @@ def _run_evaluation(cfg: DictConfig, out_dir: Path, overrides: list[str] | None 
         n_color_pairs=0,
         **rows,
     )
-
-
-def orient_settings(cfg) -> dict | None:
-    """``{"axis", "angles"}`` of ``orient=search`` (``None``: ``orient=null``)."""
-    orient = cfg.get("orient")
-    if orient in (None, False):
-        return None
-    angles = int(cfg.get("orient_angles", 16))
-    if orient != "search" or angles < 1:
-        raise ConfigError(
-            f"orient={orient}, orient_angles={angles}: use orient=search (or null) with "
-            "orient_angles >= 1"
-        )
-    return {"axis": str(cfg.get("orient_axis", "z")), "angles": angles}
 
 
 def _refinement(cfg: DictConfig, model, refine):

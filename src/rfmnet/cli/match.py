@@ -12,7 +12,6 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from rfmnet.cli.evaluate import orient_settings
 from rfmnet.errors import ConfigError
 from rfmnet.runtime import torch_settings
 
@@ -33,7 +32,8 @@ def run_matching(cfg: DictConfig, run_dir: Path) -> dict:
     Returns:
         The result of :func:`rfmnet.matching.match_shapes`.
     """
-    from rfmnet.matching import match_shapes  # torch: not needed to rewrite the command line
+    from rfmnet.lit.orient import orient_settings  # torch: not needed to rewrite the command line
+    from rfmnet.matching import match_shapes
 
     missing = [key for key in ("src", "tgt") if OmegaConf.is_missing(cfg, key) or not cfg[key]]
     if missing:

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from rfmnet.data.rotate import axis_rotation, rotate_tensors
+from rfmnet.errors import ConfigError
 
 
 def search_turn(model, x: dict, y: dict, axis: str = "z", n: int = 8) -> tuple[np.ndarray, dict]:
@@ -56,3 +57,17 @@ def search_turn(model, x: dict, y: dict, axis: str = "z", n: int = 8) -> tuple[n
         "angles": angles,
         "losses": losses,
     }
+
+
+def orient_settings(cfg) -> dict | None:
+    """``{"axis", "angles"}`` of ``orient=search`` (``None``: ``orient=null``)."""
+    orient = cfg.get("orient")
+    if orient in (None, False):
+        return None
+    angles = int(cfg.get("orient_angles", 16))
+    if orient != "search" or angles < 1:
+        raise ConfigError(
+            f"orient={orient}, orient_angles={angles}: use orient=search (or null) with "
+            "orient_angles >= 1"
+        )
+    return {"axis": str(cfg.get("orient_axis", "z")), "angles": angles}
