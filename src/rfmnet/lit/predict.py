@@ -73,6 +73,19 @@ def shape_inputs(model: RFMNetModule, shape: SpectralShape, k: int | None = None
     return t
 
 
+def _per_shape(make, model, k: int):
+    """``tensors(shape_set, i)``: ``make(model, shape_set[i], k)``, computed once per shape."""
+    cache: dict = {}
+
+    def tensors(shape_set: ShapeSet, i: int) -> dict:
+        key = (id(shape_set), i)
+        if key not in cache:
+            cache[key] = make(model, shape_set[i], k)
+        return cache[key]
+
+    return tensors
+
+
 def checkpoint_predictor(ckpt_path, dm, set_x: ShapeSet, set_y: ShapeSet, model=None):
     """``predict(i, j) -> p2p [m]`` for pairs ``(set_x[i], set_y[j])`` with a trained model.
 
@@ -81,13 +94,7 @@ def checkpoint_predictor(ckpt_path, dm, set_x: ShapeSet, set_y: ShapeSet, model=
     """
     model = model if model is not None else load_model(ckpt_path)
     model.eval()
-    cache: dict = {}
-
-    def tensors(shape_set: ShapeSet, i: int) -> dict:
-        key = (id(shape_set), i)
-        if key not in cache:
-            cache[key] = shape_inputs(model, shape_set[i], dm.k)
-        return cache[key]
+    tensors = _per_shape(shape_inputs, model, dm.k)
 
     def predict(i: int, j: int) -> np.ndarray:
         batch = {"x": tensors(set_x, i), "y": tensors(set_y, j), "index": (i, j)}
@@ -107,14 +114,8 @@ def orient_predictor(model: RFMNetModule, dm, set_x: ShapeSet, set_y: ShapeSet, 
     from rfmnet.lit.orient import search_turn
 
     model.eval()
-    cache: dict = {}
+    tensors = _per_shape(shape_inputs, model, dm.k)
     records: list[dict] = []
-
-    def tensors(shape_set: ShapeSet, i: int) -> dict:
-        key = (id(shape_set), i)
-        if key not in cache:
-            cache[key] = shape_inputs(model, shape_set[i], dm.k)
-        return cache[key]
 
     def predict(i: int, j: int) -> np.ndarray:
         x, y = tensors(set_x, i), tensors(set_y, j)
@@ -150,13 +151,7 @@ def tta_predictor(model: RFMNetModule, dm, set_x: ShapeSet, set_y: ShapeSet, pai
     from rfmnet.lit.adapt import adapt, check_adaptable
 
     check_adaptable(model)
-    cache: dict = {}
-
-    def tensors(shape_set: ShapeSet, i: int) -> dict:
-        key = (id(shape_set), i)
-        if key not in cache:
-            cache[key] = model_tensors(model, shape_set[i], dm.k)
-        return cache[key]
+    tensors = _per_shape(model_tensors, model, dm.k)
 
     records: list[dict] = []
 
