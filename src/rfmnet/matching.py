@@ -50,7 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from rfmnet.atomic import atomic_write_text
-from rfmnet.data.rotate import up_rotation
+from rfmnet.data.rotate import turned, up_rotation
 from rfmnet.errors import ConfigError, ShapeError
 from rfmnet.geometry.preprocess import PreprocessConfig
 
@@ -158,8 +158,8 @@ def match_shapes(
         cfg = checkpoint_preprocessing(model, components=components)
     x, y = _preprocess_pair(src, tgt, raw_x, raw_y, cfg, _cache(cache_dir), same, times)
     if not np.array_equal(turn, np.eye(3)):  # the centred shapes, turned so that up is +z
-        x = replace(x, verts=x.verts @ turn.T.astype(x.verts.dtype))
-        y = x if same else replace(y, verts=y.verts @ turn.T.astype(y.verts.dtype))
+        x = turned(x, turn)
+        y = x if same else turned(y, turn)
     searched = None
     if orient is not None and not same:
         x, searched = _oriented(model, x, y, orient, times)
@@ -231,15 +231,16 @@ def _predict(model, x, y, same: bool, refine, zoomout, tta_cfg, times: dict[str,
 def _oriented(model, x, y, orient: Mapping, times: dict[str, float]) -> tuple:
     """``(x turned, record)``: the source turned by the orientation search's choice."""
     from rfmnet.lit.orient import search_turn
-    from rfmnet.lit.predict import model_tensors
+    from rfmnet.lit.predict import model_tensors, shape_inputs
 
     n = int(orient.get("angles", 16))
     with _stage(times, "orient", f"orientation search ({n} turns)"):
-        R, record = search_turn(
-            model, model_tensors(model, x), model_tensors(model, y), orient.get("axis", "z"), n
+        # the target's features once, the source's for every turn
+        R, record, _ = search_turn(
+            model, model_tensors(model, x), shape_inputs(model, y), orient.get("axis", "z"), n
         )
     log.info("orientation search: source turned by %g degrees", record["angle"])
-    return replace(x, verts=x.verts @ R.T.astype(x.verts.dtype)), record
+    return turned(x, R), record
 
 
 def _adapted(model, x, y, cfg) -> tuple:

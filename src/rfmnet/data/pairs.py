@@ -145,10 +145,9 @@ class PairDataset(Dataset):
         x, y = dict(self._shape(set_x, i)), dict(self._shape(set_y, j))
         if self.rotation is not None and visit is not None:
             key = (int(visit[0]), int(visit[1]))
+            side_y = 0 if self.rotate_together else 1  # together: side 0's draw for both
             x = rotate_tensors(x, self.rotation.matrix(*key, 0), self.feature)
-            y = rotate_tensors(
-                y, self.rotation.matrix(*key, int(not self.rotate_together)), self.feature
-            )
+            y = rotate_tensors(y, self.rotation.matrix(*key, side_y), self.feature)
         x.pop("corres", None)
         y.pop("corres", None)
         sx, sy = set_x[i], set_y[j]

@@ -26,6 +26,7 @@ import zlib
 
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation as ScipyRotation
 
 from rfmnet.errors import ConfigError
 
@@ -35,32 +36,17 @@ _SALT = 0x524F54  # keeps the rotation draws apart from the cloud-twin draws of 
 
 def axis_rotation(axis: str, degrees: float) -> np.ndarray:
     """The ``[3, 3]`` rotation by ``degrees`` about coordinate axis ``axis`` (right-handed)."""
-    a = AXES.index(axis) if axis in AXES[:3] else None
-    if a is None:
+    if axis not in AXES[:3]:
         raise ConfigError(f"rotation axis {axis!r}: a fixed angle needs one of x, y, z")
-    t = np.deg2rad(float(degrees))
-    c, s = np.cos(t), np.sin(t)
-    i, j = [b for b in range(3) if b != a]
-    if a == 1:  # about y: z -> x is the positive turn
-        i, j = j, i
-    R = np.eye(3)
-    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
-    return R
+    return ScipyRotation.from_euler(axis, float(degrees), degrees=True).as_matrix()
 
 
 def random_rotation(axis: str, rng: np.random.Generator) -> np.ndarray:
     """A random ``[3, 3]`` rotation: a uniform angle about ``axis``, or uniform on SO(3)
-    (``so3``: a normalized Gaussian quaternion)."""
+    (``so3``)."""
     if axis != "so3":
         return axis_rotation(axis, rng.uniform(0.0, 360.0))
-    w, x, y, z = (q := rng.normal(size=4)) / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    return ScipyRotation.random(random_state=rng).as_matrix()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,12 +109,17 @@ def up_rotation(up: str) -> np.ndarray:
     return axis_rotation(*turns[key])
 
 
+def turned(shape, R: np.ndarray):
+    """A copy of the ``SpectralShape`` ``shape`` with its vertices turned by ``R`` (its operators
+    are shared: those of a rigidly moved shape are its own)."""
+    return dataclasses.replace(shape, verts=shape.verts @ R.T.astype(shape.verts.dtype))
+
+
 def turn_shapes(shapes: list, rotation: Rotation) -> None:
     """Replace every ``SpectralShape`` of the list ``shapes`` (in place, the list; the shapes
     themselves are not modified) by a copy turned by the rotation of its name."""
     for i, s in enumerate(shapes):
-        R = rotation.of_shape(s.name).astype(s.verts.dtype)
-        shapes[i] = dataclasses.replace(s, verts=s.verts @ R.T)
+        shapes[i] = turned(s, rotation.of_shape(s.name))
 
 
 def augment_rotation(axis: str | None, feature: str, seed: int) -> Rotation | None:
@@ -150,7 +141,7 @@ def augment_rotation(axis: str | None, feature: str, seed: int) -> Rotation | No
 
 def eval_rotation(spec, axis: str = "z", seed: int = 0) -> Rotation | None:
     """The test-shape rotation of ``data.test_rotate``: a number of degrees about ``axis``
-    (``data.rotate_axis``), ``random`` (each shape its own angle), or ``None`` (off)."""
+    (``data.test_rotate_axis``), ``random`` (each shape its own angle), or ``None`` (off)."""
     if spec in (None, False, "none", "null"):
         return None
     if isinstance(spec, str) and spec == "random":

@@ -12,6 +12,8 @@ turn alike, and the first, no turn, is kept.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 
@@ -19,15 +21,19 @@ from rfmnet.data.rotate import axis_rotation, rotate_tensors
 from rfmnet.errors import ConfigError
 
 
-def search_turn(model, x: dict, y: dict, axis: str = "z", n: int = 8) -> tuple[np.ndarray, dict]:
-    """``(R [3, 3], record)``: the turn of ``x`` about ``axis`` (one of ``n`` angles, 0 first)
-    whose map to ``y`` has the lowest Eq. 7 loss, and ``{"angle", "angles", "losses"}``.
+def search_turn(
+    model, x: dict, y: dict, axis: str = "z", n: int = 16
+) -> tuple[np.ndarray, dict, dict]:
+    """``(R [3, 3], record, turned)``: the turn of ``x`` about ``axis`` (one of ``n`` angles, 0
+    first) whose map to ``y`` has the lowest Eq. 7 loss, ``{"angle", "angles", "losses"}``, and
+    ``x``'s tensors turned by it with their learned features (``"learned"``).
 
     Args:
         model: an ``RFMNetModule`` whose fmap gives the Sinkhorn soft map (``check_adaptable``).
         x: the source's tensors (:func:`~rfmnet.lit.predict.model_tensors`; learned features,
             if present, are recomputed for every turn).
-        y: the target's tensors.
+        y: the target's tensors (with ``"learned"``, its features are computed once, not per
+            turn).
         axis: the up axis (``x``, ``y``, ``z``).
         n: the number of angles (``360 / n`` degrees apart).
     """
@@ -36,27 +42,23 @@ def search_turn(model, x: dict, y: dict, axis: str = "z", n: int = 8) -> tuple[n
     check_adaptable(model)
     bare = {k: v for k, v in x.items() if k != "learned"}
     angles = [360.0 * a / int(n) for a in range(int(n))]
-    losses = []
+    losses, best, turned = [], 0, None
     was_training = model.training
     model.eval()
     try:
         with torch.no_grad():
-            for angle in angles:
-                batch = {
-                    "x": rotate_tensors(bare, axis_rotation(axis, angle), model.feature),
-                    "y": y,
-                }
+            for a, angle in enumerate(angles):
+                xr = rotate_tensors(bare, axis_rotation(axis, angle), model.feature)
+                batch = {"x": xr, "y": y}
                 out, fx, fy, sx, sy = model(batch)
                 loss, _ = model.compute_loss(batch, out, fx, fy, sx, sy)
-                losses.append(float(loss))
+                losses.append(float(loss) if torch.isfinite(loss) else math.inf)
+                if turned is None or losses[-1] < losses[best]:  # ties keep the first
+                    best, turned = a, {**xr, "learned": fx}
     finally:
         model.train(was_training)
-    best = int(np.nanargmin(losses))
-    return axis_rotation(axis, angles[best]), {
-        "angle": angles[best],
-        "angles": angles,
-        "losses": losses,
-    }
+    record = {"angle": angles[best], "angles": angles, "losses": losses}
+    return axis_rotation(axis, angles[best]), record, turned
 
 
 def orient_settings(cfg) -> dict | None:

@@ -110,7 +110,6 @@ def orient_predictor(model: RFMNetModule, dm, set_x: ShapeSet, set_y: ShapeSet, 
     Returns:
         ``predict``, with attribute ``records``: per pair, the chosen angle and every loss.
     """
-    from rfmnet.data.rotate import rotate_tensors
     from rfmnet.lit.orient import search_turn
 
     model.eval()
@@ -119,10 +118,7 @@ def orient_predictor(model: RFMNetModule, dm, set_x: ShapeSet, set_y: ShapeSet, 
 
     def predict(i: int, j: int) -> np.ndarray:
         x, y = tensors(set_x, i), tensors(set_y, j)
-        R, record = search_turn(model, x, y, orient["axis"], orient["angles"])
-        turned = rotate_tensors({k: v for k, v in x.items() if k != "learned"}, R, model.feature)
-        with torch.no_grad():
-            turned["learned"] = model.features(turned)
+        _, record, turned = search_turn(model, x, y, orient["axis"], orient["angles"])
         records.append({"pair": f"{set_x.names[i]}->{set_y.names[j]}", **record})
         return model.predict_p2p({"x": turned, "y": y, "index": (i, j)})
 
