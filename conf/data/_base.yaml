@@ -27,7 +27,6 @@ preprocess:
   noise: 0.0               # robustness: Gaussian vertex noise, fraction of sqrt(area)
   noise_seed: 0
   as_cloud: false          # robustness: drop the faces (point-cloud shapes)
-  cloud_denoise: 0         # files without faces: passes of quadric-fit denoising before the cloud is placed (0: off)
 geodesic_method: heat      # when dist/*.mat is absent
 cache_dir: ${paths.cache_dir}
 n_workers: null            # preprocessing processes (null: all cores)

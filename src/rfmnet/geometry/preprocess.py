@@ -60,11 +60,6 @@ class PreprocessConfig:
         noise_seed: seed of that noise.
         as_cloud: drop the faces after normalization and treat the vertices as a point cloud
             (point-cloud targets for robustness studies).
-        cloud_denoise: files without faces (point clouds) only: passes of
-            :func:`rfmnet.geometry.denoise.denoise_cloud` (each point onto the quadric fitted to
-            its ``cloud_neighbors`` nearest points) before the cloud is placed, so that its area
-            estimate, its scale and every operator come from the denoised points; 0: off.
-            The points keep their order, so ground truth is unchanged.
     """
 
     k: int = 128
@@ -80,7 +75,6 @@ class PreprocessConfig:
     noise: float = 0.0
     noise_seed: int = 0
     as_cloud: bool = False
-    cloud_denoise: int = 0
 
     def __post_init__(self) -> None:
         from rfmnet.geometry.gradients import NORMAL_WEIGHTINGS
@@ -93,11 +87,6 @@ class PreprocessConfig:
                 raise ConfigError(
                     f"data.preprocess.{key}={getattr(self, key)!r}: use one of {allowed}"
                 )
-        if not isinstance(self.cloud_denoise, int) or self.cloud_denoise < 0:
-            raise ConfigError(
-                f"data.preprocess.cloud_denoise={self.cloud_denoise!r}: use a number of "
-                "passes >= 0 (0: off; 1 is what the scan rows of docs/results measure)"
-            )
 
 
 def preprocess_arrays(
@@ -121,10 +110,6 @@ def preprocess_arrays(
     clean = clean_shape(verts, faces, name=name, components=cfg.components)
     v, f = clean.verts, clean.faces
     _check_vertex_count(name, v, f, cfg)
-    if cfg.cloud_denoise and len(f) == 0:
-        from rfmnet.geometry.denoise import denoise_cloud
-
-        v = denoise_cloud(v, k=max(cfg.cloud_neighbors, 10), iterations=cfg.cloud_denoise)
     v, area = _placed(name, v, f, cfg)
     if cfg.as_cloud:
         f = np.zeros((0, 3), np.int64)
@@ -221,12 +206,7 @@ def _features(v: np.ndarray, f: np.ndarray, cfg: PreprocessConfig) -> dict:
 
 #: options added after cache format 2, with the value that reproduces the operators made before
 #: them: left out of the key at that value, so the entries cached before stay valid
-_KEYLESS_DEFAULTS = {
-    "cloud_gradient": "knn",
-    "mesh_normals": "area",
-    "reference_area": None,
-    "cloud_denoise": 0,
-}
+_KEYLESS_DEFAULTS = {"cloud_gradient": "knn", "mesh_normals": "area", "reference_area": None}
 
 #: options that change nothing on a point cloud (left out of a cloud's key)
 _MESH_ONLY = ("mesh_normals",)
@@ -234,9 +214,6 @@ _MESH_ONLY = ("mesh_normals",)
 #: options that change nothing on a file without faces (a mesh read ``as_cloud`` still has its
 #: exact area when it is placed, so only a faceless file ignores them)
 _FACES_ONLY = ("reference_area",)
-
-#: options that change nothing on a file with faces (left out of its key)
-_FACELESS_ONLY = ("cloud_denoise",)
 
 
 def key_options(cfg: PreprocessConfig, cloud: bool = False, faceless: bool = False) -> dict:
@@ -246,16 +223,11 @@ def key_options(cfg: PreprocessConfig, cloud: bool = False, faceless: bool = Fal
         cfg: options.
         cloud: the shape is a point cloud (no faces, or ``cfg.as_cloud``): mesh-only options
             are left out, so clouds share their cache entries across them.
-        faceless: the file has no faces: ``reference_area`` is left out too (and
-            ``cloud_denoise`` is left out when it has faces).
+        faceless: the file has no faces: ``reference_area`` is left out too.
     """
     opts = asdict(cfg)
     for name, value in _KEYLESS_DEFAULTS.items():
-        dropped = (
-            (cloud and name in _MESH_ONLY)
-            or (faceless and name in _FACES_ONLY)
-            or (not faceless and name in _FACELESS_ONLY)
-        )
+        dropped = (cloud and name in _MESH_ONLY) or (faceless and name in _FACES_ONLY)
         if name in opts and (opts[name] == value or dropped):
             del opts[name]
     return opts
