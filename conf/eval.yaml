@@ -13,6 +13,7 @@ ckpt_path: null
 seed: 0                 # initialization of baseline=untrained (the training seed: its start)
 orient: null            # search: turn each source about orient_axis by the best of orient_angles turns (lowest Eq. 7 loss) before mapping (xyz models)
 orient_angles: 16
+orient_frame: true      # with orient=search: then turn both shapes by the best of orient_angles turns (the pair into the model's frame)
 orient_axis: z
 refine: checkpoint      # checkpoint (the model's own) | null | zoomout | mwp | tta (test-time adaptation)
 marginals: checkpoint   # Sinkhorn marginals: checkpoint (the model's own) | uniform | area (vertex areas)

@@ -15,6 +15,7 @@ up: z                   # the axis both shapes stand along (x | y | z | -x | -y 
                         # training bodies' up, for models on xyz (pretrained_scan); FAUST's frame: y
 orient: null            # search: turn the source about orient_axis (after up) by the best of orient_angles turns
 orient_angles: 16       # (lowest Eq. 7 loss) before mapping: shapes facing different ways, for models on xyz
+orient_frame: true      # with orient=search: then turn both shapes by the best of orient_angles turns
 orient_axis: z
 marginals: checkpoint   # Sinkhorn marginals: checkpoint (the model's own) | uniform | area (vertex areas)
 tta:                    # refine=tta: Adam steps on the pair with Eq. 7 (the checkpoint stays)

@@ -216,7 +216,8 @@ def test_the_orientation_search_keeps_a_rotation_invariant_models_maps(
     tiny_ckpt, dataset, tmp_path
 ):
     """``orient=search`` (``rfmnet.lit.orient``): the HKS model scores every turn alike, so the
-    first, no turn, is kept for every pair and the maps are those of the plain evaluation."""
+    first, no turn, is kept for every pair in both stages (and with ``orient_frame=false``),
+    and the maps are those of the plain evaluation."""
     data = [
         *_data(dataset),
         "data.k=16",
@@ -225,15 +226,22 @@ def test_the_orientation_search_keeps_a_rotation_invariant_models_maps(
         "save_maps=true",
     ]
     run_evaluation(_cfg([f"ckpt_path={tiny_ckpt}", *data]), tmp_path / "plain")
-    summary = run_evaluation(
-        _cfg([f"ckpt_path={tiny_ckpt}", *data, "orient=search", "orient_angles=4"]),
-        tmp_path / "search",
-    )
+    search = [f"ckpt_path={tiny_ckpt}", *data, "orient=search", "orient_angles=4"]
+    summary = run_evaluation(_cfg(search), tmp_path / "search")
+    turn_only = run_evaluation(_cfg([*search, "orient_frame=false"]), tmp_path / "turn")
     n = N_SHAPES * (N_SHAPES - 1)
-    assert summary["orient"] == {"axis": "z", "angles": 4, "chosen": {"0": n}}
+    assert summary["orient"] == {
+        "axis": "z",
+        "angles": 4,
+        "frame": True,
+        "chosen": {"0": n},
+        "chosen_frame": {"0": n},
+    }
+    assert turn_only["orient"] == {"axis": "z", "angles": 4, "frame": False, "chosen": {"0": n}}
     assert summary["method"] == "rfmnet+orient"
     for p in sorted((tmp_path / "plain" / "maps").glob("*.txt")):
-        assert np.array_equal(np.loadtxt(p), np.loadtxt(tmp_path / "search" / "maps" / p.name))
+        for run in ("search", "turn"):
+            assert np.array_equal(np.loadtxt(p), np.loadtxt(tmp_path / run / "maps" / p.name))
     for bad, match in [
         (["orient=best"], "orient=best"),
         (["orient=search", "refine=tta"], "refine=tta"),

@@ -128,9 +128,50 @@ def test_the_orientation_search_turns_the_source_to_face_the_target(tmp_path):
     found = match_shapes(*args, tmp_path / "search", orient={"axis": "z", "angles": 16})
     assert found["orient"]["angle"] == 90.0 and len(found["orient"]["losses"]) == 16
     assert found["orient"]["losses"][4] == min(found["orient"]["losses"])
+    assert len(found["orient"]["frame_losses"]) == 16  # then the frame stage, on by default
     right = (found["p2p"] == np.arange(len(verts))).mean()
     assert right > 0.5 and right > 2 * (plain["p2p"] == np.arange(len(verts))).mean()
     assert plain["orient"] is None
+
+
+def test_the_frame_search_is_equivariant_and_turns_both_shapes(tmp_path):
+    # the frame stage turns both shapes by one angle: for a pair already turned together by
+    # 90 degrees (a multiple of the step), it must choose the same final frame, 90 degrees less,
+    # with the same map; and match.py turns the target by the frame, the source by frame @ turn
+    from rfmnet.data.rotate import rotate_tensors
+    from rfmnet.geometry.preprocess import PreprocessConfig, preprocess_arrays
+    from rfmnet.lit.orient import search_frame, search_orientation
+    from rfmnet.lit.predict import model_tensors
+
+    model = load_model(resolve_checkpoint("pretrained_scan")).eval()
+    verts, faces = template_mesh(3)
+    other = verts * np.array([1.1, 0.95, 1.0])
+    cfg = PreprocessConfig(k=model.k)
+
+    def tensors(v):
+        return model_tensors(model, preprocess_arrays(v, faces, cfg))
+
+    x, y = tensors(verts), tensors(other)
+    R90 = axis_rotation("z", 90)
+    xt, yt = (rotate_tensors(t, R90, model.feature) for t in (x, y))
+    _, rec, fx, fy = search_frame(model, x, y, n=8)
+    _, rec_t, fxt, fyt = search_frame(model, xt, yt, n=8)
+    assert rec_t["frame"] == (rec["frame"] - 90.0) % 360.0
+    np.testing.assert_allclose(rec_t["frame_losses"], np.roll(rec["frame_losses"], -2), rtol=1e-4)
+    np.testing.assert_allclose(fxt["verts"].numpy(), fx["verts"].numpy(), atol=1e-5)
+    p2p = model.predict_p2p({"x": fx, "y": fy, "index": (0, 0)})
+    p2p_t = model.predict_p2p({"x": fxt, "y": fyt, "index": (0, 0)})
+    assert (p2p == p2p_t).mean() > 0.99
+
+    # both stages: R_x = R_frame @ R_turn turns the source, R_frame the target
+    R_x, R_y, record, sx, sy = search_orientation(model, x, yt, n=8)
+    want_x = x["verts"].numpy() @ R_x.T
+    np.testing.assert_allclose(sx["verts"].numpy(), want_x, atol=1e-5)
+    np.testing.assert_allclose(sy["verts"].numpy(), yt["verts"].numpy() @ R_y.T, atol=1e-5)
+    assert {"angle", "losses", "frame", "frame_losses"} <= set(record)
+    R_only, R_none, only, _, same_y = search_orientation(model, x, yt, n=8, frame=False)
+    assert "frame" not in only and same_y is yt and np.array_equal(R_none, np.eye(3))
+    np.testing.assert_allclose(R_only, axis_rotation("z", only["angle"]), atol=1e-12)
 
 
 @pytest.mark.parametrize("name", sorted(pretrained_checkpoints()))

@@ -61,9 +61,10 @@ def evaluate_model(
         tta: a :class:`~rfmnet.lit.adapt.TTAConfig`: adapt the model at test time first
             (``refine=tta``; the per-step losses go to ``tta_losses.csv``, the settings and the
             adaptation time per pair to the summary); ``None``: predict with the model as is.
-        orient: ``{"axis", "angles"}``: turn each source by the best of ``angles`` turns about
-            ``axis`` first (``orient=search``, :mod:`rfmnet.lit.orient`; the chosen angles go
-            to the summary); not with ``tta``.
+        orient: ``{"axis", "angles", "frame"}``: turn each source by the best of ``angles``
+            turns about ``axis`` first, then (``frame``) both shapes by the best of them
+            (``orient=search``, :mod:`rfmnet.lit.orient`; the chosen angles go to the summary);
+            not with ``tta``.
         Others: see :func:`evaluate_with`.
     """
     from rfmnet.lit.predict import checkpoint_predictor, orient_predictor, tta_predictor
@@ -76,9 +77,10 @@ def evaluate_model(
         predict = orient_predictor(model, dm, set_x, set_y, orient)
 
         def extra() -> dict:
-            angles, counts = np.unique([r["angle"] for r in predict.records], return_counts=True)
-            chosen = {f"{a:g}": int(c) for a, c in zip(angles, counts, strict=True)}
-            return {**own, "orient": {**orient, "chosen": chosen}}
+            chosen = {"chosen": _counts([r["angle"] for r in predict.records])}
+            if orient.get("frame", True):
+                chosen["chosen_frame"] = _counts([r["frame"] for r in predict.records])
+            return {**own, "orient": {**orient, **chosen}}
     elif tta is None:
         predict = checkpoint_predictor(None, dm, set_x, set_y, model=model)
 
@@ -103,6 +105,12 @@ def evaluate_model(
         rows_seed,
         extra=extra,
     )
+
+
+def _counts(angles: list[float]) -> dict[str, int]:
+    """``{"angle": how many pairs chose it}`` of the orientation search."""
+    values, counts = np.unique(angles, return_counts=True)
+    return {f"{a:g}": int(c) for a, c in zip(values, counts, strict=True)}
 
 
 def _tta_summary(records: list[dict], tta, out_dir: Path, n_pairs: int) -> dict:

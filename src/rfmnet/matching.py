@@ -123,9 +123,10 @@ def match_shapes(
             sees them turned so that it is ``+z``, the training bodies' up
             (:func:`rfmnet.data.rotate.up_rotation`). It matters to models that read the
             coordinates (``pretrained_scan``); HKS, WKS and SHOT do not change.
-        orient: ``{"axis", "angles"}``: turn the source (after ``up``) by the best of
-            ``angles`` turns about ``axis``, judged by the Eq. 7 loss of its map
-            (:mod:`rfmnet.lit.orient`), for shapes facing different ways; ``None``: off.
+        orient: ``{"axis", "angles", "frame"}``: turn the source (after ``up``) by the best of
+            ``angles`` turns about ``axis``, judged by the Eq. 7 loss of its map, then (``frame``,
+            default true) both shapes by the best of them (:mod:`rfmnet.lit.orient`), for shapes
+            facing different ways or not the training bodies' way; ``None``: off.
 
     Returns:
         The summary (as written to ``summary.json``) with ``p2p`` ``[V_src]`` int64 (0-based
@@ -162,7 +163,7 @@ def match_shapes(
         y = x if same else turned(y, turn)
     searched = None
     if orient is not None and not same:
-        x, searched = _oriented(model, x, y, orient, times)
+        x, y, searched = _oriented(model, x, y, orient, times)
     model, p2p, C, losses = _predict(model, x, y, same, refine, zoomout, tta_cfg, times)
 
     # [V_src] target-file vertex of every source-file vertex
@@ -229,18 +230,26 @@ def _predict(model, x, y, same: bool, refine, zoomout, tta_cfg, times: dict[str,
 
 
 def _oriented(model, x, y, orient: Mapping, times: dict[str, float]) -> tuple:
-    """``(x turned, record)``: the source turned by the orientation search's choice."""
-    from rfmnet.lit.orient import search_turn
+    """``(x turned, y turned, record)``: both shapes turned by the orientation search's choice
+    (``y`` as given without its frame stage)."""
+    from rfmnet.lit.orient import search_orientation
     from rfmnet.lit.predict import model_tensors, shape_inputs
 
     n = int(orient.get("angles", 16))
-    with _stage(times, "orient", f"orientation search ({n} turns)"):
-        # the target's features once, the source's for every turn
-        R, record, _ = search_turn(
-            model, model_tensors(model, x), shape_inputs(model, y), orient.get("axis", "z"), n
+    frame = bool(orient.get("frame", True))
+    stages = f"{n} turns" + (f" + {n} for the frame" if frame else "")
+    with _stage(times, "orient", f"orientation search ({stages})"):
+        # the target's features once for the first stage, the source's for every turn
+        tx, ty = model_tensors(model, x), shape_inputs(model, y)
+        R_x, R_y, record, _, _ = search_orientation(
+            model, tx, ty, orient.get("axis", "z"), n, frame
         )
-    log.info("orientation search: source turned by %g degrees", record["angle"])
-    return turned(x, R), record
+    log.info(
+        "orientation search: source turned by %g degrees%s",
+        record["angle"],
+        f", then both by {record['frame']:g}" if frame else "",
+    )
+    return turned(x, R_x), turned(y, R_y), record
 
 
 def _adapted(model, x, y, cfg) -> tuple:

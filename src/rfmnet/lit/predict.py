@@ -105,12 +105,13 @@ def checkpoint_predictor(ckpt_path, dm, set_x: ShapeSet, set_y: ShapeSet, model=
 
 def orient_predictor(model: RFMNetModule, dm, set_x: ShapeSet, set_y: ShapeSet, orient: dict):
     """``predict(i, j) -> p2p [m]`` after the orientation search of :mod:`rfmnet.lit.orient`
-    (``orient``: ``{"axis", "angles"}``): the source turned by the best of the angles is mapped.
+    (``orient``: ``{"axis", "angles", "frame"}``): the source turned by the best of the angles,
+    then (``frame``) both shapes turned by the best of them, is mapped.
 
     Returns:
-        ``predict``, with attribute ``records``: per pair, the chosen angle and every loss.
+        ``predict``, with attribute ``records``: per pair, the chosen angles and every loss.
     """
-    from rfmnet.lit.orient import search_turn
+    from rfmnet.lit.orient import search_orientation
 
     model.eval()
     tensors = _per_shape(shape_inputs, model, dm.k)
@@ -118,9 +119,11 @@ def orient_predictor(model: RFMNetModule, dm, set_x: ShapeSet, set_y: ShapeSet, 
 
     def predict(i: int, j: int) -> np.ndarray:
         x, y = tensors(set_x, i), tensors(set_y, j)
-        _, record, turned = search_turn(model, x, y, orient["axis"], orient["angles"])
+        *_, record, tx, ty = search_orientation(
+            model, x, y, orient["axis"], orient["angles"], orient.get("frame", True)
+        )
         records.append({"pair": f"{set_x.names[i]}->{set_y.names[j]}", **record})
-        return model.predict_p2p({"x": turned, "y": y, "index": (i, j)})
+        return model.predict_p2p({"x": tx, "y": ty, "index": (i, j)})
 
     predict.records = records
     return predict
