@@ -249,7 +249,7 @@ def _oriented(model, x, y, orient: Mapping, times: dict[str, float]) -> tuple:
         record["angle"],
         f", then both by {record['frame']:g}" if frame else "",
     )
-    return turned(x, R_x), turned(y, R_y), record
+    return turned(x, R_x), (turned(y, R_y) if frame else y), record
 
 
 def _adapted(model, x, y, cfg) -> tuple:
