@@ -23,7 +23,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from rfmnet.data.vts import read_vts
-from rfmnet.geometry.geodesics import geodesic_rows
+from rfmnet.geometry.geodesics import make_solver
 from rfmnet.geometry.io import read_shape
 from rfmnet.geometry.normalize import surface_area
 
@@ -42,12 +42,15 @@ def pair_floor(
     ref_to_null: np.ndarray,
     null_verts: np.ndarray,
     null_faces: np.ndarray,
+    solver=None,
 ) -> np.ndarray:
     """``[P]`` geodesic errors (x100, per sqrt of the null shape's area) of the position
-    oracle for one scan: ``points [P, 3]`` with ground truth ``gt [P]`` on the null shape."""
+    oracle for one scan: ``points [P, 3]`` with ground truth ``gt [P]`` on the null shape
+    (``solver``: its heat solver, :func:`make_solver`, built here when not given)."""
     guess = position_oracle(points, ref_verts, ref_to_null)
     sources, inverse = np.unique(gt, return_inverse=True)
-    rows = geodesic_rows(null_verts, null_faces, sources)  # [S, V]
+    solver = solver or make_solver(null_verts, null_faces, "heat")
+    rows = solver(sources)  # [S, V]
     err = rows[inverse, guess]
     return 100.0 * err / np.sqrt(surface_area(null_verts, null_faces))
 
@@ -55,17 +58,20 @@ def pair_floor(
 def split_floor(root: Path, name: str, split: str) -> list[tuple[str, float]]:
     """``[(scan, mean error)]`` for every scan of ``<name>_scan/<split>.txt``."""
     scans = (root / f"{name}_scan" / f"{split}.txt").read_text().split()
-    out = []
+    out, nulls = [], {}  # one null shape and solver per subject, shared by its scans
     for scan in scans:
         subject = scan.split("_")[0]
-        null_verts, null_faces = read_shape(root / f"{name}_scan_null" / "off" / f"{subject}.off")
+        if subject not in nulls:
+            v, f = read_shape(root / f"{name}_scan_null" / "off" / f"{subject}.off")
+            nulls[subject] = (v, f, make_solver(v, f, "heat"))
+        null_verts, null_faces, solver = nulls[subject]
         points, _ = read_shape(root / f"{name}_scan" / "off" / f"{scan}.off")
         gt = read_vts(root / f"{name}_scan" / "corres" / f"{scan}.vts", len(null_verts))
         ref_verts, _ = read_shape(root / f"{name}_scan_ref" / "off" / f"{scan}.off")
         ref_to_null = read_vts(
             root / f"{name}_scan_ref" / "corres" / f"{scan}.vts", len(null_verts)
         )
-        err = pair_floor(points, gt, ref_verts, ref_to_null, null_verts, null_faces)
+        err = pair_floor(points, gt, ref_verts, ref_to_null, null_verts, null_faces, solver)
         out.append((scan, float(err.mean())))
     return out
 
