@@ -161,10 +161,10 @@ def match_shapes(
     if not np.array_equal(turn, np.eye(3)):  # the centred shapes, turned so that up is +z
         x = turned(x, turn)
         y = x if same else turned(y, turn)
-    searched = None
+    searched = inputs = None
     if orient is not None and not same:
-        x, y, searched = _oriented(model, x, y, orient, times)
-    model, p2p, C, losses = _predict(model, x, y, same, refine, zoomout, tta_cfg, times)
+        x, y, searched, inputs = _oriented(model, x, y, orient, times)
+    model, p2p, C, losses = _predict(model, x, y, same, refine, zoomout, tta_cfg, times, inputs)
 
     # [V_src] target-file vertex of every source-file vertex
     p2p_files = input_order(y.vertex_map, len(raw_y[0]))[p2p[fill_vertex_map(raw_x, x)]]
@@ -210,28 +210,36 @@ def _tta_config(refine: str | None, tta: Mapping | None):
     return tta_cfg
 
 
-def _predict(model, x, y, same: bool, refine, zoomout, tta_cfg, times: dict[str, float]):
+def _predict(
+    model, x, y, same: bool, refine, zoomout, tta_cfg, times: dict[str, float], inputs=None
+):
     """``(model, p2p [m], C [kx, ky], losses)`` of the pair: the model (adapted to the pair first
     when ``tta_cfg`` is given, then refined with ``tta_cfg.then``; ``losses``: its per-step
-    losses, else ``None``), the features of the same file computed once."""
+    losses, else ``None``), the features of the same file computed once. ``inputs``: the pair's
+    tensors with their learned features, as the orientation search scored them (used unless
+    the model is adapted, which changes the features)."""
     from rfmnet.lit.predict import shape_inputs
 
     losses = None
     if tta_cfg is not None:
         with _stage(times, "tta", f"test-time adaptation ({tta_cfg.steps} steps)"):
             model, losses = _adapted(model, x, y, tta_cfg)
-        refine = tta_cfg.then
-    with _stage(times, "features"):
-        tx = shape_inputs(model, x)
-        ty = tx if same else shape_inputs(model, y)
+        refine, inputs = tta_cfg.then, None
+    if inputs is not None:
+        tx, ty = inputs
+    else:
+        with _stage(times, "features"):
+            tx = shape_inputs(model, x)
+            ty = tx if same else shape_inputs(model, y)
     with _stage(times, "map"):
         p2p, C = model.predict_map({"x": tx, "y": ty, "index": (0, 0)}, refine, dict(zoomout or {}))
     return model, p2p, C, losses
 
 
 def _oriented(model, x, y, orient: Mapping, times: dict[str, float]) -> tuple:
-    """``(x turned, y turned, record)``: both shapes turned by the orientation search's choice
-    (``y`` as given without its frame stage)."""
+    """``(x turned, y turned, record, (tx, ty))``: both shapes turned by the orientation search's
+    choice (``y`` as given without its frame stage) and their tensors with the learned features
+    of the chosen turn (the map is made from them: no forward pass more)."""
     from rfmnet.lit.orient import search_orientation
     from rfmnet.lit.predict import model_tensors, shape_inputs
 
@@ -241,7 +249,7 @@ def _oriented(model, x, y, orient: Mapping, times: dict[str, float]) -> tuple:
     with _stage(times, "orient", f"orientation search ({stages})"):
         # the target's features once for the first stage, the source's for every turn
         tx, ty = model_tensors(model, x), shape_inputs(model, y)
-        R_x, R_y, record, _, _ = search_orientation(
+        R_x, R_y, record, tx, ty = search_orientation(
             model, tx, ty, orient.get("axis", "z"), n, frame
         )
     log.info(
@@ -249,7 +257,7 @@ def _oriented(model, x, y, orient: Mapping, times: dict[str, float]) -> tuple:
         record["angle"],
         f", then both by {record['frame']:g}" if frame else "",
     )
-    return turned(x, R_x), (turned(y, R_y) if frame else y), record
+    return turned(x, R_x), (turned(y, R_y) if frame else y), record, (tx, ty)
 
 
 def _adapted(model, x, y, cfg) -> tuple:
