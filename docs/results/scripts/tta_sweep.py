@@ -7,7 +7,8 @@
 
 The shipped model (``ckpt_path=pretrained``, area marginals unless ``--marginals``) on the
 validation split of a data config (its ``val.txt``; never the test split). For each setting
-(``lr=...``, ``params=GLOB|GLOB`` and any ``tta.loss`` weight such as ``w_orth=1``),
+(``lr=...``, ``params=GLOB|GLOB``, ``sigma=...``: the Sinkhorn temperature while adapting, the
+checkpoint's for the scored maps, and any ``tta.loss`` weight such as ``w_orth=1``),
 ``scope=pair`` adapts a fresh copy on each chosen pair (both directions in turn, as ``eval.py
 refine=tta`` does) and scores the copy's map of that pair after each step count in ``--at``;
 ``scope=set`` adapts one copy on all the validation pairs and scores the chosen pairs after each
@@ -48,6 +49,8 @@ def parse_setting(text: str) -> dict:
             out["lr"] = float(value)
         elif key == "params":  # glob patterns separated by '|'
             out["params"] = value.split("|")
+        elif key == "sigma":  # not a TTAConfig field: the sweep sets it on the adapting copy
+            out["sigma"] = float(value)
         else:
             out.setdefault("loss", {})[key] = float(value)
     return out
@@ -105,18 +108,24 @@ def main() -> None:
             tensors[key] = model_tensors(model, shape_set[i], dm.k)
         return tensors[key]
 
+    sigma = model.fmap.sigma  # the checkpoint's: every scored map uses it
+
     def error(net, i, j) -> float:
         net.eval()
+        adapting, net.fmap.sigma = net.fmap.sigma, sigma
 
         def predict(a, b):
             return net.predict_p2p({"x": t(set_x, a), "y": t(set_y, b), "index": (a, b)}, None)
 
         acc = evaluate_pairs(set_x, set_y, [(i, j)], predict, progress=False)
+        net.fmap.sigma = adapting
         return 100 * float(acc.pair_means()[0])  # the units of eval.py
 
     rows = []
     for text in args.setting or ["lr=1e-3"]:
-        tta = TTAConfig(steps=args.steps, scope=args.scope, **parse_setting(text))
+        setting = parse_setting(text)
+        model.fmap.sigma = setting.pop("sigma", sigma)  # the copies adapt with it
+        tta = TTAConfig(steps=args.steps, scope=args.scope, **setting)
         targets = scored if args.scope == "pair" else [None]
         for pair in targets:
             curves: dict = {}
@@ -147,6 +156,7 @@ def main() -> None:
                 rows.append(row)
                 errs = " ".join(f"{n}:{e:.2f}" for n, e in row["errors"].items())
                 print(f"{text} {args.scope} {row['pair']}: {errs} ({row['seconds']} s)", flush=True)
+        model.fmap.sigma = sigma
         mine = [r for r in rows if r["setting"] == text]
         means = {n: np.mean([r["errors"][n] for r in mine]) for n in mine[0]["errors"]}
         print(f"MEAN {text} {args.scope} over {len(mine)} pairs: "
