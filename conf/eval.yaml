@@ -11,9 +11,10 @@ k: 128                  # eigenpairs (a checkpoint's own k wins)
 baseline: null          # gt | zoomout | untrained (with ckpt_path); null with ckpt_path
 ckpt_path: null
 seed: 0                 # initialization of baseline=untrained (the training seed: its start)
-orient: null            # search: turn each source about orient_axis by the best of orient_angles turns (lowest Eq. 7 loss) before mapping (xyz models)
+orient: null            # search: turn the shapes about orient_axis by the best of orient_angles turns (lowest Eq. 7 loss) before mapping (xyz models)
 orient_angles: 16
-orient_frame: true      # with orient=search: then turn both shapes by the best of orient_angles turns (the pair into the model's frame)
+orient_frame: true      # with orient=search: turn the target too (the pair into the model's frame); false: the target as given
+orient_points: 1000     # with orient=search: judge every (source turn, target turn) together on this many farthest points per shape; null: two stages on every vertex
 orient_axis: z
 refine: checkpoint      # checkpoint (the model's own) | null | zoomout | mwp | tta (test-time adaptation)
 marginals: checkpoint   # Sinkhorn marginals: checkpoint (the model's own) | uniform | area (vertex areas)

@@ -13,9 +13,11 @@ refine: null            # null | zoomout | mwp: refinement of the pointwise map;
                         # tta: adapt a copy of the model to the pair first (then: tta.then)
 up: z                   # the axis both shapes stand along (x | y | z | -x | -y | -z): turned to z, the
                         # training bodies' up, for models on xyz (pretrained_scan); FAUST's frame: y
-orient: null            # search: turn the source about orient_axis (after up) by the best of orient_angles turns
+orient: null            # search: turn the shapes about orient_axis (after up) by the best of orient_angles turns
 orient_angles: 16       # (lowest Eq. 7 loss) before mapping: shapes facing different ways, for models on xyz
-orient_frame: true      # with orient=search: then turn both shapes by the best of orient_angles turns
+orient_frame: true      # with orient=search: turn the target too (the pair into the model's frame); false: as given
+orient_points: 1000     # with orient=search: every (source turn, target turn) judged together on this many
+                        # farthest points per shape; null: the source first, then both, on every vertex
 orient_axis: z
 marginals: checkpoint   # Sinkhorn marginals: checkpoint (the model's own) | uniform | area (vertex areas)
 tta:                    # refine=tta: Adam steps on the pair with Eq. 7 (the checkpoint stays)

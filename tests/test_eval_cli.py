@@ -216,8 +216,9 @@ def test_the_orientation_search_keeps_a_rotation_invariant_models_maps(
     tiny_ckpt, dataset, tmp_path
 ):
     """``orient=search`` (``rfmnet.lit.orient``): the HKS model scores every turn alike, so the
-    first, no turn, is kept for every pair in both stages (and with ``orient_frame=false``),
-    and the maps are those of the plain evaluation."""
+    first, no turn, is kept for every pair by the joint search (the default), by the two stages
+    (``orient_points=null``) and with ``orient_frame=false``, and the maps are those of the
+    plain evaluation."""
     data = [
         *_data(dataset),
         "data.k=16",
@@ -228,23 +229,27 @@ def test_the_orientation_search_keeps_a_rotation_invariant_models_maps(
     run_evaluation(_cfg([f"ckpt_path={tiny_ckpt}", *data]), tmp_path / "plain")
     search = [f"ckpt_path={tiny_ckpt}", *data, "orient=search", "orient_angles=4"]
     summary = run_evaluation(_cfg(search), tmp_path / "search")
+    stages = run_evaluation(_cfg([*search, "orient_points=null"]), tmp_path / "stages")
     turn_only = run_evaluation(_cfg([*search, "orient_frame=false"]), tmp_path / "turn")
     n = N_SHAPES * (N_SHAPES - 1)
-    assert summary["orient"] == {
+    both = {"axis": "z", "angles": 4, "frame": True, "chosen": {"0": n}, "chosen_frame": {"0": n}}
+    assert summary["orient"] == {**both, "points": 1000}
+    assert stages["orient"] == {**both, "points": None}
+    assert turn_only["orient"] == {
         "axis": "z",
         "angles": 4,
-        "frame": True,
+        "frame": False,
+        "points": 1000,
         "chosen": {"0": n},
-        "chosen_frame": {"0": n},
     }
-    assert turn_only["orient"] == {"axis": "z", "angles": 4, "frame": False, "chosen": {"0": n}}
     assert summary["method"] == "rfmnet+orient"
     for p in sorted((tmp_path / "plain" / "maps").glob("*.txt")):
-        for run in ("search", "turn"):
+        for run in ("search", "stages", "turn"):
             assert np.array_equal(np.loadtxt(p), np.loadtxt(tmp_path / run / "maps" / p.name))
     for bad, match in [
         (["orient=best"], "orient=best"),
         (["orient=search", "refine=tta"], "refine=tta"),
+        (["orient=search", "orient_points=0"], "orient_points=0"),
     ]:
         with pytest.raises(ConfigError, match=match):
             run_evaluation(_cfg([f"ckpt_path={tiny_ckpt}", *data, *bad]), tmp_path / "x")

@@ -134,6 +134,61 @@ def test_the_orientation_search_turns_the_source_to_face_the_target(tmp_path):
     assert plain["orient"] is None
 
 
+def test_the_joint_search_turns_the_source_to_face_the_target_on_a_sample(tmp_path):
+    # as above, with every (source turn, target turn) judged on 300 farthest points per shape
+    verts, faces = template_mesh(3)
+    write_off(tmp_path / "a.off", verts, faces)
+    write_off(tmp_path / "b.off", verts @ axis_rotation("z", 90).T, faces)
+    args = (tmp_path / "a.off", tmp_path / "b.off", "pretrained_scan")
+    plain = match_shapes(*args, tmp_path / "plain")
+    found = match_shapes(*args, tmp_path / "joint", orient={"angles": 16, "points": 300})
+    record = found["orient"]
+    assert record["angle"] == 90.0 and record["points"] == 300
+    losses = np.array(record["joint_losses"])
+    a, b = np.unravel_index(losses.argmin(), losses.shape)
+    assert losses.shape == (16, 16) and (a - b) % 16 == 4 and record["frame"] == 22.5 * b
+    right = (found["p2p"] == np.arange(len(verts))).mean()
+    assert right > 0.5 and right > 2 * (plain["p2p"] == np.arange(len(verts))).mean()
+
+
+def test_the_joint_search_is_equivariant_and_its_sample_does_not_turn():
+    # a pair turned together by 90 degrees gets the same losses, shifted by 90 degrees on both
+    # axes, the same final frame and the same map; the farthest-point sample is that of the
+    # unturned shape, and a sample as large as the shape is all of it
+    from rfmnet.data.rotate import rotate_tensors
+    from rfmnet.geometry.preprocess import PreprocessConfig, preprocess_arrays
+    from rfmnet.lit.orient import farthest_points, search_joint
+    from rfmnet.lit.predict import model_tensors
+
+    model = load_model(resolve_checkpoint("pretrained_scan")).eval()
+    verts, faces = template_mesh(3)
+    cfg = PreprocessConfig(k=model.k)
+    x, y = (
+        model_tensors(model, preprocess_arrays(v, faces, cfg))
+        for v in (verts, verts * np.array([1.1, 0.95, 1.0]))
+    )
+    R90 = axis_rotation("z", 90)
+    xt, yt = (rotate_tensors(t, R90, model.feature) for t in (x, y))
+    sample, sample_t = farthest_points(x["verts"], 200), farthest_points(xt["verts"], 200)
+    assert len(set(sample.tolist())) == 200 and (sample == sample_t).float().mean() > 0.95
+    assert torch.equal(farthest_points(x["verts"], 10_000), torch.arange(len(verts)))
+    R_x, R_y, rec, sx, sy = search_joint(model, x, y, n=8, points=200)
+    R_xt, R_yt, rec_t, sxt, syt = search_joint(model, xt, yt, n=8, points=200)
+    grid, grid_t = np.array(rec["joint_losses"]), np.array(rec_t["joint_losses"])
+    np.testing.assert_allclose(grid_t, np.roll(grid, (-2, -2), axis=(0, 1)), rtol=2e-2)
+    assert rec_t["angle"] == rec["angle"] and rec_t["frame"] == (rec["frame"] - 90.0) % 360.0
+    np.testing.assert_allclose(sxt["verts"].numpy(), sx["verts"].numpy(), atol=1e-5)
+    np.testing.assert_allclose(sx["verts"].numpy(), x["verts"].numpy() @ R_x.T, atol=1e-5)
+    np.testing.assert_allclose(sy["verts"].numpy(), y["verts"].numpy() @ R_y.T, atol=1e-5)
+    p2p = model.predict_p2p({"x": sx, "y": sy, "index": (0, 0)})
+    p2p_t = model.predict_p2p({"x": sxt, "y": syt, "index": (0, 0)})
+    assert (p2p == p2p_t).mean() > 0.99
+    # without the frame, the target stays as given (its learned features included)
+    _, R_none, only, _, same_y = search_joint(model, x, y, n=8, points=200, frame=False)
+    assert "frame" not in only and same_y["verts"] is y["verts"]
+    assert np.array_equal(R_none, np.eye(3)) and np.array(only["joint_losses"]).shape == (8, 1)
+
+
 def test_the_frame_search_is_equivariant_and_turns_both_shapes(tmp_path):
     # the frame stage turns both shapes by one angle: for a pair already turned together by
     # 90 degrees (a multiple of the step), it must choose the same final frame, 90 degrees less,

@@ -123,10 +123,12 @@ def match_shapes(
             sees them turned so that it is ``+z``, the training bodies' up
             (:func:`rfmnet.data.rotate.up_rotation`). It matters to models that read the
             coordinates (``pretrained_scan``); HKS, WKS and SHOT do not change.
-        orient: ``{"axis", "angles", "frame"}``: turn the source (after ``up``) by the best of
-            ``angles`` turns about ``axis``, judged by the Eq. 7 loss of its map, then (``frame``,
-            default true) both shapes by the best of them (:mod:`rfmnet.lit.orient`), for shapes
-            facing different ways or not the training bodies' way; ``None``: off.
+        orient: ``{"axis", "angles", "frame", "points"}``: turn the source (after ``up``) and
+            (``frame``, default true) the target by the best of ``angles`` turns about ``axis``,
+            judged by the Eq. 7 loss of their map, on ``points`` points of each shape together
+            (``points`` missing or ``None``: the source first, then both, on every vertex;
+            :mod:`rfmnet.lit.orient`), for shapes facing different ways or not the training
+            bodies' way; ``None``: off.
 
     Returns:
         The summary (as written to ``summary.json``) with ``p2p`` ``[V_src]`` int64 (0-based
@@ -245,12 +247,16 @@ def _oriented(model, x, y, orient: Mapping, times: dict[str, float]) -> tuple:
 
     n = int(orient.get("angles", 16))
     frame = bool(orient.get("frame", True))
-    stages = f"{n} turns" + (f" + {n} for the frame" if frame else "")
+    points = orient.get("points")
+    if points is not None:
+        stages = f"{n} x {n if frame else 1} turns on {points} points"
+    else:
+        stages = f"{n} turns" + (f" + {n} for the frame" if frame else "")
     with _stage(times, "orient", f"orientation search ({stages})"):
-        # the target's features once for the first stage, the source's for every turn
+        # two stages: the target's features once for the first, the source's for every turn
         tx, ty = model_tensors(model, x), shape_inputs(model, y)
         R_x, R_y, record, tx, ty = search_orientation(
-            model, tx, ty, orient.get("axis", "z"), n, frame
+            model, tx, ty, orient.get("axis", "z"), n, frame, points
         )
     log.info(
         "orientation search: source turned by %g degrees%s",

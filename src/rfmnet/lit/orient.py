@@ -3,18 +3,27 @@ pair the model maps best, judged without labels.
 
 A model on xyz coordinates (``pretrained_scan``) fails when the two shapes face different ways,
 and also when both face the same way but not the way its training bodies face (docs/results,
-"Scans: orientation"). The search has two stages, each ``n`` angles evenly spaced about
-``axis``, each judged by the unsupervised loss (Eq. 7, the loss the model was trained with) of
-the map it gives; a wrong turn gives the model inputs unlike its training pairs and a map far
-from an isometry:
+"Scans: orientation"). The search tries turns by ``n`` angles evenly spaced about ``axis`` and
+judges each by the unsupervised loss (Eq. 7, the loss the model was trained with) of the map it
+gives; a wrong turn gives the model inputs unlike its training pairs and a map far from an
+isometry. It comes in two forms, both without gradients. A rotation-invariant input (HKS)
+scores every turn alike, and both keep the first, no turn.
+
+Two stages on every vertex (``orient_points=null``), ``n`` forward passes each:
 
 1. :func:`search_turn`: the source turned, the target fixed. It makes the two shapes face the
    same way.
 2. :func:`search_frame` (``frame``, on by default): both shapes turned together by each angle.
    It brings the aligned pair into the frame the model knows best.
 
-Each stage costs ``n`` forward passes and no gradient. A rotation-invariant input (HKS) scores
-every turn alike, and in both stages the first, no turn, is kept.
+The joint search, :func:`search_joint` (``points``, the default of ``orient=search``), judges
+every combination of a turn of the source and a turn of the target at once, ``n * n`` of them,
+on a farthest-point sample of each shape: each shape's features are computed once per angle
+(``2 n`` backbone passes on the whole shapes, of which only the samples' rows are kept) and
+each combination costs one Sinkhorn plan of ``points`` x ``points``. The first stage above
+judges the source's turn with the target in a frame the model may not know, and can pick a
+wrong turn that the frame stage cannot undo; the joint search has no such order (docs/results,
+"the frame stage on all 72 validation mesh pairs").
 """
 
 from __future__ import annotations
@@ -26,6 +35,9 @@ import torch
 
 from rfmnet.data.rotate import axis_rotation, rotate_tensors
 from rfmnet.errors import ConfigError
+
+#: ``orient_points``: the joint search's farthest points per shape (``None``: two stages)
+DEFAULT_POINTS = 1000
 
 
 def search_turn(
@@ -85,22 +97,140 @@ def search_frame(
 
 
 def search_orientation(
-    model, x: dict, y: dict, axis: str = "z", n: int = 16, frame: bool = True
+    model,
+    x: dict,
+    y: dict,
+    axis: str = "z",
+    n: int = 16,
+    frame: bool = True,
+    points: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray, dict, dict, dict]:
-    """Both stages: ``(R_x, R_y, record, x turned, y turned)``, the turns of the source and the
-    target (``R_x = R_frame @ R_turn``, ``R_y = R_frame``; without ``frame``, ``R_y`` is the
-    identity and ``y`` is returned as given), the record of :func:`search_turn` with that of
-    :func:`search_frame`, and the turned tensors with their learned features.
+    """``(R_x, R_y, record, x turned, y turned)``: the turns of the source and the target
+    (``R_x = R_frame @ R_turn``, ``R_y = R_frame``; without ``frame``, ``R_y`` is the identity
+    and ``y`` is returned as given), the record (``angle``: the source's turn relative to the
+    target, ``frame``: the target's turn, with every loss), and the turned tensors with their
+    learned features. ``points``: the joint search (:func:`search_joint`) on that many points of
+    each shape; ``None``: both stages on every vertex (:func:`search_turn`, then
+    :func:`search_frame`).
 
     Args:
         model, x, y, axis, n: as for :func:`search_turn`.
-        frame: run the second stage.
+        frame: turn the target too (the frame stage, or the joint search's second angle).
+        points: the joint search's sample size, or ``None``.
     """
+    if points is not None:
+        return search_joint(model, x, y, axis, n, points, frame)
     R_turn, record, xt = search_turn(model, x, y, axis, n)
     if not frame:
         return R_turn, np.eye(3), record, xt, y
     R_frame, framed, xf, yf = search_frame(model, xt, y, axis, n)
     return R_frame @ R_turn, R_frame, {**record, **framed}, xf, yf
+
+
+def search_joint(
+    model, x: dict, y: dict, axis: str = "z", n: int = 16, points: int = 1000, frame: bool = True
+) -> tuple[np.ndarray, np.ndarray, dict, dict, dict]:
+    """The joint search: ``(R_x, R_y, record, x turned, y turned)`` as for
+    :func:`search_orientation`, the source turned by one of ``n`` angles and the target by
+    another (``frame=False``: the target as given), the pair of lowest Eq. 7 loss on ``points``
+    farthest points of each shape (ties keep the first, no turn of either). ``record``:
+    ``angle`` (the source's turn relative to the target's), ``frame`` (the target's turn) and
+    ``joint_losses`` (``[n, n]``, or ``[n, 1]`` without ``frame``: row ``a`` the source's turn,
+    column ``b`` the target's).
+
+    Args:
+        model: as for :func:`search_turn`.
+        x: the source's tensors (learned features, if present, are recomputed per turn).
+        y: the target's tensors (with ``frame=False`` and ``"learned"``, its features are used
+            as given).
+        axis: the up axis (``x``, ``y``, ``z``).
+        n: the number of angles (``360 / n`` degrees apart).
+        points: the sample of each shape (at most its vertices).
+        frame: turn the target too.
+    """
+    from rfmnet.lit.adapt import check_adaptable
+
+    check_adaptable(model)
+    if int(points) < 1:
+        raise ConfigError(f"orient_points={points}: use a positive number of points (or null)")
+    angles = _angles(n)
+    turns = [axis_rotation(axis, a) for a in angles]
+    bx, by = _bare(x), _bare(y)
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.no_grad():
+            ix, iy = farthest_points(x["verts"], points), farthest_points(y["verts"], points)
+            xs = [_sampled(model, rotate_tensors(bx, R, model.feature), ix) for R in turns]
+            if frame:
+                ys = [_sampled(model, rotate_tensors(by, R, model.feature), iy) for R in turns]
+            else:
+                ys = [_sampled(model, y, iy)]
+            losses = np.full((len(xs), len(ys)), math.inf)
+            for a, sx in enumerate(xs):
+                for b, sy in enumerate(ys):
+                    batch = {"x": sx, "y": sy}
+                    loss, _ = model.compute_loss(batch, *model(batch))
+                    if torch.isfinite(loss):
+                        losses[a, b] = float(loss)
+            a, b = np.unravel_index(int(np.argmin(losses)), losses.shape)  # all inf: no turn
+            # the chosen pair's features on every vertex (the grid kept only the samples')
+            tx = rotate_tensors(bx, turns[a], model.feature)
+            tx["learned"] = model.features(tx)
+            if frame:
+                ty = rotate_tensors(by, turns[b], model.feature)
+                ty["learned"] = model.features(ty)
+            else:
+                ty = y if "learned" in y else {**y, "learned": model.features(y)}
+    finally:
+        model.train(was_training)
+    record = {
+        "angle": (angles[a] - angles[b]) % 360.0,
+        "frame": angles[b],
+        "joint_losses": losses.tolist(),
+        "points": int(points),
+    }
+    if not frame:
+        del record["frame"]
+    return turns[a], (turns[b] if frame else np.eye(3)), record, tx, ty
+
+
+def farthest_points(verts: torch.Tensor, n: int) -> torch.Tensor:
+    """``[min(n, V)]`` long: ``n`` vertices of ``verts [V, 3]`` spread by farthest-point
+    sampling, from the vertex farthest from the centroid (no randomness). Distances are
+    compared rounded to 2^-20 of the shape's radius, ties going to the lowest index, so that a
+    shape turned about an axis through its centroid gets the same sample, symmetric or not."""
+    v = verts.detach().to(torch.float64)
+    if n >= len(v):
+        return torch.arange(len(v))
+    dist = (v - v.mean(dim=0)).norm(dim=1)
+    unit = float(dist.max()) * 2.0**-20 or 1.0
+
+    def farthest(d: torch.Tensor) -> int:
+        return int(torch.argmax(torch.round(d / unit)))  # the first of equal maxima
+
+    picked = torch.empty(n, dtype=torch.long)
+    picked[0] = farthest(dist)
+    dist = (v - v[picked[0]]).norm(dim=1)
+    for k in range(1, n):
+        picked[k] = farthest(dist)
+        dist = torch.minimum(dist, (v - v[picked[k]]).norm(dim=1))
+    return picked
+
+
+def _sampled(model, t: dict, idx: torch.Tensor) -> dict:
+    """What Eq. 7 reads of one shape (spectrum and learned features, the features computed on
+    the whole shape unless ``t`` has them) on its sampled vertices ``idx``, their masses scaled
+    to the shape's total."""
+    learned = t["learned"] if "learned" in t else model.features(t)
+    mass = t["mass"]
+    kept = mass[idx]
+    return {
+        "evecs": t["evecs"][idx],
+        "evals": t["evals"],
+        "mass": kept * (mass.sum() / kept.sum()),
+        "learned": learned[idx],
+    }
 
 
 def _angles(n: int) -> list[float]:
@@ -136,7 +266,8 @@ def _best_turn(model, candidate, angles: list[float]) -> tuple[float, list[float
 
 
 def orient_settings(cfg) -> dict | None:
-    """``{"axis", "angles", "frame"}`` of ``orient=search`` (``None``: ``orient=null``)."""
+    """``{"axis", "angles", "frame", "points"}`` of ``orient=search`` (``None``:
+    ``orient=null``)."""
     orient = cfg.get("orient")
     if orient in (None, False):
         return None
@@ -146,8 +277,15 @@ def orient_settings(cfg) -> dict | None:
             f"orient={orient}, orient_angles={angles}: use orient=search (or null) with "
             "orient_angles >= 1"
         )
+    points = cfg.get("orient_points", DEFAULT_POINTS)
+    if points is not None and (not isinstance(points, int) or points < 1):
+        raise ConfigError(
+            f"orient_points={points}: the joint search's points per shape, a positive integer "
+            "(or null: the two-stage search on every vertex)"
+        )
     return {
         "axis": str(cfg.get("orient_axis", "z")),
         "angles": angles,
         "frame": bool(cfg.get("orient_frame", True)),
+        "points": points,
     }

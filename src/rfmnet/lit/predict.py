@@ -105,8 +105,9 @@ def checkpoint_predictor(ckpt_path, dm, set_x: ShapeSet, set_y: ShapeSet, model=
 
 def orient_predictor(model: RFMNetModule, dm, set_x: ShapeSet, set_y: ShapeSet, orient: dict):
     """``predict(i, j) -> p2p [m]`` after the orientation search of :mod:`rfmnet.lit.orient`
-    (``orient``: ``{"axis", "angles", "frame"}``): the source turned by the best of the angles,
-    then (``frame``) both shapes turned by the best of them, is mapped.
+    (``orient``: ``{"axis", "angles", "frame", "points"}``): the source and (``frame``) the
+    target turned by the best of the angles, found jointly on ``points`` points of each shape
+    or (``points`` ``None``) in two stages, are mapped.
 
     Returns:
         ``predict``, with attribute ``records``: per pair, the chosen angles and every loss.
@@ -120,7 +121,13 @@ def orient_predictor(model: RFMNetModule, dm, set_x: ShapeSet, set_y: ShapeSet, 
     def predict(i: int, j: int) -> np.ndarray:
         x, y = tensors(set_x, i), tensors(set_y, j)
         *_, record, tx, ty = search_orientation(
-            model, x, y, orient["axis"], orient["angles"], orient.get("frame", True)
+            model,
+            x,
+            y,
+            orient["axis"],
+            orient["angles"],
+            orient.get("frame", True),
+            orient.get("points"),
         )
         records.append({"pair": f"{set_x.names[i]}->{set_y.names[j]}", **record})
         return model.predict_p2p({"x": tx, "y": ty, "index": (i, j)})
