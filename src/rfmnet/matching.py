@@ -126,7 +126,7 @@ def match_shapes(
         orient: ``{"axis", "angles", "frame", "points"}``: turn the source (after ``up``) and
             (``frame``, default true) the target by the best of ``angles`` turns about ``axis``,
             judged by the Eq. 7 loss of their map, on ``points`` points of each shape together
-            (``points`` missing or ``None``: the source first, then both, on every vertex;
+            (missing: 1,000; ``None``: the source first, then both, on every vertex;
             :mod:`rfmnet.lit.orient`), for shapes facing different ways or not the training
             bodies' way; ``None``: off.
 
@@ -242,12 +242,12 @@ def _oriented(model, x, y, orient: Mapping, times: dict[str, float]) -> tuple:
     """``(x turned, y turned, record, (tx, ty))``: both shapes turned by the orientation search's
     choice (``y`` as given without its frame stage) and their tensors with the learned features
     of the chosen turn (the map is made from them: no forward pass more)."""
-    from rfmnet.lit.orient import search_orientation
+    from rfmnet.lit.orient import DEFAULT_POINTS, search_orientation
     from rfmnet.lit.predict import model_tensors, shape_inputs
 
     n = int(orient.get("angles", 16))
     frame = bool(orient.get("frame", True))
-    points = orient.get("points")
+    points = orient.get("points", DEFAULT_POINTS)
     if points is not None:
         stages = f"{n} x {n if frame else 1} turns on {points} points"
     else:

@@ -23,7 +23,7 @@ on a farthest-point sample of each shape: each shape's features are computed onc
 each combination costs one Sinkhorn plan of ``points`` x ``points``. The first stage above
 judges the source's turn with the target in a frame the model may not know, and can pick a
 wrong turn that the frame stage cannot undo; the joint search has no such order (docs/results,
-"the frame stage on all 72 validation mesh pairs").
+session 10: "The joint search, now the default").
 """
 
 from __future__ import annotations

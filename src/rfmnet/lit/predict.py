@@ -107,12 +107,12 @@ def orient_predictor(model: RFMNetModule, dm, set_x: ShapeSet, set_y: ShapeSet, 
     """``predict(i, j) -> p2p [m]`` after the orientation search of :mod:`rfmnet.lit.orient`
     (``orient``: ``{"axis", "angles", "frame", "points"}``): the source and (``frame``) the
     target turned by the best of the angles, found jointly on ``points`` points of each shape
-    or (``points`` ``None``) in two stages, are mapped.
+    (missing: 1,000) or (``None``) in two stages, are mapped.
 
     Returns:
         ``predict``, with attribute ``records``: per pair, the chosen angles and every loss.
     """
-    from rfmnet.lit.orient import search_orientation
+    from rfmnet.lit.orient import DEFAULT_POINTS, search_orientation
 
     model.eval()
     tensors = _per_shape(shape_inputs, model, dm.k)
@@ -127,7 +127,7 @@ def orient_predictor(model: RFMNetModule, dm, set_x: ShapeSet, set_y: ShapeSet, 
             orient["axis"],
             orient["angles"],
             orient.get("frame", True),
-            orient.get("points"),
+            orient.get("points", DEFAULT_POINTS),
         )
         records.append({"pair": f"{set_x.names[i]}->{set_y.names[j]}", **record})
         return model.predict_p2p({"x": tx, "y": ty, "index": (i, j)})
