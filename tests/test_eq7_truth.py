@@ -3,28 +3,21 @@ isometry of the shape, growing as the map moves away from one."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch
 import trimesh
+from docscripts import load_script
 from scipy.spatial import cKDTree
 
 from rfmnet.fmap.spectrum import Spectrum
 from rfmnet.geometry.eigen import eigendecomposition
 from rfmnet.geometry.laplacian import laplacian_and_mass
 
-SCRIPT = Path(__file__).resolve().parents[1] / "docs" / "results" / "scripts" / "eq7_truth.py"
-
 
 @pytest.fixture(scope="module")
 def script():
-    spec = importlib.util.spec_from_file_location("eq7_truth", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("eq7_truth")
 
 
 @pytest.fixture(scope="module")

@@ -117,38 +117,47 @@ def test_up_y_shows_the_model_shapes_standing_along_y_as_if_along_z(tmp_path, mo
         )
 
 
-def test_the_orientation_search_turns_the_source_to_face_the_target(tmp_path):
-    # the target is the source turned by 90 degrees about z: the xyz model fails on the pair
-    # as it is, and the search (16 turns, judged by Eq. 7) finds the turn that undoes it
+@pytest.fixture(scope="module")
+def turned_pair(tmp_path_factory):
+    """``(args, right)``: ``match_shapes``' first arguments for a shape and itself turned by 90
+    degrees about z, and the share of vertices a result maps to themselves (the truth), which
+    the xyz model's map of the pair as it is keeps low."""
+    tmp = tmp_path_factory.mktemp("turned")
     verts, faces = template_mesh(3)
-    write_off(tmp_path / "a.off", verts, faces)
-    write_off(tmp_path / "b.off", verts @ axis_rotation("z", 90).T, faces)
-    args = (tmp_path / "a.off", tmp_path / "b.off", "pretrained_scan")
-    plain = match_shapes(*args, tmp_path / "plain")
-    found = match_shapes(*args, tmp_path / "search", orient={"axis": "z", "angles": 16})
+    write_off(tmp / "a.off", verts, faces)
+    write_off(tmp / "b.off", verts @ axis_rotation("z", 90).T, faces)
+    args = (tmp / "a.off", tmp / "b.off", "pretrained_scan")
+
+    def right(result) -> float:
+        return float((result["p2p"] == np.arange(len(verts))).mean())
+
+    plain = match_shapes(*args, tmp / "plain")
+    assert plain["orient"] is None and right(plain) < 0.25
+    return args, right
+
+
+def test_the_orientation_search_turns_the_source_to_face_the_target(turned_pair, tmp_path):
+    # the search in two stages (16 turns of the source, judged by Eq. 7, then 16 of both)
+    # finds the turn that undoes it
+    args, right = turned_pair
+    two_stages = {"axis": "z", "angles": 16, "points": None}
+    found = match_shapes(*args, tmp_path / "search", orient=two_stages)
     assert found["orient"]["angle"] == 90.0 and len(found["orient"]["losses"]) == 16
     assert found["orient"]["losses"][4] == min(found["orient"]["losses"])
     assert len(found["orient"]["frame_losses"]) == 16  # then the frame stage, on by default
-    right = (found["p2p"] == np.arange(len(verts))).mean()
-    assert right > 0.5 and right > 2 * (plain["p2p"] == np.arange(len(verts))).mean()
-    assert plain["orient"] is None
+    assert right(found) > 0.5
 
 
-def test_the_joint_search_turns_the_source_to_face_the_target_on_a_sample(tmp_path):
-    # as above, with every (source turn, target turn) judged on 300 farthest points per shape
-    verts, faces = template_mesh(3)
-    write_off(tmp_path / "a.off", verts, faces)
-    write_off(tmp_path / "b.off", verts @ axis_rotation("z", 90).T, faces)
-    args = (tmp_path / "a.off", tmp_path / "b.off", "pretrained_scan")
-    plain = match_shapes(*args, tmp_path / "plain")
+def test_the_joint_search_turns_the_source_to_face_the_target_on_a_sample(turned_pair, tmp_path):
+    # every (source turn, target turn) judged on 300 farthest points per shape
+    args, right = turned_pair
     found = match_shapes(*args, tmp_path / "joint", orient={"angles": 16, "points": 300})
     record = found["orient"]
     assert record["angle"] == 90.0 and record["points"] == 300
     losses = np.array(record["joint_losses"])
     a, b = np.unravel_index(losses.argmin(), losses.shape)
     assert losses.shape == (16, 16) and (a - b) % 16 == 4 and record["frame"] == 22.5 * b
-    right = (found["p2p"] == np.arange(len(verts))).mean()
-    assert right > 0.5 and right > 2 * (plain["p2p"] == np.arange(len(verts))).mean()
+    assert right(found) > 0.5
 
 
 def test_the_joint_search_is_equivariant_and_its_sample_does_not_turn():

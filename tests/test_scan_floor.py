@@ -3,24 +3,17 @@ the clean surface's vertices, growing with the noise, and the same through the f
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 import trimesh
+from docscripts import load_script
 
 from rfmnet.geometry.io import write_off
-
-SCRIPT = Path(__file__).resolve().parents[1] / "docs" / "results" / "scripts" / "scan_floor.py"
 
 
 @pytest.fixture(scope="module")
 def floor():
-    spec = importlib.util.spec_from_file_location("scan_floor", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("scan_floor")
 
 
 @pytest.fixture(scope="module")

@@ -3,18 +3,13 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
+from docscripts import load_script
 
 from rfmnet.lit.adapt import TTAConfig
 
-SCRIPT = Path(__file__).resolve().parents[1] / "docs" / "results" / "scripts" / "tta_sweep.py"
-
 
 def test_a_setting_splits_into_tta_fields_loss_weights_and_the_sinkhorn_temperature():
-    spec = importlib.util.spec_from_file_location("tta_sweep", SCRIPT)
-    sweep = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(sweep)
+    sweep = load_script("tta_sweep")
     setting = sweep.parse_setting("lr=3e-3,sigma=0.05,w_orth=1,params=a.*|b.*")
     assert setting == {
         "lr": 3e-3,
