@@ -94,6 +94,7 @@ def main() -> None:
     from rfmnet.lit.predict import load_model, model_tensors, set_marginals
     from rfmnet.metrics.evaluate import evaluate_pairs, evaluation_pairs
     from rfmnet.pretrained import resolve_checkpoint
+    from rfmnet.report.families import age_classes
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", default="humans_kids")
@@ -120,15 +121,11 @@ def main() -> None:
     dm = build_datamodule(data_for_model(cfg.data, model))
     dm.setup("test")
     set_x, set_y, pairs = evaluation_pairs(dm)
-    manifest_path = Path(args.data_root) / dm.test_name / "manifest.json"
-    ages = {}
-    if manifest_path.is_file():
-        manifest = json.loads(manifest_path.read_text())
-        ages = {s["id"]: s.get("morphological_age", 30.0) for s in manifest["subjects"]}
+    manifest = Path(args.data_root) / dm.test_name / "manifest.json"
+    ages = age_classes(manifest) if manifest.is_file() else {}
 
     def group(a: str, b: str) -> str:
-        kinds = sorted("child" if ages.get(n.split("_")[0], 30.0) < 18 else "adult" for n in (a, b))
-        return "-".join(kinds)
+        return "-".join(sorted(ages.get(name.split("_")[0], "adult") for name in (a, b)))
 
     chosen = [
         (i, j)

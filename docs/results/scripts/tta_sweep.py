@@ -35,6 +35,7 @@ from rfmnet.lit.adapt import TTAConfig, adapt
 from rfmnet.lit.predict import load_model, model_tensors, set_marginals
 from rfmnet.metrics.evaluate import evaluate_pairs, evaluation_pairs
 from rfmnet.pretrained import resolve_checkpoint
+from rfmnet.report.families import age_classes
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -57,9 +58,9 @@ def parse_setting(text: str) -> dict:
 
 
 def age_group(ages: dict, a: str, b: str) -> str:
-    """``adult-child`` (either order), ``adult-adult`` or ``child-child``."""
-    kinds = sorted("child" if ages[n.split("_")[0]] < 18 else "adult" for n in (a, b))
-    return "-".join(kinds)
+    """``adult-child`` (either order), ``adult-adult`` or ``child-child``, from
+    :func:`rfmnet.report.families.age_classes`."""
+    return "-".join(sorted(ages[n.split("_")[0]] for n in (a, b)))
 
 
 def main() -> None:
@@ -90,8 +91,7 @@ def main() -> None:
     dm = build_datamodule(data_for_model(cfg.data, model))
     dm.setup("test")
     set_x, set_y, pairs = evaluation_pairs(dm)
-    manifest = json.loads((Path(args.data_root) / dm.test_name / "manifest.json").read_text())
-    ages = {s["id"]: s["morphological_age"] for s in manifest["subjects"]}
+    ages = age_classes(Path(args.data_root) / dm.test_name / "manifest.json")
     scored = [
         (i, j)
         for i, j in pairs
