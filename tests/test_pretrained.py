@@ -166,7 +166,7 @@ def test_the_joint_search_is_equivariant_and_its_sample_does_not_turn():
     # unturned shape, and a sample as large as the shape is all of it
     from rfmnet.data.rotate import rotate_tensors
     from rfmnet.geometry.preprocess import PreprocessConfig, preprocess_arrays
-    from rfmnet.lit.orient import farthest_points, search_joint
+    from rfmnet.lit.orient import farthest_points, sampled_turns, search_joint
     from rfmnet.lit.predict import model_tensors
 
     model = load_model(resolve_checkpoint("pretrained_scan")).eval()
@@ -192,6 +192,12 @@ def test_the_joint_search_is_equivariant_and_its_sample_does_not_turn():
     p2p = model.predict_p2p({"x": sx, "y": sy, "index": (0, 0)})
     p2p_t = model.predict_p2p({"x": sxt, "y": syt, "index": (0, 0)})
     assert (p2p == p2p_t).mean() > 0.99
+    # views computed once for a shape in several pairs (eval.py) give the same search
+    views = [sampled_turns(model, t, n=8, points=200) for t in (x, y)]
+    _, _, kept, kx, _ = search_joint(
+        model, x, y, n=8, points=200, views_x=views[0], views_y=views[1]
+    )
+    assert kept == rec and torch.equal(kx["learned"], sx["learned"])
     # without the frame, the target stays as given (its learned features included)
     _, R_none, only, _, same_y = search_joint(model, x, y, n=8, points=200, frame=False)
     assert "frame" not in only and same_y["verts"] is y["verts"]

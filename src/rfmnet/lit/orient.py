@@ -28,6 +28,7 @@ session 10: "The joint search, now the default").
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
@@ -128,7 +129,15 @@ def search_orientation(
 
 
 def search_joint(
-    model, x: dict, y: dict, axis: str = "z", n: int = 16, points: int = 1000, frame: bool = True
+    model,
+    x: dict,
+    y: dict,
+    axis: str = "z",
+    n: int = 16,
+    points: int = DEFAULT_POINTS,
+    frame: bool = True,
+    views_x: list[dict] | None = None,
+    views_y: list[dict] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, dict, dict, dict]:
     """The joint search: ``(R_x, R_y, record, x turned, y turned)`` as for
     :func:`search_orientation`, the source turned by one of ``n`` angles and the target by
@@ -147,43 +156,28 @@ def search_joint(
         n: the number of angles (``360 / n`` degrees apart).
         points: the sample of each shape (at most its vertices).
         frame: turn the target too.
+        views_x: the source's :func:`sampled_turns` (the same ``axis``, ``n``, ``points``), when
+            the caller keeps them for a shape in several pairs; ``None``: computed here.
+        views_y: the target's (with ``frame``).
     """
     from rfmnet.lit.adapt import check_adaptable
 
     check_adaptable(model)
-    if int(points) < 1:
-        raise ConfigError(f"orient_points={points}: use a positive number of points (or null)")
+    check_points(points)
     angles = _angles(n)
     turns = [axis_rotation(axis, a) for a in angles]
-    bx, by = _bare(x), _bare(y)
-    was_training = model.training
-    model.eval()
-    try:
-        with torch.no_grad():
-            ix, iy = farthest_points(x["verts"], points), farthest_points(y["verts"], points)
-            xs = [_sampled(model, rotate_tensors(bx, R, model.feature), ix) for R in turns]
-            if frame:
-                ys = [_sampled(model, rotate_tensors(by, R, model.feature), iy) for R in turns]
-            else:
-                ys = [_sampled(model, y, iy)]
-            losses = np.full((len(xs), len(ys)), math.inf)
-            for a, sx in enumerate(xs):
-                for b, sy in enumerate(ys):
-                    batch = {"x": sx, "y": sy}
-                    loss, _ = model.compute_loss(batch, *model(batch))
-                    if torch.isfinite(loss):
-                        losses[a, b] = float(loss)
-            a, b = np.unravel_index(int(np.argmin(losses)), losses.shape)  # all inf: no turn
-            # the chosen pair's features on every vertex (the grid kept only the samples')
-            tx = rotate_tensors(bx, turns[a], model.feature)
-            tx["learned"] = model.features(tx)
-            if frame:
-                ty = rotate_tensors(by, turns[b], model.feature)
-                ty["learned"] = model.features(ty)
-            else:
-                ty = y if "learned" in y else {**y, "learned": model.features(y)}
-    finally:
-        model.train(was_training)
+    xs = views_x if views_x is not None else sampled_turns(model, x, axis, n, points)
+    if not frame:
+        with _scoring(model):
+            ys = [_sampled(model, y, farthest_points(y["verts"], points))]
+    else:
+        ys = views_y if views_y is not None else sampled_turns(model, y, axis, n, points)
+    with _scoring(model):
+        losses = np.array([[_pair_loss(model, vx, vy)[0] for vy in ys] for vx in xs])
+        a, b = np.unravel_index(int(np.argmin(losses)), losses.shape)  # all inf: no turn
+        # the chosen pair's features on every vertex (the views keep only the samples')
+        tx = _turned(model, x, turns[a])
+        ty = _turned(model, y, turns[b]) if frame else _with_features(model, y)
     record = {
         "angle": (angles[a] - angles[b]) % 360.0,
         "frame": angles[b],
@@ -193,6 +187,40 @@ def search_joint(
     if not frame:
         del record["frame"]
     return turns[a], (turns[b] if frame else np.eye(3)), record, tx, ty
+
+
+def sampled_turns(
+    model, t: dict, axis: str = "z", n: int = 16, points: int = DEFAULT_POINTS
+) -> list[dict]:
+    """What the joint search scores of one shape: for each of the ``n`` angles, the shape turned
+    by it with its learned features computed on the whole shape, kept (with the spectrum, which
+    a turn does not change and the views share) on its ``points`` farthest points: about
+    ``n * points * C * 4`` bytes (16 MB for 16 angles, 1,000 points, 256 features).
+
+    Args:
+        model: the model whose features are computed (eval mode, no gradient, here).
+        t: the shape's tensors (learned features, if present, are recomputed per turn).
+        axis, n, points: as for :func:`search_joint`.
+    """
+    check_points(points)
+    idx = farthest_points(t["verts"], points)
+    bare = _bare(t)
+    with _scoring(model):
+        shared = _sampled(model, {**bare, "learned": None}, idx)
+        return [
+            {**shared, "learned": _turned(model, bare, axis_rotation(axis, a))["learned"][idx]}
+            for a in _angles(n)
+        ]
+
+
+def check_points(points) -> None:
+    """``orient_points`` is a positive integer (``None``, the two-stage search, is checked by
+    the caller). Raises ConfigError."""
+    if isinstance(points, bool) or not isinstance(points, int) or points < 1:
+        raise ConfigError(
+            f"orient_points={points}: the joint search's points per shape, a positive integer "
+            "(or null: the two-stage search on every vertex)"
+        )
 
 
 def farthest_points(verts: torch.Tensor, n: int) -> torch.Tensor:
@@ -219,9 +247,9 @@ def farthest_points(verts: torch.Tensor, n: int) -> torch.Tensor:
 
 
 def _sampled(model, t: dict, idx: torch.Tensor) -> dict:
-    """What Eq. 7 reads of one shape (spectrum and learned features, the features computed on
-    the whole shape unless ``t`` has them) on its sampled vertices ``idx``, their masses scaled
-    to the shape's total."""
+    """What Eq. 7 reads of one shape on its sampled vertices ``idx``: the spectrum, the masses
+    scaled to the shape's total, and the learned features (computed on the whole shape unless
+    ``t`` has them; ``t["learned"] = None``: left out)."""
     learned = t["learned"] if "learned" in t else model.features(t)
     mass = t["mass"]
     kept = mass[idx]
@@ -229,8 +257,39 @@ def _sampled(model, t: dict, idx: torch.Tensor) -> dict:
         "evecs": t["evecs"][idx],
         "evals": t["evals"],
         "mass": kept * (mass.sum() / kept.sum()),
-        "learned": learned[idx],
+        "learned": None if learned is None else learned[idx],
     }
+
+
+def _turned(model, t: dict, R: np.ndarray) -> dict:
+    """The shape's tensors turned by ``R``, with their learned features (no gradient)."""
+    return _with_features(model, rotate_tensors(_bare(t), R, model.feature))
+
+
+def _with_features(model, t: dict) -> dict:
+    """``t`` with its learned features (those it has, or computed)."""
+    return t if "learned" in t else {**t, "learned": model.features(t)}
+
+
+@contextlib.contextmanager
+def _scoring(model):
+    """Eval mode and no gradient inside; the model's mode restored after."""
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.no_grad():
+            yield
+    finally:
+        model.train(was_training)
+
+
+def _pair_loss(model, x: dict, y: dict) -> tuple[float, torch.Tensor, torch.Tensor]:
+    """``(loss, feat_x, feat_y)``: the Eq. 7 loss of the model's map of the pair (a non-finite
+    loss counts as infinite) and the learned features it used."""
+    batch = {"x": x, "y": y}
+    out, fx, fy, sx, sy = model(batch)
+    loss, _ = model.compute_loss(batch, out, fx, fy, sx, sy)
+    return (float(loss) if torch.isfinite(loss) else math.inf), fx, fy
 
 
 def _angles(n: int) -> list[float]:
@@ -248,20 +307,13 @@ def _best_turn(model, candidate, angles: list[float]) -> tuple[float, list[float
     lowest Eq. 7 loss (ties keep the first; a non-finite loss counts as infinite), every
     angle's loss, and that pair's tensors with their learned features."""
     losses, best, kept = [], 0, None
-    was_training = model.training
-    model.eval()
-    try:
-        with torch.no_grad():
-            for a, angle in enumerate(angles):
-                xr, yr = candidate(angle)
-                batch = {"x": xr, "y": yr}
-                out, fx, fy, sx, sy = model(batch)
-                loss, _ = model.compute_loss(batch, out, fx, fy, sx, sy)
-                losses.append(float(loss) if torch.isfinite(loss) else math.inf)
-                if kept is None or losses[-1] < losses[best]:
-                    best, kept = a, ({**xr, "learned": fx}, {**yr, "learned": fy})
-    finally:
-        model.train(was_training)
+    with _scoring(model):
+        for a, angle in enumerate(angles):
+            xr, yr = candidate(angle)
+            loss, fx, fy = _pair_loss(model, xr, yr)
+            losses.append(loss)
+            if kept is None or losses[-1] < losses[best]:
+                best, kept = a, ({**xr, "learned": fx}, {**yr, "learned": fy})
     return angles[best], losses, kept
 
 
@@ -278,11 +330,8 @@ def orient_settings(cfg) -> dict | None:
             "orient_angles >= 1"
         )
     points = cfg.get("orient_points", DEFAULT_POINTS)
-    if points is not None and (not isinstance(points, int) or points < 1):
-        raise ConfigError(
-            f"orient_points={points}: the joint search's points per shape, a positive integer "
-            "(or null: the two-stage search on every vertex)"
-        )
+    if points is not None:
+        check_points(points)
     return {
         "axis": str(cfg.get("orient_axis", "z")),
         "angles": angles,

@@ -109,26 +109,41 @@ def orient_predictor(model: RFMNetModule, dm, set_x: ShapeSet, set_y: ShapeSet, 
     target turned by the best of the angles, found jointly on ``points`` points of each shape
     (missing: 1,000) or (``None``) in two stages, are mapped.
 
+    The joint search's views of each shape (:func:`~rfmnet.lit.orient.sampled_turns`, 16 MB a
+    shape at the defaults) are computed once for all its pairs.
+
     Returns:
         ``predict``, with attribute ``records``: per pair, the chosen angles and every loss.
     """
-    from rfmnet.lit.orient import DEFAULT_POINTS, search_orientation
+    from rfmnet.lit.orient import DEFAULT_POINTS, sampled_turns, search_joint, search_orientation
 
     model.eval()
     tensors = _per_shape(shape_inputs, model, dm.k)
+    axis, n, frame = orient["axis"], orient["angles"], orient.get("frame", True)
+    points = orient.get("points", DEFAULT_POINTS)
+
+    def turns(m, shape, k):  # a shape's views for the joint search, kept for all its pairs
+        return sampled_turns(m, model_tensors(m, shape, k), axis, n, points)
+
+    views = _per_shape(turns, model, dm.k)
     records: list[dict] = []
 
     def predict(i: int, j: int) -> np.ndarray:
         x, y = tensors(set_x, i), tensors(set_y, j)
-        *_, record, tx, ty = search_orientation(
-            model,
-            x,
-            y,
-            orient["axis"],
-            orient["angles"],
-            orient.get("frame", True),
-            orient.get("points", DEFAULT_POINTS),
-        )
+        if points is None:
+            *_, record, tx, ty = search_orientation(model, x, y, axis, n, frame, None)
+        else:
+            *_, record, tx, ty = search_joint(
+                model,
+                x,
+                y,
+                axis,
+                n,
+                points,
+                frame,
+                views(set_x, i),
+                views(set_y, j) if frame else None,
+            )
         records.append({"pair": f"{set_x.names[i]}->{set_y.names[j]}", **record})
         return model.predict_p2p({"x": tx, "y": ty, "index": (i, j)})
 
