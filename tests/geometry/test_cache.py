@@ -112,7 +112,9 @@ def test_same_geometry_under_another_name_reuses_the_entry(shape_file, cache, mo
     assert load_shape(twin, CFG, cache).name == "twin"
 
 
-@pytest.mark.parametrize("damage", ["truncate", "garbage", "empty", "other_key", "no_arrays"])
+@pytest.mark.parametrize(
+    "damage", ["truncate", "garbage", "empty", "other_key", "no_arrays", "nan_evecs", "inf_grad"]
+)
 def test_corrupt_entry_warns_recomputes_and_is_repaired(
     shape_file, cache, monkeypatch, caplog, damage
 ):
@@ -130,6 +132,14 @@ def test_corrupt_entry_warns_recomputes_and_is_repaired(
         write_off(other, *blob(seed=1))
         load_shape(other, CFG, cache)
         entry.write_bytes(cache.path(_key(other)).read_bytes())
+    elif damage in ("nan_evecs", "inf_grad"):  # readable, right key, but not finite
+        with np.load(entry) as z:
+            arrays = dict(z)
+        field = "evecs" if damage == "nan_evecs" else "gradX_data"
+        arrays[field] = arrays[field].copy()
+        arrays[field].flat[7] = np.nan if damage == "nan_evecs" else np.inf
+        with open(entry, "wb") as fh:
+            np.savez(fh, **arrays)
     else:
         np.savez(entry, key=np.array(_key(shape_file)), version=np.array(1))
     calls = _count_eigen(monkeypatch)

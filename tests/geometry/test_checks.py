@@ -14,12 +14,18 @@ from rfmnet.baselines import ground_truth_p2p
 from rfmnet.data.shapeset import ShapeSet
 from rfmnet.errors import ShapeError
 from rfmnet.geometry import preprocess as preprocess_mod
-from rfmnet.geometry.checks import clean_shape
+from rfmnet.geometry.cache import cache_key
+from rfmnet.geometry.checks import clean_shape, has_coincident_vertices
 from rfmnet.geometry.eigen import eigendecomposition
 from rfmnet.geometry.io import read_shape, write_off
 from rfmnet.geometry.laplacian import laplacian_and_mass
 from rfmnet.geometry.normalize import normalize, point_cloud_areas
-from rfmnet.geometry.preprocess import PreprocessConfig, preprocess_arrays
+from rfmnet.geometry.preprocess import (
+    PreprocessConfig,
+    key_options,
+    preprocess_arrays,
+    preprocess_cached,
+)
 from rfmnet.metrics.evaluate import evaluate_pairs
 
 CFG = PreprocessConfig(k=12, gradients=False)
@@ -86,19 +92,83 @@ def test_edge_shared_by_three_faces_uses_the_robust_laplacian(monkeypatch):
     np.testing.assert_allclose(mass_ortho, np.eye(CFG.k), atol=1e-4)
 
 
-def test_bowtie_vertex_is_merged_detected_and_handled(monkeypatch):
+def test_touching_blobs_stay_two_components_and_a_shared_vertex_is_a_bowtie(monkeypatch):
+    """Two closed blobs whose vertices touch at one position are two surfaces as given (no merge
+    glues them into a bowtie); the same blobs sharing that vertex's index are one non-manifold
+    mesh, which takes the robust Laplacian."""
     v, f, pinch = _bowtie()
     n = len(v) // 2
-    clean = clean_shape(v, f)
-    assert len(clean.verts) == 2 * n - 1  # the touching vertex was merged
-    assert clean.vertex_map[n + pinch] == clean.vertex_map[pinch]
+    with pytest.raises(ShapeError, match="2 connected components"):
+        clean_shape(v, f)
+    kept = clean_shape(v, f, components="keep")
+    assert len(kept.verts) == 2 * n and kept.n_components == 2 and not kept.nonmanifold
+    shared = f.copy()
+    shared[shared == n + pinch] = pinch  # one vertex index for both blobs
+    clean = clean_shape(v, shared)
+    assert clean.vertex_map[n + pinch] == clean.vertex_map[pinch]  # its unused copy joins it
     assert clean.nonmanifold and clean.n_components == 1
     calls = _spy_robust(monkeypatch)
-    shape = preprocess_arrays(v, f, CFG)
+    shape = preprocess_arrays(v, shared, CFG)
     assert calls == [True]
     _finite_spectrum(shape)
     # two nearly separate lobes: the second eigenvalue is tiny compared to the third
     assert shape.evals[1] < 0.5 * shape.evals[2]
+
+
+def _folded_pair(v, f):
+    """The FAUST_r case: the far corner of the face across an edge moved onto the near corner of
+    the face on the other side, so two vertices coincide two edges apart; the mesh stays closed
+    and edge-manifold. Returns the moved copy of ``v`` and the two vertex indices."""
+    edge_faces = {}
+    for fi, face in enumerate(f):
+        for c in range(3):
+            key = tuple(sorted((int(face[c]), int(face[(c + 1) % 3]))))
+            edge_faces.setdefault(key, []).append(fi)
+    (c, d), (f0, f1) = next(iter(edge_faces.items()))
+    a = int(next(x for x in f[f0] if x not in (c, d)))
+    b = int(next(x for x in f[f1] if x not in (c, d)))
+    moved = v.copy()
+    moved[b] = v[a]
+    return moved, a, b
+
+
+def test_coincident_vertices_of_a_closed_manifold_mesh_stay_distinct(monkeypatch, caplog):
+    """FAUST_r holds such pairs: merging them made 16 of its 20 test meshes non-manifold (a
+    duplicate face, then the robust Laplacian), and renumbered the file's vertices."""
+    v, f = blob()
+    moved, a, b = _folded_pair(v, f)
+    with caplog.at_level(logging.WARNING):
+        clean = clean_shape(moved, f)
+    assert not caplog.records and not clean.notes
+    np.testing.assert_array_equal(clean.vertex_map, np.arange(len(v)))  # the file's indices
+    np.testing.assert_array_equal(clean.faces, f)
+    assert not clean.nonmanifold and clean.n_components == 1
+    calls = _spy_robust(monkeypatch)
+    shape = preprocess_arrays(moved, f, CFG)
+    assert calls == [False]  # the cotan Laplacian of the mesh as given
+    _finite_spectrum(shape)
+    assert shape.n_verts == len(v)
+
+
+def test_coincident_vertices_key_their_own_cache_entry():
+    """Operators cached when such vertices were merged are never served for them; the keys of
+    meshes without them do not change."""
+    v, f = blob()
+    moved, _, _ = _folded_pair(v, f)
+    assert has_coincident_vertices(moved) and not has_coincident_vertices(v)
+    saved = []
+
+    class Spy:
+        def load(self, key):
+            return None
+
+        def save(self, key, shape):
+            saved.append(key)
+
+    for verts in (moved, v):
+        preprocess_cached(verts, f, CFG, Spy())
+    assert saved[0] != cache_key(moved, f, key_options(CFG))  # the key of before
+    assert saved[1] == cache_key(v, f, key_options(CFG))
 
 
 def test_bare_bowtie_and_manifold_meshes():
@@ -410,3 +480,25 @@ def test_shapeset_with_fins_and_degenerate_faces(make_dataset, monkeypatch):
         _finite_spectrum(s)
         assert s.n_verts == 163 and len(s.faces) == 321
     assert _gt_error(ss) < 1e-6
+
+
+def test_shapeset_logs_how_many_shapes_were_repaired(make_dataset, caplog):
+    """A set whose meshes hold coincident-but-distinct vertices (FAUST_r) is read as given and
+    says so; a set with open seams says how many shapes were stitched."""
+    folder = make_dataset("FOLDED", n_shapes=3, subdivisions=2)
+    for k in range(2):
+        path = folder / "off" / f"shape_{k:03d}.off"
+        write_off(path, *_folded_pair(*read_shape(path))[:1], read_shape(path)[1])
+    with caplog.at_level(logging.INFO, logger="rfmnet.data.shapeset"):
+        ss = _shapeset(folder.parent, "FOLDED", CFG)
+    assert "FOLDED (test): 3 shapes, all read as given" in caplog.text
+    assert all(s.n_verts == 162 and not s.repairs for s in ss.shapes)
+    assert _gt_error(ss) < 1e-6
+    soup = make_dataset("SOUP", n_shapes=3, subdivisions=1)
+    path = soup / "off" / "shape_001.off"
+    v, f = read_shape(path)
+    write_off(path, v[f].reshape(-1, 3), np.arange(3 * len(f)).reshape(-1, 3))
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="rfmnet.data.shapeset"):
+        _shapeset(soup.parent, "SOUP", CFG)
+    assert "SOUP (test): 1 of 3 shapes repaired: merged N duplicate vertices (1)" in caplog.text

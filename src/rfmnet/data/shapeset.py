@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -77,6 +78,7 @@ class ShapeSet:
         self.shapes: list[SpectralShape] = preprocess_files(
             paths, self._configs(), self.cache, n_workers, progress, desc=f"{name} ({which})"
         )
+        log.info("%s", repair_summary(f"{name} ({which})", self.shapes))
         self._attach_corres(require_corres)
         if partial_of is not None:  # full shapes: ground-truth rows are their own vertices
             for full in partial_of.shapes:
@@ -197,6 +199,20 @@ class ShapeSet:
             )
             self._oracles[i].scale = _dist_scale(self._oracles[i], s, mat)
         return self._oracles[i]
+
+
+def repair_summary(label: str, shapes: list[SpectralShape]) -> str:
+    """One line: how many of ``shapes`` validation repaired, and how (each kind of repair with
+    its count of shapes), e.g. ``FAUST_r (test): 20 shapes, all read as given``."""
+    kinds: dict[str, int] = {}
+    for shape in shapes:
+        for kind in dict.fromkeys(re.sub(r"\d+", "N", note) for note in shape.repairs):
+            kinds[kind] = kinds.get(kind, 0) + 1
+    n_repaired = sum(1 for shape in shapes if shape.repairs)
+    if not n_repaired:
+        return f"{label}: {len(shapes)} shapes, all read as given"
+    how = "; ".join(f"{kind} ({count})" for kind, count in kinds.items())
+    return f"{label}: {n_repaired} of {len(shapes)} shapes repaired: {how}"
 
 
 def _through(vertex_map: np.ndarray | None, idx: np.ndarray) -> np.ndarray:

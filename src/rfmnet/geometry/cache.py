@@ -90,6 +90,7 @@ def _pack(s: SpectralShape) -> dict[str, np.ndarray]:
         "evecs": s.evecs,
         "area": np.array(s.area),
         "vertex_map": s.vertex_map if s.vertex_map is not None else np.zeros(0, np.int64),
+        "repairs": np.array(list(s.repairs), dtype=str),
     }
     for tag, mat in (("gradX", s.gradX), ("gradY", s.gradY)):
         if mat is not None:
@@ -125,7 +126,23 @@ def _unpack(z) -> SpectralShape:
         area=float(z["area"]),
         vertex_map=vmap if len(vmap) else None,
         features={f[5:]: z[f] for f in z.files if f.startswith("feat_")},
+        repairs=[str(r) for r in z["repairs"]] if "repairs" in z.files else [],
     )
     if shape.evecs.shape != (n, len(shape.evals)) or len(shape.mass) != n:
         raise ValueError("inconsistent array shapes")
+    _check_finite(shape)
     return shape
+
+
+def _check_finite(shape: SpectralShape) -> None:
+    """Raise ``ValueError`` naming the first array of a cached ``shape`` that holds NaN / Inf
+    (a damaged entry that still unpacks would change every score silently)."""
+    arrays = {"verts": shape.verts, "mass": shape.mass, "evals": shape.evals}
+    arrays["evecs"] = shape.evecs
+    for tag, mat in (("gradX", shape.gradX), ("gradY", shape.gradY)):
+        if mat is not None:
+            arrays[tag] = mat.data
+    arrays.update({f"feature {k}": v for k, v in shape.features.items()})
+    for tag, value in arrays.items():
+        if np.issubdtype(np.asarray(value).dtype, np.floating) and not np.isfinite(value).all():
+            raise ValueError(f"non-finite values in {tag}")

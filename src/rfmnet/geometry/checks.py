@@ -9,8 +9,15 @@ What is checked, and what happens (the repair is logged as a warning and recorde
 - point clouds whose points all lie on one line: error (they span no surface).
 - face indices out of range: error.
 - faces that repeat a vertex, zero-area faces, duplicate faces: removed.
-- duplicate vertices (same position up to ``1e-9`` of the bounding-box diagonal): merged into the
-  first occurrence; ``vertex_map`` sends every original vertex to its representative.
+- coincident vertices (same position up to ``1e-9`` of the bounding-box diagonal): in a point
+  cloud, merged into the first occurrence. In a mesh, merged only where that is a repair: a group
+  of coincident vertices that all lie on the mesh's boundary (an open seam, as in a triangle
+  soup), or of which faces use at most one, is merged into its first vertex, unless that would
+  make the mesh non-manifold.
+  Coincident vertices that are distinct in the connectivity of a closed, manifold mesh (FAUST_r
+  has some, two edges apart) stay distinct: merging them would pinch the surface, make the mesh
+  non-manifold and renumber the file's vertices. ``vertex_map`` sends every original vertex to
+  its representative.
 - vertices used by no face (meshes): dropped; ``vertex_map`` sends them to ``-1``, so ground-truth
   rows that point at them are skipped by the evaluation.
 - faces wound against their neighbours, or a closed component wound inward: reoriented
@@ -80,7 +87,8 @@ def clean_shape(
         faces: ``[F, 3]`` triangles, empty or ``None`` for a point cloud.
         name: used in messages.
         components: policy for several connected components: ``error`` | ``largest`` | ``keep``.
-        merge_duplicates: merge vertices at the same position.
+        merge_duplicates: merge coincident vertices where that is a repair (every one of a
+            point cloud; a mesh's only on its open seams, see the module docstring).
 
     Returns:
         The repaired shape with its ``vertex_map``.
@@ -180,25 +188,84 @@ def _mesh_topology(name: str, verts, faces, vertex_map, components: str, notes):
     return verts, faces, vertex_map, nonmanifold, n_comp
 
 
-def _merge_duplicates(verts, faces, vertex_map, notes):
+def coincident_groups(verts: np.ndarray) -> np.ndarray:
+    """``[V]`` int64 label of every vertex's position (equal labels: coincident up to ``1e-9``
+    of the bounding-box diagonal), numbered by first occurrence."""
     lo = verts.min(0)
     diag = float(np.linalg.norm(verts.max(0) - lo))
     tol = 1e-9 * diag
     # relative to the box corner, so the integer keys stay below ~1e9 whatever the offset
     keys = np.round((verts - lo) / tol).astype(np.int64)
     _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    if len(first) == len(verts):
-        return verts, faces, vertex_map
-    # keep representatives in their original order
     order = np.argsort(first)
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))
-    new_index = rank[inverse]  # [V_old] -> [V_new]
-    notes.append(f"merged {len(verts) - len(first)} duplicate vertices")
-    verts = verts[np.sort(first)]
-    faces = new_index[faces] if len(faces) else faces
-    return verts, faces, _compose(vertex_map, new_index)
+    return rank[inverse.reshape(-1)]
+
+
+def has_coincident_vertices(verts: np.ndarray) -> bool:
+    """Do two vertices of ``verts [V, 3]`` share a position (see :func:`coincident_groups`)?"""
+    verts = np.asarray(verts, dtype=np.float64)
+    if len(verts) < 2 or not np.isfinite(verts).all():
+        return False
+    return int(coincident_groups(verts).max()) + 1 < len(verts)
+
+
+def _merge_duplicates(verts, faces, vertex_map, notes):
+    """Merge coincident vertices where that is a repair: all of them in a point cloud, those on
+    open seams in a mesh (:func:`_stitchable`)."""
+    group = coincident_groups(verts)
+    n_groups = int(group.max()) + 1
+    if n_groups == len(verts):
+        return verts, faces, vertex_map
+    if len(faces):
+        group = _stitchable(verts, faces, group)
+        n_groups = int(group.max()) + 1
+        if n_groups == len(verts):
+            return verts, faces, vertex_map
+    first = np.full(n_groups, len(verts), np.int64)
+    np.minimum.at(first, group, np.arange(len(verts)))
+    notes.append(f"merged {len(verts) - n_groups} duplicate vertices")
+    verts = verts[first]
+    faces = group[faces] if len(faces) else faces
+    return verts, faces, _compose(vertex_map, group)
+
+
+def _stitchable(verts, faces, group):
+    """``[V]`` labels that merge only the coincident groups of a mesh that are a repair, numbered
+    by first occurrence: those whose every used vertex lies on a boundary edge (an open seam),
+    and those in which faces use at most one vertex. The identity when there are none, or when
+    stitching them would make the mesh non-manifold where it was not."""
+    from rfmnet.geometry.topology import undirected_edge_keys
+
+    n = len(verts)
+    keys = undirected_edge_keys(faces, n)
+    uniq, counts = np.unique(keys, return_counts=True)
+    boundary_edges = uniq[counts == 1]
+    on_boundary = np.zeros(n, bool)
+    on_boundary[boundary_edges // n] = True
+    on_boundary[boundary_edges % n] = True
+    used = np.zeros(n, bool)
+    used[faces.reshape(-1)] = True
+    size = np.bincount(group)
+    n_used = np.bincount(group, weights=used.astype(float))
+    n_inner = np.bincount(group, weights=(used & ~on_boundary).astype(float))
+    # stitched: an open seam (every used member on the boundary), or copies that no face uses
+    # beside at most one that faces do (those copies would otherwise be dropped)
+    merge = (size > 1) & ((n_inner == 0) | (n_used <= 1))
+    identity = np.arange(n, dtype=np.int64)
+    if not merge.any():
+        return identity
+    # merged vertices take their group's label; the others keep their own: renumber by first use
+    label = np.where(merge[group], group + n, identity)
+    _, first, inverse = np.unique(label, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    stitched = rank[inverse.reshape(-1)]
+    if _is_nonmanifold(stitched[faces], len(first)) and not _is_nonmanifold(faces, n):
+        return identity
+    return stitched
 
 
 def _orient(verts, faces, notes):

@@ -15,7 +15,7 @@ import numpy as np
 
 from rfmnet.errors import ConfigError, ShapeError
 from rfmnet.geometry.cache import OperatorCache, cache_key
-from rfmnet.geometry.checks import clean_shape
+from rfmnet.geometry.checks import clean_shape, has_coincident_vertices
 from rfmnet.geometry.eigen import eigendecomposition
 from rfmnet.geometry.geodesics.heat import CLOUD_NEIGHBORS, MIN_CLOUD_POINTS
 from rfmnet.geometry.io import read_shape
@@ -129,6 +129,7 @@ def preprocess_arrays(
         area=float(area),
         vertex_map=clean.vertex_map,
         features=features,
+        repairs=list(clean.notes),
     )
 
 
@@ -266,7 +267,12 @@ def preprocess_cached(
         name: used in messages and stored in the shape (also on a cache hit).
     """
     cloud = cfg.as_cloud or len(faces) == 0
-    key = cache_key(verts, faces, key_options(cfg, cloud=cloud, faceless=len(faces) == 0))
+    options = key_options(cfg, cloud=cloud, faceless=len(faces) == 0)
+    if len(faces) and has_coincident_vertices(verts):
+        # before 2026-12-25 every coincident vertex of a mesh was merged: such a mesh's entries
+        # from then hold other operators and must not be found
+        options["coincident"] = "seams"
+    key = cache_key(verts, faces, options)
     if cache is not None:
         shape = cache.load(key)
         if shape is not None:
