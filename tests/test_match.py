@@ -306,7 +306,7 @@ def test_bad_inputs_are_one_line_errors_naming_the_file(tiny_ckpt, shape, tmp_pa
             assert str(bad) in str(err.value) and "\n" not in str(err.value)
     with pytest.raises(ConfigError, match="does not exist"):
         match_shapes(path, path, tmp_path / "none.ckpt", tmp_path / "out")
-    with pytest.raises(ConfigError, match="cannot be loaded"):
+    with pytest.raises(ConfigError, match=f"checkpoint {garbage} is unreadable"):
         match_shapes(path, path, garbage, tmp_path / "out")
     assert not (tmp_path / "out").exists()
 

@@ -3,7 +3,9 @@
 - ``find_checkpoint``: ``ckpt_path=last`` is the run's ``last.ckpt``, or (when that file is
   unreadable) the newest readable checkpoint of the run, with a warning; an explicit path must
   be readable. Every candidate is loaded once here, before any data work, so a truncated file
-  is a one-line error naming it instead of a torch traceback after preprocessing.
+  is a one-line error naming it instead of a torch traceback after preprocessing. Files are
+  read by :func:`rfmnet.lit.checkpoint_io.read_checkpoint` (``weights_only``: no code ever
+  runs); a file refused as unsafe is an error, never skipped for an older checkpoint.
 - ``resumed_config``: a resume continues the run it resumes. Its config is the one stored in the
   checkpoint; the freshly composed config only contributes the keys that cannot change the
   result (``RESUME_SAFE``: a longer schedule, logging, progress bars, workers...). Any other key
@@ -21,6 +23,7 @@ from typing import Any
 import torch
 
 from rfmnet.errors import ConfigError
+from rfmnet.lit.checkpoint_io import CheckpointError, UnsafeCheckpointError, read_checkpoint
 
 log = logging.getLogger(__name__)
 
@@ -58,25 +61,6 @@ _INTERPOLATION = re.compile(r"\$\{([\w.]+)\}")
 GLOBAL_GROUPS = ("experiment", "debug", "sweep", "launcher")
 
 
-class CheckpointError(ConfigError):
-    """A checkpoint cannot be read."""
-
-
-def read_checkpoint(path: str | Path) -> dict:
-    """Load a checkpoint on the CPU, or raise ``CheckpointError`` naming the file."""
-    path = Path(path)
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # truncated, not a torch file, unreadable
-        raise CheckpointError(
-            f"checkpoint {path} is unreadable ({type(exc).__name__}: {str(exc)[:120]}); it is "
-            "truncated or not a checkpoint: resume from another one (ckpt_path=PATH) or delete it"
-        ) from exc
-    if not isinstance(ckpt, dict) or "state_dict" not in ckpt or "global_step" not in ckpt:
-        raise CheckpointError(f"{path} is not a Lightning checkpoint (no state_dict/global_step)")
-    return ckpt
-
-
 def find_checkpoint(ckpt_path: str | None, run_dir: Path) -> tuple[Path, dict] | None:
     """The checkpoint to resume and its contents (``None`` without ``ckpt_path``).
 
@@ -90,8 +74,6 @@ def find_checkpoint(ckpt_path: str | None, run_dir: Path) -> tuple[Path, dict] |
         return None
     if ckpt_path != "last":
         path = Path(ckpt_path)
-        if not path.is_file():
-            raise ConfigError(f"ckpt_path={ckpt_path} does not exist")
         return path, read_checkpoint(path)
     folder = run_dir / "checkpoints"
     last = folder / "last.ckpt"
@@ -102,6 +84,8 @@ def find_checkpoint(ckpt_path: str | None, run_dir: Path) -> tuple[Path, dict] |
         )
     try:
         return last, read_checkpoint(last)
+    except UnsafeCheckpointError:
+        raise  # a payload in the run's folder: the user must know, not resume around it
     except CheckpointError as exc:
         first_error = exc
     best: tuple[int, Path, dict] | None = None
@@ -110,6 +94,8 @@ def find_checkpoint(ckpt_path: str | None, run_dir: Path) -> tuple[Path, dict] |
             continue
         try:
             ckpt = read_checkpoint(path)
+        except UnsafeCheckpointError:
+            raise
         except CheckpointError:
             continue
         if best is None or ckpt["global_step"] > best[0]:
@@ -153,8 +139,9 @@ def resumed_config(
     out = dict(old)
     problems = []
     for key in sorted(set(new) | set(old)):
-        if key not in old:  # a key newer than the checkpoint: its default
-            out[key] = new[key]
+        if key not in old:  # a key newer than the checkpoint: its default, in the run's groups
+            if _in_the_runs_groups(key, old, new):
+                out[key] = new[key]
             continue
         if key not in new or new[key] == old[key]:
             continue
@@ -178,6 +165,25 @@ def resumed_config(
             "pass a larger trainer.max_steps to train on"
         )
     return _unflatten(out)
+
+
+def _in_the_runs_groups(key: str, old: Mapping[str, Any], new: Mapping[str, Any]) -> bool:
+    """Does ``key``, absent from the run's flattened config ``old``, belong to the same config
+    group choices as the run (so that it is an option added since, whose default the resume
+    takes)? Not when a node on its path is missing from the run (``logger.tensorboard`` for a
+    run with ``logger=csv``) or names another choice than the run's (``fmap.name``: the
+    command's default ``wavelet``, the run's ``ot``): those keys are the command's defaults of
+    another choice, and a resume is the run's own choice."""
+    parts = key.split(".")
+    for depth in range(1, len(parts)):
+        node = ".".join(parts[:depth])
+        if not any(k.startswith(node + ".") for k in old):
+            return False
+        for ident in ("name", "_target_"):
+            ours, theirs = old.get(f"{node}.{ident}"), new.get(f"{node}.{ident}")
+            if ours is not None and theirs is not None and ours != theirs:
+                return False
+    return True
 
 
 def _override_keys(overrides: Iterable[str]) -> tuple[str, ...] | None:

@@ -10,7 +10,6 @@ from collections.abc import Iterable
 from pathlib import Path
 
 import lightning as L
-import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
@@ -18,7 +17,7 @@ from rfmnet.atomic import atomic_write_text
 from rfmnet.cli.builders import build_datamodule
 from rfmnet.cli.checkpoints import find_checkpoint, load_initial_weights, resumed_config
 from rfmnet.cli.config_checks import check_run_config
-from rfmnet.lit.checkpoint_io import AtomicCheckpointIO
+from rfmnet.lit.checkpoint_io import AtomicCheckpointIO, read_checkpoint
 from rfmnet.lit.module import RFMNetModule
 from rfmnet.lit.resume import ResumeState
 from rfmnet.runtime import torch_settings
@@ -118,7 +117,7 @@ def _run_training(
         record = dm.splits_record()
         atomic_write_text(run_dir / "splits.json", json.dumps(record, indent=1) + "\n")
     start = time.perf_counter()
-    trainer.fit(model, datamodule=dm, ckpt_path=ckpt_path)
+    trainer.fit(model, datamodule=dm, ckpt_path=ckpt_path, weights_only=True)
     train_time = time.perf_counter() - start
     _save_newest_last(trainer)
     best = _best_checkpoint(trainer, validate)
@@ -189,7 +188,7 @@ def _save_newest_last(trainer) -> None:
         path = Path(cb.dirpath) / f"{cb.CHECKPOINT_NAME_LAST}{cb.FILE_EXTENSION}"
         saved = -1
         if path.exists():
-            saved = int(torch.load(path, map_location="cpu", weights_only=False)["global_step"])
+            saved = int(read_checkpoint(path)["global_step"])
         if saved != trainer.global_step:
             trainer.save_checkpoint(path)
             cb.last_model_path = str(path)

@@ -10,14 +10,28 @@ import torch
 from rfmnet.data.pairs import shape_tensors
 from rfmnet.data.shapeset import ShapeSet
 from rfmnet.geometry.shape import SpectralShape
+from rfmnet.lit.checkpoint_io import CheckpointError, read_checkpoint
 from rfmnet.lit.module import RFMNetModule
 
 
 def load_model(ckpt_path: str | os.PathLike, map_location: str = "cpu") -> RFMNetModule:
-    """Rebuild a trained ``RFMNetModule`` from its checkpoint alone (eval mode)."""
-    if not os.path.isfile(ckpt_path):
-        raise FileNotFoundError(f"checkpoint {ckpt_path} does not exist")
-    model = RFMNetModule.load_from_checkpoint(ckpt_path, map_location=map_location)
+    """Rebuild a trained ``RFMNetModule`` from its checkpoint alone (eval mode), never running
+    code from the file.
+
+    Raises:
+        CheckpointError: the file is missing, unreadable, refused (it holds more than tensors
+            and plain values) or not a checkpoint of this project.
+    """
+    read_checkpoint(ckpt_path)  # a one-line error naming the file, before Lightning reads it
+    try:
+        model = RFMNetModule.load_from_checkpoint(
+            ckpt_path, map_location=map_location, weights_only=True
+        )
+    except Exception as exc:  # a Lightning checkpoint of another project, or of another rfmnet
+        raise CheckpointError(
+            f"checkpoint {ckpt_path} cannot be loaded as an rfmnet model ({type(exc).__name__}: "
+            f"{str(exc)[:120]}); pass a checkpoint that train.py wrote"
+        ) from exc
     return model.eval()
 
 

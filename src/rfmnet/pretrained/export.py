@@ -24,6 +24,7 @@ import torch
 
 from rfmnet.atomic import atomic_write_bytes
 from rfmnet.errors import ConfigError
+from rfmnet.lit.checkpoint_io import read_checkpoint
 
 #: the entries of a Lightning checkpoint that loading a model for evaluation reads
 KEPT = (
@@ -52,10 +53,7 @@ def export_checkpoint(
     Raises:
         ConfigError: ``src`` is not a readable checkpoint of this project.
     """
-    try:
-        ckpt = torch.load(src, map_location="cpu", weights_only=False)
-    except Exception as exc:  # noqa: BLE001 - any unreadable file is the same error
-        raise ConfigError(f"cannot read checkpoint {src}: {exc}") from exc
+    ckpt = read_checkpoint(src)
     missing = [k for k in ("state_dict", "hyper_parameters") if k not in ckpt]
     if missing or "config" not in ckpt.get("hyper_parameters", {}):
         raise ConfigError(
