@@ -39,4 +39,13 @@ def main(cfg: DictConfig) -> dict:
 
 
 if __name__ == "__main__":
+    import sys
+
+    from rfmnet.cli.argv import check_override_syntax
+    from rfmnet.errors import ConfigError
+
+    try:
+        check_override_syntax(sys.argv[1:], "eval.py")
+    except ConfigError as exc:
+        sys.exit(str(exc))
     main()

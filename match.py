@@ -39,8 +39,11 @@ if __name__ == "__main__":
     from rfmnet.cli.match import positional_argv
     from rfmnet.errors import ConfigError
 
+    from rfmnet.cli.argv import check_override_syntax
+
     try:
         sys.argv = positional_argv(sys.argv)  # python match.py SRC TGT -> src=SRC tgt=TGT
+        check_override_syntax(sys.argv[1:], "match.py")
     except ConfigError as exc:
         sys.exit(f"match.py: {exc}")
     main()

@@ -37,7 +37,13 @@ def main(cfg: DictConfig) -> float | None:
 if __name__ == "__main__":
     import sys
 
+    from rfmnet.cli.argv import check_override_syntax
     from rfmnet.cli.train import resume_argv
+    from rfmnet.errors import ConfigError
 
+    try:
+        check_override_syntax(sys.argv[1:], "train.py")
+    except ConfigError as exc:
+        sys.exit(str(exc))
     sys.argv = resume_argv(sys.argv)  # a resume runs in its run dir, keeps its .hydra files
     main()

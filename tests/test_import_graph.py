@@ -19,7 +19,8 @@ in ``rfmnet.data.humans.generate`` and ``rfmnet.geometry.geodesics.oracle``).
 
 Layers (:data:`LAYERS`, lowest first). A module imports only from its own layer or a lower one:
 
-0. ``errors``, ``atomic``, ``registry``, ``runtime``, ``batching`` -- helpers with no domain;
+0. ``errors``, ``atomic``, ``registry``, ``runtime``, ``batching``, ``text`` -- helpers with no
+   domain;
 1. ``geometry`` -- one shape: I/O, operators, descriptors, geodesics (the ``.mat`` reader);
 2. ``viz`` -- plots and color transfer of arrays and shapes;
 3. ``data`` -- datasets on disk, shape sets, pairs, the data module, the ``dist/*.mat`` writer;
@@ -48,7 +49,7 @@ KNOWN_CYCLES: list[list[str]] = []  # none: add one only with a comment saying w
 
 #: the layers, lowest first: each the top-level modules and packages of ``rfmnet`` in it
 LAYERS: list[tuple[str, ...]] = [
-    ("errors", "atomic", "registry", "runtime", "batching"),
+    ("errors", "atomic", "registry", "runtime", "batching", "text"),
     ("geometry",),
     ("viz",),
     ("data",),

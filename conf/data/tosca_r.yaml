@@ -5,3 +5,4 @@ name: TOSCA_r
 pairs: category
 train_split: auto
 test_split: auto
+test_in_train: true        # the paper's protocol: unsupervised training on all 76 shapes

@@ -21,6 +21,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import BinaryIO
 
+from rfmnet.text import printable
+
 __all__ = ["atomic_open", "atomic_write_bytes", "atomic_write_text"]
 
 
@@ -65,5 +67,6 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` (UTF-8) to ``path`` atomically (see :func:`atomic_open`)."""
-    atomic_write_bytes(path, text.encode("utf-8"))
+    """Write ``text`` (UTF-8; bytes of a file name that are not UTF-8 as ``\\xNN``, see
+    :func:`rfmnet.text.printable`) to ``path`` atomically (see :func:`atomic_open`)."""
+    atomic_write_bytes(path, printable(text).encode("utf-8"))

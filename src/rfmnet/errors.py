@@ -9,6 +9,17 @@ class ShapeError(ValueError):
     """A mesh or point cloud that cannot be processed as given (bad values, bad topology)."""
 
 
+class TooFewVerticesError(ShapeError):
+    """A shape with no more vertices than the eigenpairs ``k`` it needs (``n_verts``, ``k``)."""
+
+    def __init__(self, message: str, n_verts: int, k: int):
+        super().__init__(message)
+        self.n_verts, self.k = int(n_verts), int(k)
+
+    def __reduce__(self):  # across the preprocessing worker processes, with its fields
+        return (type(self), (str(self), self.n_verts, self.k))
+
+
 class ShapeReadError(ShapeError):
     """A shape file that is unreadable, truncated or in an unsupported format."""
 

@@ -38,6 +38,7 @@ Notation: ``V_src`` / ``V_tgt`` vertices in the files, ``m`` / ``n`` after valid
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -51,7 +52,8 @@ import numpy as np
 
 from rfmnet.atomic import atomic_write_text
 from rfmnet.data.rotate import turned, up_rotation
-from rfmnet.errors import ConfigError, ShapeError
+from rfmnet.errors import ConfigError, ShapeError, TooFewVerticesError
+from rfmnet.geometry.geodesics.heat import MIN_CLOUD_POINTS
 from rfmnet.geometry.preprocess import PreprocessConfig
 
 log = logging.getLogger(__name__)
@@ -190,11 +192,30 @@ def match_shapes(
     }
     if tta_cfg is not None:
         summary["tta"] = {**asdict(tta_cfg), "losses": losses}
-    with _stage(times, "write"):
-        out_dir.mkdir(parents=True, exist_ok=True)
-        _write_outputs(out_dir, src, tgt, raw_x, raw_y, x, y, p2p, p2p_files, C)
-    _write_summary(out_dir, summary, times, time.perf_counter() - start)
+    created = not out_dir.exists()
+    try:
+        with _stage(times, "write"):
+            out_dir.mkdir(parents=True, exist_ok=True)
+            _write_outputs(out_dir, src, tgt, raw_x, raw_y, x, y, p2p, p2p_files, C)
+        _write_summary(out_dir, summary, times, time.perf_counter() - start)
+    except OSError as exc:  # a full disk, a read-only folder: no half set of results
+        _remove_outputs(out_dir, created)
+        raise ConfigError(
+            f"could not write the results into {out_dir} ({exc.strerror or exc}); nothing was "
+            "left there: free space there or pass another out=DIR"
+        ) from exc
     return {**summary, "p2p": p2p_files, "C": C}
+
+
+def _remove_outputs(out_dir: Path, created: bool) -> None:
+    """Remove the result files a failed write left in ``out_dir`` (new or empty before, so they
+    are all ours), and the folder itself when this run created it."""
+    for name in (*OUTPUT_FILES, "summary.json"):
+        with contextlib.suppress(OSError):
+            (out_dir / name).unlink(missing_ok=True)
+    if created:
+        with contextlib.suppress(OSError):
+            out_dir.rmdir()
 
 
 def _tta_config(refine: str | None, tta: Mapping | None):
@@ -282,22 +303,11 @@ def _adapted(model, x, y, cfg) -> tuple:
 
 
 def load_checkpoint(path: str | os.PathLike):
-    """:func:`rfmnet.lit.predict.load_model`, with a one-line :class:`ConfigError` for a missing
-    or unreadable file."""
+    """:func:`rfmnet.lit.predict.load_model`: a one-line :class:`ConfigError` for a missing,
+    unreadable or refused file."""
     from rfmnet.lit.predict import load_model
 
-    if not Path(path).is_file():
-        raise ConfigError(
-            f"checkpoint {path} does not exist; pass ckpt_path=PATH (a checkpoint of this "
-            "project, e.g. outputs/train/.../checkpoints/last.ckpt) or ckpt_path=pretrained"
-        )
-    try:
-        return load_model(path)
-    except Exception as exc:  # truncated file, not a checkpoint, another project's
-        raise ConfigError(
-            f"checkpoint {path} cannot be loaded as an rfmnet model ({type(exc).__name__}: "
-            f"{str(exc)[:120]}); pass a checkpoint that train.py wrote"
-        ) from exc
+    return load_model(path)
 
 
 def checkpoint_preprocessing(model, components: str | None = None) -> PreprocessConfig:
@@ -379,6 +389,15 @@ def _preprocess(path: Path, raw, cfg: PreprocessConfig, cache):
 
     try:
         shape = preprocess_cached(raw[0], raw[1], cfg, cache, name=str(path))
+    except TooFewVerticesError as exc:  # k is the checkpoint's here, not an option
+        raise TooFewVerticesError(
+            f"{path}: has {exc.n_verts} points after validation, but the checkpoint's model "
+            f"uses k={exc.k} eigenpairs and needs more than that (a point cloud: at least "
+            f"{MIN_CLOUD_POINTS}): use a finer mesh or a denser cloud, or a checkpoint trained "
+            "with a smaller k (python train.py k=N)",
+            exc.n_verts,
+            exc.k,
+        ) from None
     except ShapeError as exc:
         if str(path) in str(exc):
             raise

@@ -208,7 +208,7 @@ def test_invalid_dist_mat_is_an_error_naming_the_file_and_the_fix(tmp_path, how,
         GeodesicOracle(v, f, dist_mat_path=path)
     msg = str(err.value)
     assert "\n" not in msg and msg.startswith(f"{path}: ")
-    assert f"python -m rfmnet.data.geodesics {tmp_path / 'MINE'} --overwrite" in msg
+    assert f"python -m rfmnet.data.geodesics {tmp_path / 'MINE'} --in-place --overwrite" in msg
     assert "--shapes s" in msg and "or delete it" in msg
     if how != "inf_connected":  # without the faces, inf is judged by symmetry alone
         with pytest.raises(ShapeReadError, match=match):

@@ -8,6 +8,7 @@ eigenpairs in the cache) run in the datamodule's setup, before any training step
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 from rfmnet.errors import ConfigError
@@ -22,7 +23,8 @@ def check_run_config(cfg: Mapping) -> None:
 
     Raises:
         ConfigError: lstsq with fewer learned features than ``k``; a partial dataset with a
-            full-shape-only input descriptor; a dataset descriptor that is not the backbone's
+            full-shape-only input descriptor; a non-positive learning rate or a negative weight
+            decay; ``trainer.max_steps=0``; a dataset descriptor that is not the backbone's
             input.
     """
     backbone = cfg.get("backbone") or {}
@@ -47,9 +49,34 @@ def check_run_config(cfg: Mapping) -> None:
             "backbone.input_features=xyz"
         )
 
+    _check_optim(cfg.get("optim") or {})
+    trainer = cfg.get("trainer") or {}
+    if trainer.get("max_steps") == 0:
+        raise ConfigError(
+            "trainer.max_steps=0 trains nothing (its checkpoint would be reported as the best "
+            "one): give a positive number of steps; to score the untrained network, run "
+            "python eval.py baseline=untrained ckpt_path=PATH"
+        )
+
     data_feature = data.get("feature")
     if data_feature is not None and data_feature != feature:
         raise ConfigError(
             f"data.feature={data_feature} but backbone.input_features={feature}: set "
             f"data.feature={feature} (or pick the backbone that reads {data_feature})"
         )
+
+
+def _check_optim(optim: Mapping) -> None:
+    """The optimizer's numbers: a positive, finite ``lr``; ``weight_decay`` and ``momentum``
+    (where given) finite and not negative."""
+    lr = optim.get("lr")
+    if lr is not None and not (_finite(lr) and lr > 0):
+        raise ConfigError(f"optim.lr={lr!r}: the learning rate must be a positive number")
+    for key in ("weight_decay", "momentum"):
+        value = optim.get(key)
+        if value is not None and not (_finite(value) and value >= 0):
+            raise ConfigError(f"optim.{key}={value!r}: must be a number >= 0")
+
+
+def _finite(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)

@@ -10,13 +10,14 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from rfmnet.baselines import baseline_predictor
 from rfmnet.cli.builders import build_datamodule, evaluate_model_on_data
 from rfmnet.errors import ConfigError
 from rfmnet.lit.orient import orient_settings
 from rfmnet.metrics.evaluate import evaluate_with, evaluation_pairs
+from rfmnet.metrics.geodesic_error import check_norm
 from rfmnet.pretrained import resolve_checkpoint
 from rfmnet.runtime import torch_settings
 
@@ -50,6 +51,7 @@ def run_evaluation(cfg: DictConfig, out_dir: Path, overrides: list[str] | None =
 
 
 def _run_evaluation(cfg: DictConfig, out_dir: Path, overrides: list[str] | None = None) -> dict:
+    check_norm(cfg.norm)  # before any data or model work
     if cfg.baseline is not None and cfg.baseline not in BASELINES:
         raise ConfigError(f"unknown baseline {cfg.baseline!r}; use one of {BASELINES}")
     if cfg.baseline in NEEDS_CKPT and cfg.ckpt_path is None:
@@ -107,6 +109,7 @@ def _run_evaluation(cfg: DictConfig, out_dir: Path, overrides: list[str] | None 
         cfg.progress,
         cfg.save_maps,
         n_color_pairs=0,
+        extra=lambda: {"train_dataset": None},  # a method without training
         **rows,
     )
 
@@ -134,8 +137,15 @@ def _refinement(cfg: DictConfig, model, refine):
     return None, f"+{refine}" if refine else ""
 
 
+#: data keys that belong to the machine, not to the model: a checkpoint's stored values (the
+#: training machine's cache folder, its core count) never override this machine's
+MACHINE_LOCAL = ("cache_dir", "n_workers", "num_workers", "progress")
+
+
 def _checkpoint_data(cfg: DictConfig, model, overrides: list[str] | None) -> DictConfig:
-    """``cfg.data``, or the checkpoint's data config when the command did not choose one."""
+    """``cfg.data``, or the checkpoint's data config when the command did not choose one (with
+    this machine's :data:`MACHINE_LOCAL` keys, and its data root where the checkpoint's is not
+    on this machine)."""
     if overrides is None:
         return cfg.data
     keys = [o.split("=", 1)[0].lstrip("+~") for o in overrides]
@@ -146,6 +156,15 @@ def _checkpoint_data(cfg: DictConfig, model, overrides: list[str] | None) -> Dic
         log.warning("%s stores no data config; evaluating on data=%s", cfg.ckpt_path, cfg.data.name)
         return cfg.data
     data = OmegaConf.create(stored)
+    with open_dict(data):
+        for key in MACHINE_LOCAL:  # where this machine caches, how many workers: its own
+            if key in cfg.data:
+                data[key] = OmegaConf.select(cfg.data, key)
+        if data.get("root") is not None and not Path(str(data.root)).is_dir():
+            log.info(
+                "the checkpoint's data root %s is not on this machine: %s", data.root, cfg.data.root
+            )
+            data.root = cfg.data.root
     dotlist = [o.lstrip("+") for o in overrides if o.lstrip("+~").startswith("data.")]
     if dotlist:
         data = OmegaConf.merge(data, OmegaConf.from_dotlist([d[len("data.") :] for d in dotlist]))

@@ -13,6 +13,9 @@ drops two messages that say nothing about the run:
   checkpoint holds the state after the optimizer step, which is what a resume needs), and
   torch's deprecation of ``LeafSpec`` that Lightning's own code triggers.
 
+Every record is made printable first (:class:`PrintableRecords`): a file name that is not UTF-8
+would otherwise make the console and file handlers fail.
+
 Outside Hydra (``run_training`` from Python) nothing changes: there Lightning's handler is the
 only one. :func:`configure_cli_logging` does the same by hand.
 """
@@ -24,6 +27,8 @@ import warnings
 from typing import Any
 
 from hydra.experimental.callback import Callback
+
+from rfmnet.text import printable
 
 #: loggers that ``import lightning`` gives console handlers of their own
 LIGHTNING_LOGGERS = ("lightning", "lightning.pytorch", "lightning.fabric")
@@ -39,6 +44,21 @@ IGNORED_WARNINGS = (
     r"Using ModelCheckpoint with manual optimization and every_n_train_steps",
     r"`isinstance\(treespec, LeafSpec\)` is deprecated",
 )
+
+
+class PrintableRecords(logging.Filter):
+    """Shows the bytes of a file name that are not UTF-8 as ``\\xNN`` in a record (a handler
+    writing UTF-8 would fail on them), passes every record."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        try:
+            message = record.getMessage()
+        except Exception:  # noqa: BLE001 - a malformed record: logging reports it itself
+            return True
+        clean = printable(message)
+        if clean != message:
+            record.msg, record.args = clean, None
+        return True
 
 
 class DropLightningTip(logging.Filter):
@@ -59,6 +79,9 @@ def configure_cli_logging() -> None:
     import lightning.fabric  # noqa: F401
     import lightning.pytorch  # noqa: F401
 
+    for handler in logging.getLogger().handlers:
+        if not any(isinstance(f, PrintableRecords) for f in handler.filters):
+            handler.addFilter(PrintableRecords())
     if logging.getLogger().handlers:
         for name in LIGHTNING_LOGGERS:
             logger = logging.getLogger(name)

@@ -58,6 +58,19 @@ def preprocess_config(preprocess: dict | None, k: int, feature: str) -> Preproce
     return PreprocessConfig(**pre)
 
 
+def _pair_cap(key: str, value, minimum: int = 1) -> int | None:
+    """``data.<key>`` as a cap on a number of pairs: ``None`` (all) or an integer of at least
+    ``minimum``; anything else is a :class:`ConfigError`."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ConfigError(
+            f"data.{key}={value!r}: use an integer >= {minimum} (a cap on the pairs) or null "
+            "(all pairs)"
+        )
+    return int(value)
+
+
 def _check_inputs(k: int, preprocess_k: int, pairs: str, full_name: str | None) -> None:
     """The model's ``k`` fits the preprocessed eigenpairs; partial pairs name their full set."""
     if k > preprocess_k:
@@ -163,6 +176,9 @@ class ShapePairDataModule(L.LightningDataModule):
         rotate_pairs: ``each``: every shape of a training pair turned by its own draw;
             ``together``: both by one draw, so the pair stays aligned (its shapes in one frame).
         test_rotate_axis: the axis of ``test_rotate`` (``so3`` with ``random``: any rotation).
+        test_in_train: test shapes may be in the training split (an unsupervised protocol that
+            trains on every shape, as TOSCA_r's); otherwise such an overlap is an error (a
+            dataset without any split, where both are every shape, only warns).
     """
 
     def __init__(
@@ -199,6 +215,7 @@ class ShapePairDataModule(L.LightningDataModule):
         test_rotate: float | str | None = None,
         test_rotate_axis: str = "z",
         rotate_pairs: str = "each",
+        test_in_train: bool = False,
     ):
         super().__init__()
         self.name = name
@@ -216,8 +233,10 @@ class ShapePairDataModule(L.LightningDataModule):
         _check_inputs(self.k, self.preprocess.k, pairs, full_name)
         self.geodesic_method, self.cache_dir = geodesic_method, cache_dir
         self.n_workers, self.num_workers = n_workers, num_workers
-        self.max_val_pairs, self.max_test_pairs = max_val_pairs, max_test_pairs
-        self.max_train_pairs, self.seed, self.progress = max_train_pairs, seed, progress
+        self.max_val_pairs = _pair_cap("max_val_pairs", max_val_pairs, minimum=0)
+        self.max_test_pairs = _pair_cap("max_test_pairs", max_test_pairs)
+        self.max_train_pairs = _pair_cap("max_train_pairs", max_train_pairs)
+        self.seed, self.progress = seed, progress
         self.cloud_augment, self.cloud_copies = float(cloud_augment), int(cloud_copies)
         _check_cloud_augment(cloud_augment, cloud_copies, pairs)
         self.cloud_scan = scan_settings(cloud_scan, cloud_augment)
@@ -227,6 +246,7 @@ class ShapePairDataModule(L.LightningDataModule):
         if rotate_pairs not in ("each", "together"):
             raise ConfigError(f"data.rotate_pairs={rotate_pairs!r}: use each or together")
         self.rotate_pairs = rotate_pairs
+        self.test_in_train = bool(test_in_train)
         self.train_sampler: EpochSampler | None = None
         self.train_set: ShapeSet | None = None
         self.train_clouds: CloudTwins | None = None
@@ -250,15 +270,7 @@ class ShapePairDataModule(L.LightningDataModule):
         test = resolve_split(test_files, self.test_split, "test")
         same = (self.test_root.resolve(), self.test_name) == (self.root.resolve(), self.name)
         in_test = set(test) if same else set()
-        if same and set(train) == set(test):
-            log.warning(
-                "%s: the training and test splits are the same %d shapes (no train.txt / "
-                "test.txt in %s): test numbers then measure fitting, not generalization; write "
-                "the list files or set data.train_split / data.test_split",
-                self.name,
-                len(train),
-                files.folder,
-            )
+        self._check_test_in_train(files, train, test, in_test)
         spec = self.val_split
         if spec == "auto":
             spec = "file" if "val" in files.split_files else "holdout"
@@ -280,6 +292,43 @@ class ShapePairDataModule(L.LightningDataModule):
         if not train:
             raise ConfigError(f"{self.name}: no training shape is left after the validation split")
         return {"train": train, "val": val, "test": test}
+
+    def _check_test_in_train(self, files, train: list[str], test: list[str], in_test: set) -> None:
+        """Test shapes in the training split are an error, unless ``data.test_in_train`` says
+        they are meant (an unsupervised protocol that trains on every shape, as TOSCA_r's), or
+        the dataset has no split at all (no list files, no split given: a warning)."""
+        overlap = sorted(n for n in train if n in in_test)
+        if not overlap:
+            return
+        unsplit = self.train_split == self.test_split == "auto" and not {"train", "test"} & set(
+            files.split_files
+        )
+        if self.test_in_train:
+            log.info(
+                "%s: %d of the %d test shapes are trained on (data.test_in_train=true)",
+                self.name,
+                len(overlap),
+                len(test),
+            )
+        elif unsplit:
+            log.warning(
+                "%s: the training and test splits are the same %d shapes (no train.txt / "
+                "test.txt in %s): test numbers then measure fitting, not generalization; write "
+                "the list files or set data.train_split / data.test_split (data.test_in_train="
+                "true says it is meant)",
+                self.name,
+                len(train),
+                files.folder,
+            )
+        else:
+            raise ConfigError(
+                f"{self.name}: {len(overlap)} test shapes are in the training split too (e.g. "
+                f"{overlap[:3]}; train split {self.train_split!r}, test split "
+                f"{self.test_split!r}); a test number must come from shapes never trained on: "
+                "fix the list files or data.train_split / data.test_split, or pass "
+                "data.test_in_train=true if training on them is meant (an unsupervised "
+                "protocol that trains on every shape)"
+            )
 
     def _holdout(self, train: list[str], in_test: set[str]) -> list[str]:
         candidates = [n for n in train if n not in in_test]

@@ -58,7 +58,8 @@ def check_row_counts(corres: dict[str, np.ndarray], dataset: str) -> None:
     lengths = {name: len(c) for name, c in corres.items()}
     values, counts = np.unique(list(lengths.values()), return_counts=True)
     if len(values) > 1:
-        common = int(values[np.argmax(counts)])
+        # the most frequent length; on a tie the longest (a file cut short is the likely damage)
+        common = int(max(zip(counts, values, strict=True))[1])
         odd = [f"{n} ({r} rows)" for n, r in lengths.items() if r != common][:5]
         raise CorrespondenceError(
             f"{dataset}: .vts files have different row counts (most have {common}); "

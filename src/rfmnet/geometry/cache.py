@@ -72,12 +72,22 @@ class OperatorCache:
             return None
 
     def save(self, key: str, shape: SpectralShape) -> None:
+        """Write the entry atomically. The cache only saves time: a write that fails (a full
+        disk, a read-only folder) is a warning, leaves no partial file, and the work goes on."""
         path = self.path(key)
         if path is None:
             return
         buf = io.BytesIO()
         np.savez(buf, key=np.array(key), version=np.array(FORMAT_VERSION), **_pack(shape))
-        atomic_write_bytes(path, buf.getvalue())
+        try:
+            atomic_write_bytes(path, buf.getvalue())
+        except OSError as exc:
+            log.warning(
+                "operator cache: could not write %s (%s); going on without caching this shape "
+                "(free space there, or set RFMNET_CACHE to another folder)",
+                path,
+                exc.strerror or exc,
+            )
 
 
 def _pack(s: SpectralShape) -> dict[str, np.ndarray]:

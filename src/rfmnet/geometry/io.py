@@ -34,6 +34,11 @@ def read_shape(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
         ShapeReadError: the file is missing, unreadable, truncated or of an unknown format.
     """
     path = Path(path)
+    if path.is_dir():
+        raise ShapeReadError(
+            f"shape file {path} is a folder, not a file; pass a mesh or point-cloud file "
+            "(.off, .ply, .obj)"
+        )
     if not path.is_file():
         raise ShapeReadError(f"shape file {path} does not exist")
     suffix = path.suffix.lower()

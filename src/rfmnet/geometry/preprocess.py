@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rfmnet.errors import ConfigError, ShapeError
+from rfmnet.errors import ConfigError, ShapeError, TooFewVerticesError
 from rfmnet.geometry.cache import OperatorCache, cache_key
 from rfmnet.geometry.checks import clean_shape, has_coincident_vertices
 from rfmnet.geometry.eigen import eigendecomposition
@@ -138,19 +138,23 @@ def _check_vertex_count(name: str, v: np.ndarray, f: np.ndarray, cfg: Preprocess
     ``cfg.as_cloud``) needs ``MIN_CLOUD_POINTS``, and any shape more than ``cfg.k``."""
     if (len(f) == 0 or cfg.as_cloud) and len(v) < MIN_CLOUD_POINTS:
         need = max(MIN_CLOUD_POINTS, cfg.k + 1)
-        raise ShapeError(
+        raise TooFewVerticesError(
             f"{name}: point cloud of {len(v)} vertices (points) after validation; at least "
             f"{need} are needed: geodesic distances on a cloud use potpourri3d's "
             f"{CLOUD_NEIGHBORS} nearest neighbours per point (a fixed count, which "
             f"data.preprocess.cloud_neighbors={cfg.cloud_neighbors}, the Laplacian's, does not "
             f"change) and k={cfg.k} eigenpairs need more points than k (k=N sets "
-            "data.preprocess.k); use a denser cloud or a mesh (a file with faces)"
+            "data.preprocess.k); use a denser cloud or a mesh (a file with faces)",
+            len(v),
+            cfg.k,
         )
     if cfg.k >= len(v):  # before any operator: tiny inputs crash the Laplacian libraries
-        raise ShapeError(
+        raise TooFewVerticesError(
             f"{name}: has {len(v)} vertices after validation but k={cfg.k} eigenpairs were "
             f"requested; use k <= {len(v) - 1} (k=N, which sets data.preprocess.k) or a finer "
-            "mesh"
+            "mesh",
+            len(v),
+            cfg.k,
         )
 
 

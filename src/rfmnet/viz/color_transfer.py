@@ -12,6 +12,7 @@ import numpy as np
 
 from rfmnet.atomic import atomic_open
 from rfmnet.geometry.shape import SpectralShape
+from rfmnet.text import printable
 
 
 def vertex_colors(verts: np.ndarray) -> np.ndarray:
@@ -58,7 +59,7 @@ def _draw(ax, shape: SpectralShape, colors: np.ndarray, title: str, axes) -> Non
     ax.set_ylim(verts[:, v].min(), verts[:, v].max())
     ax.set_aspect("equal")
     ax.axis("off")
-    ax.set_title(title, fontsize=10)
+    ax.set_title(printable(title), fontsize=10)  # a file name may hold non-UTF-8 bytes
 
 
 def plot_color_transfer(
@@ -89,7 +90,7 @@ def plot_color_transfer(
     _draw(ax_x, x, col_x, f"source {x.name} (colors through the map)", axes)
     _draw(ax_y, y, col_y, f"target {y.name} (reference colors)", axes)
     if title:
-        fig.suptitle(title, fontsize=11)
+        fig.suptitle(printable(title), fontsize=11)
     fig.tight_layout()
     with atomic_open(path) as fh:
         fig.savefig(fh, format="png", dpi=dpi)

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from rfmnet.atomic import atomic_write_bytes
+from rfmnet.text import printable
 
 
 def plot_pck(
@@ -43,7 +44,7 @@ def plot_pck(
         ax.plot(t, 100.0 * f, label=str(label), linewidth=1.8)
     ax.set_xlabel(xlabel)
     ax.set_ylabel("correspondences (%)")
-    ax.set_title(title)
+    ax.set_title(printable(title))
     ax.set_ylim(0, 100)
     ax.set_xlim(left=0)
     ax.grid(True, alpha=0.4)

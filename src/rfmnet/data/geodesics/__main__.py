@@ -29,7 +29,14 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     p.add_argument("folder", type=Path, help="the dataset folder ROOT/NAME (with off/ or shapes/)")
-    p.add_argument("--out", type=Path, help="where to write the .mat files (default FOLDER/dist)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--out", type=Path, help="write the .mat files into this folder")
+    where.add_argument(
+        "--in-place",
+        action="store_true",
+        help="write them into the dataset's own FOLDER/dist (the only way this command writes "
+        "into your dataset: you ask for it by name)",
+    )
     p.add_argument("--method", choices=METHODS, default="heat", help="default: heat")
     p.add_argument(
         "--check",
@@ -56,6 +63,13 @@ def main(argv: list[str] | None = None) -> int:
         level=logging.WARNING if args.quiet else logging.INFO,
         format="%(levelname)s %(name)s: %(message)s",
     )
+    if args.out is None and not args.in_place and not args.check:
+        print(
+            f"error: say where the matrices go: --in-place writes them into {args.folder / 'dist'}"
+            " (your dataset's folder, where the loader finds them), --out DIR anywhere else",
+            file=sys.stderr,
+        )
+        return 2
     t0 = time.perf_counter()
     try:
         results = write_dataset(

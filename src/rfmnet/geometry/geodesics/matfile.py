@@ -64,8 +64,8 @@ def dist_mat_hint(path: str | os.PathLike) -> str:
     if path.parent.name == "dist":
         return (
             f"regenerate it with `python -m rfmnet.data.geodesics {path.parent.parent} "
-            f"--overwrite --shapes {path.stem}`, or delete it (distances are then computed on the "
-            "fly)"
+            f"--in-place --overwrite --shapes {path.stem}`, or delete it (distances are then "
+            "computed on the fly)"
         )
     return "regenerate or delete it (distances are then computed on the fly)"
 
@@ -318,8 +318,41 @@ def scale_ratio(given: np.ndarray, ours: np.ndarray) -> float:
     return float(np.median(given[ok] / ours[ok]))
 
 
+#: the least correlation of a stored row with the computed one (geodesics of one shape by two
+#: methods correlate above 0.99; another vertex order gives far less)
+MIN_ROW_CORRELATION = 0.9
+
+
+def _check_vertex_order(given, ours, sources, path) -> None:
+    """Raise unless each row of ``given [S, V]`` is zero at its own vertex ``sources[r]`` and
+    correlates with the computed row ``ours[r]``."""
+    for r, s in enumerate(np.asarray(sources, np.int64)):
+        row, ref = given[r], ours[r]
+        fin = np.isfinite(row) & np.isfinite(ref)
+        if not fin.any():
+            continue
+        at_source = row[s]
+        if np.isfinite(at_source) and at_source > 1e-3 * np.nanmax(row[fin]):
+            raise ShapeReadError(
+                f"{path}: row {s} is not the distances from vertex {s} (it is "
+                f"{at_source:.4g} there, not 0): its rows are in another vertex order than the "
+                f"shape file's (permuted, or of another mesh): {dist_mat_hint(path)}"
+            )
+        corr = float(np.corrcoef(row[fin], ref[fin])[0, 1]) if fin.sum() > 2 else 1.0
+        if not corr >= MIN_ROW_CORRELATION:
+            raise ShapeReadError(
+                f"{path}: row {s} does not follow the distances computed from vertex {s} "
+                f"(correlation {corr:.2f}): its columns are in another vertex order than the "
+                f"shape file's (permuted, or of another mesh): {dist_mat_hint(path)}"
+            )
+
+
 def dist_mat_scale(
-    given: np.ndarray, ours: np.ndarray, area: float, path: str | os.PathLike
+    given: np.ndarray,
+    ours: np.ndarray,
+    area: float,
+    path: str | os.PathLike,
+    sources: np.ndarray | None = None,
 ) -> float:
     """The factor that brings a stored matrix's distances to the unit-area shape.
 
@@ -334,13 +367,20 @@ def dist_mat_scale(
         ours: the same rows computed on the unit-area shape.
         area: the shape's area as read (before normalization).
         path: the file, for the message.
+        sources: ``[S]`` the vertex of each row: a row must be zero there and follow the
+            computed row's shape (a matrix whose rows or columns are in another vertex order is
+            an order error, not a scale error).
 
     Returns:
         ``1.0`` or ``sqrt(area)``.
 
     Raises:
-        ShapeReadError: the ratio matches neither.
+        ShapeReadError: the rows are not those of their vertices, or the ratio matches neither.
     """
+    if sources is not None:
+        _check_vertex_order(
+            np.asarray(given, np.float64), np.asarray(ours, np.float64), sources, path
+        )
     ratio = scale_ratio(given, ours)
     expected = (1.0, float(np.sqrt(area)))
     factor = min(expected, key=lambda e: abs(ratio / e - 1))  # the nearer one (area near 1)
