@@ -252,6 +252,7 @@ def test_stability_rows_use_paper_notation(tmp_path):
         "Eq. (6), k=64",
     ]
     assert to_markdown(table).splitlines()[0] == "| fmap | k | HUMANS | seeds |"
+    assert "paper" not in to_markdown(table)  # no published rows for the embedded data
 
 
 def test_table1_runs_are_one_method_with_the_four_settings_as_columns(tmp_path):
@@ -272,6 +273,11 @@ def test_table1_runs_are_one_method_with_the_four_settings_as_columns(tmp_path):
         md[0] == "| method | FAUST_r | SCAPE_r | FAUST_r on SCAPE_r | SCAPE_r on FAUST_r | seeds |"
     )
     assert md[2] == "| diffusionnet-wavelet-unsup | 1.00 | 1.20 | 1.40 | 0.90 | 1 |"
+    # the published rows beside ours, each with its normalization
+    assert md[3] == "| *paper: RFMNet (geodesic diameter)* | 1 | 1.2 | 1.4 | 1 | — |"
+    assert md[4] == "| *paper: strongest baseline (geodesic diameter)* | 1.1 | 1.9 | 2.4 |  | — |"
+    assert md[5] == "| *best published since (sqrt area)* | 1.36 | 1.75 | 2.2 | 1.6 | — |"
+    assert len(md) == 6
 
 
 def test_table6_rows_are_fmap_k_and_refinement(tmp_path):

@@ -70,7 +70,10 @@ def evaluate_model(
     from rfmnet.lit.predict import checkpoint_predictor, orient_predictor, tta_predictor
 
     set_x, set_y, pairs = evaluation_pairs(dm)
-    own = {"marginals": getattr(model.fmap, "marginals", None)}  # the Sinkhorn's, if any
+    own = {  # the Sinkhorn's marginals, if any, and the data the model was trained on
+        "marginals": getattr(model.fmap, "marginals", None),
+        "train_dataset": model_train_dataset(model),
+    }
     if orient is not None:
         if tta is not None:
             raise ConfigError("orient=search and refine=tta together: not in eval.py; pick one")
@@ -156,6 +159,13 @@ def data_for_model(data_cfg: DictConfig, model) -> DictConfig:
                 )
             data_cfg.preprocess.mesh_normals = normals
     return data_cfg
+
+
+def model_train_dataset(model) -> str | None:
+    """The name of the dataset a model was trained on (its stored ``data.name``), ``None`` when
+    it stores no data config."""
+    stored = (model.hparams.get("config") or {}).get("data") or {}
+    return None if stored.get("name") is None else str(stored["name"])
 
 
 def model_mesh_normals(model) -> str | None:

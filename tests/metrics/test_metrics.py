@@ -198,3 +198,57 @@ def test_plot_is_a_png(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["pck.png"]  # no temp file left
     with pytest.raises(ValueError):
         plot_pck(tmp_path / "x.png", {})
+
+
+def test_flips_pairs_above_10_and_both_normalizations(tmp_path):
+    """With ``corres_sym/``: the ground-truth map has no flip; the map onto the mirrored truth
+    flips every pair, scores zero against that truth and fails against the real one. Each pair
+    also gets its error under the other normalization (the source's unit: sqrt(area) = 1, so
+    x diameter gives the sqrt(area) number)."""
+    import trimesh
+    from synthdata import write_dataset
+
+    from rfmnet.baselines import ground_truth_p2p
+    from rfmnet.data.shapeset import ShapeSet
+    from rfmnet.geometry.preprocess import PreprocessConfig
+    from rfmnet.metrics.evaluate import evaluate_pairs
+
+    folder = write_dataset(tmp_path, "SYM", n_shapes=3, subdivisions=2)
+    ico = np.asarray(trimesh.creation.icosphere(2).vertices)
+    mirror = np.array([np.argmin(np.linalg.norm(ico - p * [-1, 1, 1], axis=1)) for p in ico])
+    assert len(set(mirror)) == len(ico)  # a permutation of the template points
+    (folder / "corres_sym").mkdir()
+    for vts in (folder / "corres").glob("*.vts"):
+        rows = np.loadtxt(vts, dtype=np.int64)
+        np.savetxt(folder / "corres_sym" / f"{vts.stem}.sym.vts", rows[mirror], fmt="%d")
+    ss = ShapeSet(
+        tmp_path,
+        "SYM",
+        split="all",
+        preprocess=PreprocessConfig(k=10, gradients=False),
+        cache_dir=None,
+        n_workers=1,
+        progress=False,
+    )
+    pairs = [(0, 1), (1, 2), (2, 0)]
+
+    def truth(i, j):
+        return ground_truth_p2p(ss[i], ss[j], *ss.pair_corres(i, ss, j))
+
+    def mirrored(i, j):
+        cx, _ = ss.pair_corres(i, ss, j)
+        return ground_truth_p2p(ss[i], ss[j], cx, ss.pair_corres_sym(i, ss, j))
+
+    good = evaluate_pairs(ss, ss, pairs, truth, progress=False).summary("SYM", "gt")
+    assert good["geo_err_mean"] < 1e-6 and good["n_sym_flips"] == 0
+    assert good["n_pairs_above_10"] == 0 and good["geo_err_mean_other_norm"] < 1e-6
+    acc = evaluate_pairs(ss, ss, pairs, mirrored, progress=False, norm="diameter")
+    bad = acc.summary("SYM", "mirror")
+    assert bad["n_sym_flips"] == 3 and bad["n_pairs_above_10"] == 3
+    assert bad["geo_err_mean"] > 10
+    rows = acc.pair_rows()
+    assert all(r["sym_flip"] == 1 and r["geo_err_sym"] < 1e-6 for r in rows)
+    for row in rows:  # sqrt(area) = 1: the other normalization's number is error x diameter
+        i = ss.names.index(row["pair"].split("->")[1])
+        diam = ss.oracle(i).diameter()
+        assert row["geo_err_other_norm"] == pytest.approx(row["geo_err"] * diam, rel=1e-9)

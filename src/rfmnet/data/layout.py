@@ -5,6 +5,8 @@ Community layout (``shape_data``)::
     <root>/<NAME>/off/*.off            shapes (.ply / .obj also accepted; one file per name)
     <root>/<NAME>/corres/*.vts         1-based template correspondences (optional)
     <root>/<NAME>/dist/*.mat           geodesic matrices, key ``dist`` (optional)
+    <root>/<NAME>/corres_sym/*.sym.vts the left-right mirrored ground truth (optional: FAUST_r,
+                                       SCAPE_r), for counting symmetric flips
     <root>/<NAME>/train.txt, test.txt  split lists, one shape name per line (optional)
 
 Authors' layout: ``<root>/<NAME>/shapes/*.off`` with ``files_train.txt`` / ``files_test.txt``
@@ -51,6 +53,7 @@ class DatasetFiles:
         shapes: shape name -> file, sorted by name.
         corres_dir: folder of ``.vts`` files, or ``None``.
         dist_dir: folder of ``.mat`` geodesic matrices, or ``None``.
+        sym_dir: folder of the mirrored ground truth ``<shape>.sym.vts``, or ``None``.
         split_files: ``{"train": path, "test": path}`` for the lists that exist.
         layout: ``community`` or ``authors``.
     """
@@ -60,6 +63,7 @@ class DatasetFiles:
     shapes: dict[str, Path]
     corres_dir: Path | None = None
     dist_dir: Path | None = None
+    sym_dir: Path | None = None
     split_files: dict[str, Path] = field(default_factory=dict)
     layout: str = "community"
 
@@ -68,6 +72,13 @@ class DatasetFiles:
             return None
         p = self.corres_dir / f"{shape}.vts"
         return p if p.exists() else None
+
+    def sym_path(self, shape: str) -> Path | None:
+        """The left-right mirrored ground truth ``corres_sym/<shape>.sym.vts``, if present."""
+        if self.sym_dir is None:
+            return None
+        p = self.sym_dir / f"{shape}.sym.vts"
+        return p if p.is_file() else None
 
     def dist_path(self, shape: str) -> Path | None:
         if self.dist_dir is None:
@@ -106,12 +117,14 @@ def locate_dataset(
             splits = {k: folder / v for k, v in split_names.items() if (folder / v).exists()}
             corres = folder / "corres"
             dist = folder / "dist"
+            sym = folder / "corres_sym"
             return DatasetFiles(
                 name=name,
                 folder=folder,
                 shapes=shapes,
                 corres_dir=corres if corres.is_dir() else None,
                 dist_dir=dist if dist.is_dir() else None,
+                sym_dir=sym if sym.is_dir() else None,
                 split_files=splits,
                 layout=layout,
             )

@@ -156,11 +156,41 @@ class ShapeSet:
             for name, shape in zip(self.names, self.shapes, strict=True):
                 if name in raw:
                     shape.corres = _through(shape.vertex_map, raw[name])
+            self._attach_sym()
         else:  # rows = the partial shape's own vertices
             for i in self._partial_gt:
                 shape = self.shapes[i]
                 n_raw = len(shape.vertex_map) if shape.vertex_map is not None else shape.n_verts
                 shape.corres = _through(shape.vertex_map, np.arange(n_raw))
+
+    def _attach_sym(self) -> None:
+        """``corres_sym`` of every shape from ``corres_sym/*.sym.vts``, when each shape with
+        ground truth has such a file of as many rows (else none: flips are not counted)."""
+        paths = {
+            n: self.files.sym_path(n)
+            for n, s in zip(self.names, self.shapes, strict=True)
+            if s.corres is not None
+        }
+        if not paths or any(p is None for p in paths.values()):
+            return
+        for name, shape in zip(self.names, self.shapes, strict=True):
+            if name not in paths:
+                continue
+            n_raw = len(shape.vertex_map) if shape.vertex_map is not None else shape.n_verts
+            rows = read_vts(paths[name], n_raw)
+            if len(rows) != len(shape.corres):
+                raise CorrespondenceError(
+                    f"{paths[name]}: {len(rows)} rows, but {name}'s .vts has "
+                    f"{len(shape.corres)}; the mirrored ground truth must list the same rows"
+                )
+            shape.corres_sym = _through(shape.vertex_map, rows)
+
+    def pair_corres_sym(self, i: int, other: ShapeSet, j: int) -> np.ndarray | None:
+        """The target's mirrored ground-truth rows ``[R]`` of the pair (self[i], other[j]) (its
+        source rows are :meth:`pair_corres`'s), or ``None`` without them."""
+        if self.partial_of is not None:
+            return None
+        return other.shapes[j].corres_sym
 
     def pair_corres(self, i: int, other: ShapeSet, j: int) -> tuple[np.ndarray, np.ndarray]:
         """Ground-truth rows ``(corres_x [R], corres_y [R])`` of the pair (self[i], other[j]),
@@ -238,7 +268,7 @@ def _dist_scale(oracle: GeodesicOracle, shape: SpectralShape, mat: Path | None) 
     src = np.unique(np.linspace(0, shape.n_verts - 1, min(shape.n_verts, 4)).astype(np.int64))
     given = oracle.rows(src)
     ref = GeodesicOracle(shape.verts.astype(np.float64), shape.faces, method="heat").rows(src)
-    factor = dist_mat_scale(given, ref, shape.area, mat)
+    factor = dist_mat_scale(given, ref, shape.area, mat, sources=src)
     if factor != 1.0:
         log.warning(
             "%s: distances are those of the shape at its file's scale (%.4g times those of the "

@@ -33,6 +33,8 @@ class SpectralShape:
         features: extra per-vertex descriptors computed at preprocessing (e.g. ``"shot"``
             ``[V, 352]``).
         corres: ``[R]`` int64 ground-truth template correspondence (0-based, -1: unavailable).
+        corres_sym: ``[R]`` the same rows mirrored left-right (``corres_sym/*.sym.vts``), or
+            ``None``.
         repairs: the repairs validation made to the file's geometry (empty: read as given; see
             :mod:`rfmnet.geometry.checks`).
     """
@@ -49,6 +51,7 @@ class SpectralShape:
     vertex_map: np.ndarray | None = None
     features: dict[str, np.ndarray] = field(default_factory=dict)
     corres: np.ndarray | None = None
+    corres_sym: np.ndarray | None = None
     repairs: list[str] = field(default_factory=list)
 
     @property

@@ -21,6 +21,7 @@ from rfmnet.data.shapeset import ShapeSet
 from rfmnet.errors import ConfigError
 from rfmnet.metrics.geodesic_error import (
     GeodesicErrorAccumulator,
+    check_norm,
     normalization,
     pair_geodesic_errors,
 )
@@ -82,6 +83,7 @@ def evaluate_pairs(
     """
     from tqdm.auto import tqdm
 
+    check_norm(norm)
     acc = GeodesicErrorAccumulator()
     t_predict = t_geo = 0.0
     subsets: dict[int, np.ndarray | None] = {}
@@ -91,9 +93,9 @@ def evaluate_pairs(
         p2p = np.asarray(predict(i, j), dtype=np.int64)
         t_predict += time.perf_counter() - t
         t = time.perf_counter()
-        errors = _pair_errors(set_x, set_y, i, j, p2p, norm, subsets, rows, rows_seed)
+        errors, extras = _pair_errors(set_x, set_y, i, j, p2p, norm, subsets, rows, rows_seed)
         t_geo += time.perf_counter() - t
-        acc.add(f"{set_x.names[i]}->{set_y.names[j]}", errors)
+        acc.add(f"{set_x.names[i]}->{set_y.names[j]}", errors, **extras)
         if on_pair is not None:
             on_pair(i, j, p2p, errors)
     acc.timing = _timing(len(pairs), time.perf_counter() - t0, t_predict, t_geo)
@@ -110,19 +112,37 @@ def _pair_errors(
     subsets: dict[int, np.ndarray | None],
     rows: int | None,
     rows_seed: int,
-) -> np.ndarray:
-    """``[r]`` normalized geodesic errors of the map ``p2p [m]`` of pair ``(i, j)`` on its
-    ground-truth rows (their seeded subset, drawn once per row count into ``subsets``)."""
+) -> tuple[np.ndarray, dict[str, float]]:
+    """``([r] errors, extras)``: the normalized geodesic errors of the map ``p2p [m]`` of pair
+    ``(i, j)`` on its ground-truth rows (their seeded subset, drawn once per row count into
+    ``subsets``), and the pair's mean error under the other normalization (``other_norm``) and
+    against the mirrored ground truth (``sym``, where the dataset has it)."""
     cx, cy = set_x.pair_corres(i, set_y, j)
+    cy_sym = set_x.pair_corres_sym(i, set_y, j)
     if len(cx) not in subsets:  # the same rows for every pair of a row count
         subsets[len(cx)] = row_subset(len(cx), rows, rows_seed)
     sel = subsets[len(cx)]
     if sel is not None:
         cx, cy = cx[sel], cy[sel]
+        cy_sym = None if cy_sym is None else cy_sym[sel]
     oracle = set_y.oracle(j)
-    scale = getattr(oracle, "scale", 1.0)
-    div = normalization(norm, area=1.0, oracle=oracle) if norm == "diameter" else scale
-    return pair_geodesic_errors(p2p, cx, cy, oracle, norm=div)
+    div = _divisor(norm, oracle)
+    errors = pair_geodesic_errors(p2p, cx, cy, oracle, norm=div)
+    other = "diameter" if norm == "sqrt_area" else "sqrt_area"
+    extras = (
+        {"other_norm": float(errors.mean()) * div / _divisor(other, oracle)} if len(errors) else {}
+    )
+    if cy_sym is not None and len(errors):
+        extras["sym"] = float(pair_geodesic_errors(p2p, cx, cy_sym, oracle, norm=div).mean())
+    return errors, extras
+
+
+def _divisor(norm: str, oracle) -> float:
+    """The divisor of the errors on a target: its geodesic diameter, or ``sqrt(area)`` (1 on
+    the unit-area shape, times the ``dist/*.mat`` scale of its oracle)."""
+    if norm == "diameter":
+        return normalization("diameter", area=1.0, oracle=oracle)
+    return getattr(oracle, "scale", 1.0)
 
 
 def _timing(n_pairs: int, total: float, t_predict: float, t_geo: float) -> dict[str, float]:
@@ -197,6 +217,7 @@ def evaluate_with(
     Returns:
         The summary dict (also written to ``summary.json``).
     """
+    check_norm(norm)  # before any file is written
     out_dir.mkdir(parents=True, exist_ok=True)
     set_x, set_y, pairs = evaluation_pairs(dm)
     on_pair = _pair_writer(out_dir, set_x, set_y, pairs, method, save_maps, n_color_pairs)
@@ -273,7 +294,12 @@ def _summary(
     """The summary of an evaluation: the accumulator's numbers, the datasets and setting, the
     scored rows, the rounded timings, then the ``extra()`` entries."""
     summary = acc.summary(dataset=dm.test_name, method=method)
+    # the data module's training set; a model's evaluation replaces it with the model's own
+    # (``extra``), a method without training has none
     summary.update({"train_dataset": dm.name, "setting": setting, "norm": norm})
+    if "geo_err_mean_other_norm" in summary:  # named by what it is
+        other = "diameter" if norm == "sqrt_area" else "sqrt_area"
+        summary[f"geo_err_mean_{other}"] = summary.pop("geo_err_mean_other_norm")
     summary.update({"eval_rows": "all" if rows is None else int(rows)})
     if rows is not None:
         summary["eval_rows_seed"] = int(rows_seed)

@@ -92,6 +92,20 @@ def pair_geodesic_errors(
     return oracle_y.distances(p2p[cx].astype(np.int64), cy) / float(norm)
 
 
+#: a pair whose mean error (x 100) is above this has failed (the field's "pairs above 10")
+FAILED_PAIR = 10.0
+
+#: the normalizations of the geodesic error (``norm=``)
+NORMS = ("sqrt_area", "diameter")
+
+
+def check_norm(norm: str) -> str:
+    """``norm`` if it is one of :data:`NORMS`, else a :class:`ConfigError` saying which are."""
+    if norm not in NORMS:
+        raise ConfigError(f"norm={norm!r}: use one of {', '.join(NORMS)}")
+    return norm
+
+
 def normalization(
     kind: str = "sqrt_area", area: float | None = None, oracle: DistanceOracle | None = None
 ) -> float:
@@ -134,9 +148,13 @@ class GeodesicErrorAccumulator:
     names: list[str] = field(default_factory=list)
     errors: list[np.ndarray] = field(default_factory=list)
     timing: dict[str, float] = field(default_factory=dict)  # seconds, set by evaluate_pairs
+    #: per pair, more mean errors (not x 100): ``other_norm`` (the same map under the other
+    #: normalization) and ``sym`` (against the left-right mirrored ground truth)
+    extras: list[dict[str, float]] = field(default_factory=list)
 
-    def add(self, name: str, errors: np.ndarray) -> float:
-        """Record one pair's row errors ``[R']`` (not x 100); returns the pair's mean."""
+    def add(self, name: str, errors: np.ndarray, **extras: float) -> float:
+        """Record one pair's row errors ``[R']`` (not x 100) and its ``extras`` (mean errors,
+        see :attr:`extras`); returns the pair's mean."""
         errors = np.asarray(errors, dtype=np.float64).reshape(-1)
         if errors.size == 0:
             raise CorrespondenceError(
@@ -146,7 +164,14 @@ class GeodesicErrorAccumulator:
             raise ValueError(f"pair {name}: geodesic errors contain NaN")
         self.names.append(str(name))
         self.errors.append(errors)
+        self.extras.append({k: float(v) for k, v in extras.items()})
         return float(errors.mean())
+
+    def extra_means(self, key: str) -> np.ndarray | None:
+        """``[P]`` the per-pair ``extras[key]`` (not x 100), ``None`` unless every pair has it."""
+        if not self.extras or any(key not in e for e in self.extras):
+            return None
+        return np.array([e[key] for e in self.extras], dtype=np.float64)
 
     def __len__(self) -> int:
         return len(self.errors)
@@ -163,15 +188,21 @@ class GeodesicErrorAccumulator:
 
     def pair_rows(self) -> list[dict]:
         """One dict per pair for :func:`rfmnet.metrics.report.write_pair_csv`."""
-        return [
-            {
+        rows = []
+        extras = self.extras if len(self.extras) == len(self.errors) else [{}] * len(self.errors)
+        for n, e, more in zip(self.names, self.errors, extras, strict=True):
+            row = {
                 "pair": n,
                 "geo_err": 100.0 * float(e.mean()),
                 "geo_err_median": 100.0 * float(np.median(e)),
                 "n_rows": int(e.size),
             }
-            for n, e in zip(self.names, self.errors, strict=True)
-        ]
+            for key, value in more.items():
+                row[f"geo_err_{key}"] = 100.0 * value
+            if "sym" in more:
+                row["sym_flip"] = int(more["sym"] < float(e.mean()))
+            rows.append(row)
+        return rows
 
     def summary(self, dataset: str, method: str, thresholds: np.ndarray | None = None) -> dict:
         """Dataset summary with the keys :func:`rfmnet.metrics.report.write_summary` requires.
@@ -182,7 +213,9 @@ class GeodesicErrorAccumulator:
             thresholds: PCK thresholds, default ``linspace(0, 0.25, 101)``.
 
         Returns:
-            ``{geo_err_mean, geo_err_median, n_pairs, n_rows, dataset, method, pck_auc}``.
+            ``{geo_err_mean, geo_err_median, n_pairs, n_rows, dataset, method, pck_auc,
+            n_pairs_above_10, worst_pair}``, plus ``geo_err_mean_other_norm`` and
+            ``n_sym_flips`` when every pair has those extras.
         """
         from rfmnet.metrics.pck import DEFAULT_THRESHOLDS, pck_auc, pck_curve
 
@@ -190,12 +223,22 @@ class GeodesicErrorAccumulator:
             raise ValueError("no pair was added; nothing to summarize")
         pooled = self.pooled()
         t, f = pck_curve(pooled, DEFAULT_THRESHOLDS if thresholds is None else thresholds)
-        return {
+        means = self.pair_means()
+        out = {
             "dataset": dataset,
             "method": method,
-            "geo_err_mean": 100.0 * float(self.pair_means().mean()),
+            "geo_err_mean": 100.0 * float(means.mean()),
             "geo_err_median": 100.0 * float(np.median(pooled)),
             "n_pairs": len(self.errors),
             "n_rows": int(pooled.size),
             "pck_auc": pck_auc(t, f),
+            "n_pairs_above_10": int((100.0 * means > FAILED_PAIR).sum()),
+            "worst_pair": 100.0 * float(means.max()),
         }
+        other = self.extra_means("other_norm")
+        if other is not None:
+            out["geo_err_mean_other_norm"] = 100.0 * float(other.mean())
+        sym = self.extra_means("sym")
+        if sym is not None:  # nearer the mirrored truth than the truth: a symmetric flip
+            out["n_sym_flips"] = int((sym < means).sum())
+        return out

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from rfmnet.errors import ConfigError
+from rfmnet.report.paper import reference_rows
 from rfmnet.report.runs import Run
 
 #: Config keys that never tell two methods apart (the data ones choose *which* data: the
@@ -364,7 +365,8 @@ def to_markdown(table: ResultTable, digits: int = 2) -> str:
     """The table as GitHub markdown: row labels, one ``mean ± std`` column per setting, the
     number of seeds (``(n=2)`` after a cell with fewer results than the row has seeds) and,
     when the runs logged validation curves, the step at which each seed reached its final
-    validation error (``convergence_step``)."""
+    validation error (``convergence_step``). Below our rows, in italics, the published rows
+    for the same settings (:mod:`rfmnet.report.paper`), each with its normalization."""
     conv = [convergence_text(row) for row in table.rows]
     headers = _row_headers(table) + [setting_label(s) for s in table.settings] + ["seeds"]
     if any(conv):
@@ -381,6 +383,14 @@ def to_markdown(table: ResultTable, digits: int = 2) -> str:
         cells.append(str(len(row.seeds)))
         if any(conv):
             cells.append(steps or "—")
+        lines.append("| " + " | ".join(cells) + " |")
+    n_label = len(_row_headers(table))
+    for label, numbers in reference_rows(list(table.settings)):  # the published rows beside ours
+        cells = [f"*{label}*"] + [""] * (n_label - 1)
+        cells += [f"{numbers[s]:g}" if s in numbers else "" for s in table.settings]
+        cells.append("—")
+        if any(conv):
+            cells.append("")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
