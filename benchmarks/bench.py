@@ -19,6 +19,11 @@ Ops (``m = n = V``, features ``q = 256``, ``k = 128`` eigenpairs, sigma 0.1, 10 
 - ``geo_mesh`` / ``geo_cloud``: the full ``V x V`` geodesic matrix (heat method) of a bumpy torus
   mesh / of ``V`` points sampled area-uniformly on it: ``naive`` = potpourri3d's solver one source
   at a time (the evaluation's path before the batched solver), ``batched`` = the batched solver;
+- ``predict``: the shipped ``pretrained`` model's map of one pair of bumpy tori (features of both
+  shapes computed before, as ``eval.py`` computes them once per shape): ``pretrained`` is what
+  every test pair costs in ``eval.py`` besides its geodesic error; ``floor`` times only the two
+  ``V x V`` products any such prediction does (the feature cost ``x y^T``, ``V x V x 256``, and
+  the spectral nearest neighbours of the map, ``V x V x 128``);
 - ``eval``: the geodesic error of one pair on a ``V``-vertex target whose rows are cached
   (``cached``: what every pair after a target's first costs) and with its rows computed first
   (``first``: a target's first pair, one batched solve of every ground-truth row).
@@ -53,7 +58,8 @@ os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
 MODES = ("naive", "dense", "lean", "online")
 FLOOR = "floor"  # not an fmap mode: the products every exact Sinkhorn does (module docstring)
 GEO_OPS = ("geo_mesh", "geo_cloud", "eval")
-OPS = ("sinkhorn", "chain", "step", "preprocess", *GEO_OPS)
+OPS = ("sinkhorn", "chain", "step", "predict", "preprocess", *GEO_OPS)
+PREDICT_MODE = "pretrained"  # the predict op's mode: the shipped model
 GEO_MODES = ("batched", "cached", "first")  # geodesic ops: naive (one source at a time) + these
 OP_MODES = {
     "sinkhorn": ("naive", "dense", FLOOR),
@@ -62,11 +68,13 @@ OP_MODES = {
     "geo_mesh": ("naive", "batched"),
     "geo_cloud": ("naive", "batched"),
     "eval": ("cached", "first"),
+    "predict": (PREDICT_MODE, FLOOR),
 }
 Q, K = 256, 128
 # Peak extra bytes per entry of P (m * n) assumed before a smaller size has been measured.
 DEFAULT_BYTES_PER_ENTRY = {"naive": 200.0, "dense": 16.0, "lean": 8.0, "online": 1.0, FLOOR: 4.0}
 DEFAULT_BYTES_PER_ENTRY.update({"batched": 12.0, "cached": 8.0, "first": 12.0})
+DEFAULT_BYTES_PER_ENTRY[PREDICT_MODE] = 16.0
 PAGE = os.sysconf("SC_PAGE_SIZE")
 
 
@@ -249,6 +257,8 @@ def make_op(op: str, mode: str, n: int, data: str | None, device: str = "cpu"):
     """Return a zero-argument function that runs one forward + backward of ``op``."""
     if op in GEO_OPS:
         return make_geo_op(op, mode, n)
+    if op == "predict":
+        return make_predict_op(mode, n)
     import torch
 
     from rfmnet.fmap.modules import WaveletFmap
@@ -308,6 +318,36 @@ def make_op(op: str, mode: str, n: int, data: str | None, device: str = "cpu"):
         out = fmap(fx, fy, sp_x, sp_y)
         rfm_unsup_loss(out.P, sp_x.evecs, sp_y.evecs, out.C, p_evecs_y=out.P_evecs_y).backward()
         opt.step()
+
+    return run
+
+
+def make_predict_op(mode: str, n: int):
+    """Zero-argument function for the ``predict`` op (see the module docstring)."""
+    import torch
+
+    if mode == FLOOR:
+        x, y = _features(n, 0, torch).detach(), _features(n, 1, torch).detach()
+        ex, ey = torch.randn(n, K), torch.randn(n, K)
+        cost, near = torch.empty(n, n), torch.empty(n, n)
+
+        def run():
+            torch.mm(x, y.T, out=cost)
+            torch.mm(ex, ey.T, out=near)
+
+        return run
+    from rfmnet.geometry.preprocess import preprocess_arrays
+    from rfmnet.lit.predict import load_model, shape_inputs
+    from rfmnet.matching import checkpoint_preprocessing
+    from rfmnet.pretrained import resolve_checkpoint
+
+    model = load_model(resolve_checkpoint("pretrained"))
+    cfg = checkpoint_preprocessing(model)
+    sx, sy = (preprocess_arrays(*torus(n, seed), cfg, name=f"t{seed}") for seed in (0, 1))
+    batch = {"x": shape_inputs(model, sx), "y": shape_inputs(model, sy), "index": (0, 1)}
+
+    def run():
+        model.predict_map(batch)
 
     return run
 
@@ -389,8 +429,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--modes",
         nargs="+",
-        choices=(*MODES, FLOOR, *GEO_MODES),
-        default=[*MODES, FLOOR, *GEO_MODES],
+        choices=(*MODES, FLOOR, *GEO_MODES, PREDICT_MODE),
+        default=[*MODES, FLOOR, *GEO_MODES, PREDICT_MODE],
         help=f"fmap modes, and {FLOOR!r} (sinkhorn: the products every exact method does)",
     )
     ap.add_argument("--rounds", type=int, help="repetitions (default 3 up to 5K, then 1)")
@@ -549,12 +589,18 @@ def print_table(results: list[dict], prep: dict | None) -> None:
         for r in spread:
             ratios = ", ".join(f"{v:.1f}x" for v in r["round_ratios"])
             print(f"  {r['op']} V={r['n']} {r['mode']}: {ratios}")
-    if any(r["mode"] == FLOOR and "time" in r for r in results):
+    if any(r["op"] == "sinkhorn" and r["mode"] == FLOOR and "time" in r for r in results):
         print(
             f"\n{FLOOR}: the three V x V x {Q} matrix products of the Sinkhorn op alone (the cost "
             "and the two feature gradients); its 'x naive' is the most any exact implementation "
             "can gain here"
         )
+    floors = {r["n"]: r for r in results if r["op"] == "predict" and r["mode"] == FLOOR}
+    for r in results:
+        if r["op"] == "predict" and r["mode"] == PREDICT_MODE and "time" in r:
+            ref = floors.get(r["n"], {})
+            ratio = f"{r['time'] / ref['time']:.1f}x its floor" if "time" in ref else "no floor"
+            print(f"\npredict V={r['n']}: {r['time']:.3f} s a pair with the shipped model, {ratio}")
     if prep:
         rate = prep["meshes"] / prep["time"]
         print(
