@@ -36,10 +36,9 @@ def main(cfg: DictConfig) -> None:
 if __name__ == "__main__":
     import sys
 
+    from rfmnet.cli.argv import check_override_syntax
     from rfmnet.cli.match import positional_argv
     from rfmnet.errors import ConfigError
-
-    from rfmnet.cli.argv import check_override_syntax
 
     try:
         sys.argv = positional_argv(sys.argv)  # python match.py SRC TGT -> src=SRC tgt=TGT

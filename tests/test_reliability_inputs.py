@@ -157,7 +157,21 @@ def test_a_full_out_folder_leaves_no_half_set_of_results(tiny_ckpt, root, tmp_pa
         assert out.exists() == (out.name == "empty")
 
 
-def test_file_names_that_are_not_utf8_reach_every_output(tiny_ckpt, tmp_path):
+@pytest.fixture
+def printable_logs():
+    """The CLI's filter on the test's own log handlers too (pytest's capture handlers would
+    carry the raw bytes into a report that pytest-xdist cannot send)."""
+    from rfmnet.cli.hydra_logging import PrintableRecords
+
+    handlers, flt = list(logging.getLogger().handlers), PrintableRecords()
+    for handler in handlers:
+        handler.addFilter(flt)
+    yield
+    for handler in handlers:
+        handler.removeFilter(flt)
+
+
+def test_file_names_that_are_not_utf8_reach_every_output(tiny_ckpt, tmp_path, printable_logs):
     from rfmnet.matching import match_shapes
 
     folder = write_dataset(tmp_path / "data", "NU", n_shapes=3, subdivisions=2)

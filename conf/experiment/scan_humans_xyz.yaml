@@ -10,7 +10,8 @@
 # training (data.rotate_augment=z) did not make it robust to a turned scan. Choose its
 # checkpoint on the validation scans
 # (python eval.py ckpt_path=... data=humans_scan data.test_split=list:data/HUMANS_scan/val.txt).
-# What it scores: docs/results, "Scans: DiffusionNet on xyz" and "Scans: orientation".
+# What it scores: docs/results/notes/2026-12-24-scans.md ("Scans: DiffusionNet on xyz") and
+# docs/results/notes/2026-12-24-scans-orientation.md ("Scans: orientation").
 defaults:
   - override /data: humans
 

@@ -2,8 +2,9 @@
 orientation (``xyz``), and turned test shapes that measure how much a model depends on it.
 
 DiffusionNet on ``xyz`` reads the coordinates themselves, so a model trained on upright bodies
-facing one way fails on the same bodies turned about the vertical axis (docs/results: 2.55 at
-0 degrees, 53.8 at 90). HKS, WKS and SHOT do not change under a rotation.
+facing one way fails on the same bodies turned about the vertical axis
+(docs/results/notes/2026-12-24-scans-orientation.md: 2.55 at 0 degrees, 53.8 at 90). HKS, WKS
+and SHOT do not change under a rotation.
 
 A rotation acts on the vertices only: :func:`rotate_tensors` turns a training pair's tensors
 (the vertices and, for ``xyz``, the features), :func:`turn_shapes` the test shapes. The

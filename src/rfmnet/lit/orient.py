@@ -2,10 +2,10 @@
 pair the model maps best, judged without labels.
 
 A model on xyz coordinates (``pretrained_scan``) fails when the two shapes face different ways,
-and also when both face the same way but not the way its training bodies face (docs/results,
-"Scans: orientation"). The search tries turns by ``n`` angles evenly spaced about ``axis`` and
-judges each by the unsupervised loss (Eq. 7, the loss the model was trained with) of the map it
-gives; a wrong turn gives the model inputs unlike its training pairs and a map far from an
+and also when both face the same way but not the way its training bodies face
+(docs/results/notes/2026-12-24-scans-orientation.md, "Scans: orientation"). The search tries
+turns by ``n`` angles evenly spaced about ``axis`` and judges each by the unsupervised loss
+(Eq. 7, the loss the model was trained with) of the map it gives; a wrong turn gives the model inputs unlike its training pairs and a map far from an
 isometry. It comes in two forms, both without gradients. A rotation-invariant input (HKS)
 scores every turn alike, and both keep the first, no turn.
 
@@ -22,8 +22,9 @@ on a farthest-point sample of each shape: each shape's features are computed onc
 (``2 n`` backbone passes on the whole shapes, of which only the samples' rows are kept) and
 each combination costs one Sinkhorn plan of ``points`` x ``points``. The first stage above
 judges the source's turn with the target in a frame the model may not know, and can pick a
-wrong turn that the frame stage cannot undo; the joint search has no such order (docs/results,
-session 10: "The joint search, now the default").
+wrong turn that the frame stage cannot undo; the joint search has no such order
+(docs/results/notes/2026-12-24-scans-orientation.md, "The orientation search on all validation
+pairs, and a joint search").
 """
 
 from __future__ import annotations
