@@ -5,9 +5,10 @@ A model on xyz coordinates (``pretrained_scan``) fails when the two shapes face 
 and also when both face the same way but not the way its training bodies face
 (docs/results/notes/2026-12-24-scans-orientation.md, "Scans: orientation"). The search tries
 turns by ``n`` angles evenly spaced about ``axis`` and judges each by the unsupervised loss
-(Eq. 7, the loss the model was trained with) of the map it gives; a wrong turn gives the model inputs unlike its training pairs and a map far from an
-isometry. It comes in two forms, both without gradients. A rotation-invariant input (HKS)
-scores every turn alike, and both keep the first, no turn.
+(Eq. 7, the loss the model was trained with) of the map it gives; a wrong turn gives the model
+inputs unlike its training pairs and a map far from an isometry. It comes in two forms, both
+without gradients. A rotation-invariant input (HKS) scores every turn alike, and both keep the
+first, no turn.
 
 Two stages on every vertex (``orient_points=null``), ``n`` forward passes each:
 
