@@ -438,7 +438,7 @@ def test_an_exported_checkpoint_is_smaller_and_matches_like_the_original(
     a = match_shapes(path, path, tiny_ckpt, tmp_path / "a", cache_dir="default")
     b = match_shapes(path, path, slim, tmp_path / "b", cache_dir="default")  # same operators
     assert np.array_equal(a["p2p"], b["p2p"]) and np.allclose(a["C"], b["C"], atol=1e-6)
-    with pytest.raises(ConfigError, match="cannot read checkpoint"):
+    with pytest.raises(ConfigError, match="is unreadable"):
         export_checkpoint(path, tmp_path / "x.ckpt")  # an OFF file is no checkpoint
     assert not (tmp_path / "x.ckpt").exists()
     assert main([str(tiny_ckpt), str(tmp_path / "cli.ckpt")]) == 0

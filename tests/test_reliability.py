@@ -121,7 +121,13 @@ def test_same_seed_gives_the_same_loss_curve(tmp_path):
     curves = []
     for r in ("a", "b"):
         run = tmp_path / r
-        cmd = _train_cmd(root, run, "trainer.max_steps=4", "trainer.deterministic=true")
+        cmd = _train_cmd(
+            root,
+            run,
+            "trainer.max_steps=4",
+            "trainer.deterministic=true",
+            "data.test_in_train=true",
+        )
         out = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
         assert out.returncode == 0, out.stderr[-3000:]
         curves.append(_losses(run))

@@ -214,7 +214,7 @@ def test_missing_file_directory_and_wrong_suffix(tmp_path):
     with pytest.raises(ShapeReadError, match="does not exist"):
         read_shape(tmp_path / "nope.off")
     (tmp_path / "folder.off").mkdir()
-    with pytest.raises(ShapeReadError, match="does not exist"):
+    with pytest.raises(ShapeReadError, match="is a folder, not a file"):
         read_shape(tmp_path / "folder.off")
     stl = tmp_path / "mesh.stl"
     trimesh.creation.icosphere(0).export(stl)
