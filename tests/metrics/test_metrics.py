@@ -241,7 +241,7 @@ def test_flips_pairs_above_10_and_both_normalizations(tmp_path):
 
     good = evaluate_pairs(ss, ss, pairs, truth, progress=False).summary("SYM", "gt")
     assert good["geo_err_mean"] < 1e-6 and good["n_sym_flips"] == 0
-    assert good["n_pairs_above_10"] == 0 and good["geo_err_mean_other_norm"] < 1e-6
+    assert good["n_pairs_above_10"] == 0 and good["geo_err_mean_diameter"] < 1e-6
     acc = evaluate_pairs(ss, ss, pairs, mirrored, progress=False, norm="diameter")
     bad = acc.summary("SYM", "mirror")
     assert bad["n_sym_flips"] == 3 and bad["n_pairs_above_10"] == 3
@@ -251,4 +251,4 @@ def test_flips_pairs_above_10_and_both_normalizations(tmp_path):
     for row in rows:  # sqrt(area) = 1: the other normalization's number is error x diameter
         i = ss.names.index(row["pair"].split("->")[1])
         diam = ss.oracle(i).diameter()
-        assert row["geo_err_other_norm"] == pytest.approx(row["geo_err"] * diam, rel=1e-9)
+        assert row["geo_err_sqrt_area"] == pytest.approx(row["geo_err"] * diam, rel=1e-9)

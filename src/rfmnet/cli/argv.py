@@ -4,9 +4,6 @@ message with the quoting that works, instead of Hydra's lexer error."""
 
 from __future__ import annotations
 
-#: a value Hydra reads only in quotes: spaces, and characters outside ASCII
-_NEEDS_QUOTES = "quote the value for Hydra, inside the shell's quotes"
-
 
 def check_override_syntax(argv: list[str], script: str) -> None:
     """Raise :class:`~rfmnet.errors.ConfigError` for the first override of ``argv`` (the
@@ -47,7 +44,8 @@ def _advice(arg: str, previous: str | None, script: str, exc: Exception) -> str:
         if not value.isascii() or " " in value:
             return (
                 f"{script}: Hydra cannot read the value of {key} unquoted ({value!r} has spaces or "
-                f"characters outside ASCII): {_NEEDS_QUOTES}: '{key}=\"{value}\"'"
+                f"characters outside ASCII): quote the value for Hydra, inside the shell's quotes: "
+                f"'{key}=\"{value}\"'"
             )
     first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
     return f"{script}: cannot read the override '{arg}' ({first}); see python {script} --help"

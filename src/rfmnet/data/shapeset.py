@@ -83,7 +83,7 @@ class ShapeSet:
         if partial_of is not None:  # full shapes: ground-truth rows are their own vertices
             for full in partial_of.shapes:
                 if full.corres is None:
-                    n_raw = len(full.vertex_map) if full.vertex_map is not None else full.n_verts
+                    n_raw = _n_raw(full)
                     full.corres = _through(full.vertex_map, np.arange(n_raw))
         self._oracles: dict[int, GeodesicOracle] = {}
 
@@ -137,10 +137,10 @@ class ShapeSet:
                         f"{self.files.folder / 'corres' / (name + '.vts')}"
                     )
                 continue
-            n_raw = len(shape.vertex_map) if shape.vertex_map is not None else shape.n_verts
+            n_raw = _n_raw(shape)
             if self.partial_of is not None:
                 full = self.partial_of[self.full_index(i)]
-                n_full = len(full.vertex_map) if full.vertex_map is not None else full.n_verts
+                n_full = _n_raw(full)
                 idx = read_vts(path, n_full)
                 if len(idx) != n_raw:
                     raise CorrespondenceError(
@@ -160,7 +160,7 @@ class ShapeSet:
         else:  # rows = the partial shape's own vertices
             for i in self._partial_gt:
                 shape = self.shapes[i]
-                n_raw = len(shape.vertex_map) if shape.vertex_map is not None else shape.n_verts
+                n_raw = _n_raw(shape)
                 shape.corres = _through(shape.vertex_map, np.arange(n_raw))
 
     def _attach_sym(self) -> None:
@@ -176,7 +176,7 @@ class ShapeSet:
         for name, shape in zip(self.names, self.shapes, strict=True):
             if name not in paths:
                 continue
-            n_raw = len(shape.vertex_map) if shape.vertex_map is not None else shape.n_verts
+            n_raw = _n_raw(shape)
             rows = read_vts(paths[name], n_raw)
             if len(rows) != len(shape.corres):
                 raise CorrespondenceError(
@@ -229,6 +229,11 @@ class ShapeSet:
             )
             self._oracles[i].scale = _dist_scale(self._oracles[i], s, mat)
         return self._oracles[i]
+
+
+def _n_raw(shape: SpectralShape) -> int:
+    """The number of vertices in ``shape``'s file (before validation dropped or merged any)."""
+    return len(shape.vertex_map) if shape.vertex_map is not None else shape.n_verts
 
 
 def repair_summary(label: str, shapes: list[SpectralShape]) -> str:

@@ -147,8 +147,7 @@ def _unpack(z) -> SpectralShape:
 def _check_finite(shape: SpectralShape) -> None:
     """Raise ``ValueError`` naming the first array of a cached ``shape`` that holds NaN / Inf
     (a damaged entry that still unpacks would change every score silently)."""
-    arrays = {"verts": shape.verts, "mass": shape.mass, "evals": shape.evals}
-    arrays["evecs"] = shape.evecs
+    arrays = {"verts": shape.verts, "mass": shape.mass, "evals": shape.evals, "evecs": shape.evecs}
     for tag, mat in (("gradX", shape.gradX), ("gradY", shape.gradY)):
         if mat is not None:
             arrays[tag] = mat.data

@@ -115,8 +115,8 @@ def _pair_errors(
 ) -> tuple[np.ndarray, dict[str, float]]:
     """``([r] errors, extras)``: the normalized geodesic errors of the map ``p2p [m]`` of pair
     ``(i, j)`` on its ground-truth rows (their seeded subset, drawn once per row count into
-    ``subsets``), and the pair's mean error under the other normalization (``other_norm``) and
-    against the mirrored ground truth (``sym``, where the dataset has it)."""
+    ``subsets``), and the pair's mean error under the other normalization (keyed by its name)
+    and against the mirrored ground truth (``sym``, where the dataset has it)."""
     cx, cy = set_x.pair_corres(i, set_y, j)
     cy_sym = set_x.pair_corres_sym(i, set_y, j)
     if len(cx) not in subsets:  # the same rows for every pair of a row count
@@ -129,9 +129,7 @@ def _pair_errors(
     div = _divisor(norm, oracle)
     errors = pair_geodesic_errors(p2p, cx, cy, oracle, norm=div)
     other = "diameter" if norm == "sqrt_area" else "sqrt_area"
-    extras = (
-        {"other_norm": float(errors.mean()) * div / _divisor(other, oracle)} if len(errors) else {}
-    )
+    extras = {other: float(errors.mean()) * div / _divisor(other, oracle)} if len(errors) else {}
     if cy_sym is not None and len(errors):
         extras["sym"] = float(pair_geodesic_errors(p2p, cx, cy_sym, oracle, norm=div).mean())
     return errors, extras
@@ -297,9 +295,6 @@ def _summary(
     # the data module's training set; a model's evaluation replaces it with the model's own
     # (``extra``), a method without training has none
     summary.update({"train_dataset": dm.name, "setting": setting, "norm": norm})
-    if "geo_err_mean_other_norm" in summary:  # named by what it is
-        other = "diameter" if norm == "sqrt_area" else "sqrt_area"
-        summary[f"geo_err_mean_{other}"] = summary.pop("geo_err_mean_other_norm")
     summary.update({"eval_rows": "all" if rows is None else int(rows)})
     if rows is not None:
         summary["eval_rows_seed"] = int(rows_seed)

@@ -95,6 +95,12 @@ def pair_geodesic_errors(
 #: a pair whose mean error (x 100) is above this has failed (the field's "pairs above 10")
 FAILED_PAIR = 10.0
 
+
+def _flipped(error, sym_error):
+    """A symmetric flip: the map is nearer the mirrored ground truth than the true one."""
+    return np.asarray(sym_error) < np.asarray(error)
+
+
 #: the normalizations of the geodesic error (``norm=``)
 NORMS = ("sqrt_area", "diameter")
 
@@ -148,8 +154,8 @@ class GeodesicErrorAccumulator:
     names: list[str] = field(default_factory=list)
     errors: list[np.ndarray] = field(default_factory=list)
     timing: dict[str, float] = field(default_factory=dict)  # seconds, set by evaluate_pairs
-    #: per pair, more mean errors (not x 100): ``other_norm`` (the same map under the other
-    #: normalization) and ``sym`` (against the left-right mirrored ground truth)
+    #: per pair, more mean errors (not x 100): under another normalization, by its name
+    #: (``diameter`` / ``sqrt_area``), and ``sym``, against the left-right mirrored ground truth
     extras: list[dict[str, float]] = field(default_factory=list)
 
     def add(self, name: str, errors: np.ndarray, **extras: float) -> float:
@@ -189,8 +195,7 @@ class GeodesicErrorAccumulator:
     def pair_rows(self) -> list[dict]:
         """One dict per pair for :func:`rfmnet.metrics.report.write_pair_csv`."""
         rows = []
-        extras = self.extras if len(self.extras) == len(self.errors) else [{}] * len(self.errors)
-        for n, e, more in zip(self.names, self.errors, extras, strict=True):
+        for n, e, more in zip(self.names, self.errors, self.extras, strict=True):
             row = {
                 "pair": n,
                 "geo_err": 100.0 * float(e.mean()),
@@ -200,7 +205,7 @@ class GeodesicErrorAccumulator:
             for key, value in more.items():
                 row[f"geo_err_{key}"] = 100.0 * value
             if "sym" in more:
-                row["sym_flip"] = int(more["sym"] < float(e.mean()))
+                row["sym_flip"] = int(_flipped(float(e.mean()), more["sym"]))
             rows.append(row)
         return rows
 
@@ -214,8 +219,8 @@ class GeodesicErrorAccumulator:
 
         Returns:
             ``{geo_err_mean, geo_err_median, n_pairs, n_rows, dataset, method, pck_auc,
-            n_pairs_above_10, worst_pair}``, plus ``geo_err_mean_other_norm`` and
-            ``n_sym_flips`` when every pair has those extras.
+            n_pairs_above_10, worst_pair}``, plus ``geo_err_mean_<norm>`` for another
+            normalization and ``n_sym_flips`` when every pair has those extras.
         """
         from rfmnet.metrics.pck import DEFAULT_THRESHOLDS, pck_auc, pck_curve
 
@@ -235,10 +240,11 @@ class GeodesicErrorAccumulator:
             "n_pairs_above_10": int((100.0 * means > FAILED_PAIR).sum()),
             "worst_pair": 100.0 * float(means.max()),
         }
-        other = self.extra_means("other_norm")
-        if other is not None:
-            out["geo_err_mean_other_norm"] = 100.0 * float(other.mean())
+        for norm in NORMS:
+            other = self.extra_means(norm)
+            if other is not None:
+                out[f"geo_err_mean_{norm}"] = 100.0 * float(other.mean())
         sym = self.extra_means("sym")
-        if sym is not None:  # nearer the mirrored truth than the truth: a symmetric flip
-            out["n_sym_flips"] = int((sym < means).sum())
+        if sym is not None:
+            out["n_sym_flips"] = int(_flipped(means, sym).sum())
         return out
