@@ -204,7 +204,7 @@ def test_flips_pairs_above_10_and_both_normalizations(tmp_path):
     """With ``corres_sym/``: the ground-truth map has no flip; the map onto the mirrored truth
     flips every pair, scores zero against that truth and fails against the real one. Each pair
     also gets its error under the other normalization (the source's unit: sqrt(area) = 1, so
-    x diameter gives the sqrt(area) number)."""
+    x the source's diameter gives the sqrt(area) number)."""
     import trimesh
     from synthdata import write_dataset
 
@@ -248,7 +248,8 @@ def test_flips_pairs_above_10_and_both_normalizations(tmp_path):
     assert bad["geo_err_mean"] > 10
     rows = acc.pair_rows()
     assert all(r["sym_flip"] == 1 and r["geo_err_sym"] < 1e-6 for r in rows)
+    diams = {name: ss.oracle(i).diameter() for i, name in enumerate(ss.names)}
+    assert max(diams.values()) > 1.01 * min(diams.values())  # the shapes tell source from target
     for row in rows:  # sqrt(area) = 1: the other normalization's number is error x diameter
-        i = ss.names.index(row["pair"].split("->")[1])
-        diam = ss.oracle(i).diameter()
-        assert row["geo_err_sqrt_area"] == pytest.approx(row["geo_err"] * diam, rel=1e-9)
+        source = row["pair"].split("->")[0]  # the paper divides by the source's diameter
+        assert row["geo_err_sqrt_area"] == pytest.approx(row["geo_err"] * diams[source], rel=1e-9)

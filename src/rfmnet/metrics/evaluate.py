@@ -71,7 +71,8 @@ def evaluate_pairs(
         set_y: target shapes (with ground truth).
         pairs: ``(i, j)`` index pairs.
         predict: the map to evaluate.
-        norm: ``sqrt_area`` (shapes are unit-area, so 1) or ``diameter`` (of the target).
+        norm: ``sqrt_area`` (shapes are unit-area, so 1) or ``diameter`` (the source's geodesic
+            diameter, as the paper normalizes; the full shape's when the source is partial).
         progress: progress bar.
         on_pair: called as ``on_pair(i, j, p2p, errors)`` after each pair (e.g. to save maps).
         rows: score only a seeded subset of this many ground-truth rows per pair (quick looks;
@@ -126,21 +127,29 @@ def _pair_errors(
         cx, cy = cx[sel], cy[sel]
         cy_sym = None if cy_sym is None else cy_sym[sel]
     oracle = set_y.oracle(j)
-    div = _divisor(norm, oracle)
+    # the diameter is the source's (the paper's rule), the full shape's for a partial source
+    source = oracle if set_x.partial_of is not None else set_x.oracle(i)
+    div = _divisor(norm, oracle, source)
     errors = pair_geodesic_errors(p2p, cx, cy, oracle, norm=div)
     other = "diameter" if norm == "sqrt_area" else "sqrt_area"
-    extras = {other: float(errors.mean()) * div / _divisor(other, oracle)} if len(errors) else {}
+    extras = (
+        {other: float(errors.mean()) * div / _divisor(other, oracle, source)} if len(errors) else {}
+    )
     if cy_sym is not None and len(errors):
         extras["sym"] = float(pair_geodesic_errors(p2p, cx, cy_sym, oracle, norm=div).mean())
     return errors, extras
 
 
-def _divisor(norm: str, oracle) -> float:
-    """The divisor of the errors on a target: its geodesic diameter, or ``sqrt(area)`` (1 on
-    the unit-area shape, times the ``dist/*.mat`` scale of its oracle)."""
+def _divisor(norm: str, oracle, source) -> float:
+    """The divisor of the errors measured on a target (in the units of its ``oracle``):
+    ``sqrt(area)`` (1 on the unit-area shape, times the ``dist/*.mat`` scale of the oracle), or
+    the geodesic diameter of ``source`` (the source shape's oracle), brought from the source's
+    units into the target's through the unit-area shapes both are normalized to."""
+    scale = getattr(oracle, "scale", 1.0)
     if norm == "diameter":
-        return normalization("diameter", area=1.0, oracle=oracle)
-    return getattr(oracle, "scale", 1.0)
+        diam = normalization("diameter", area=1.0, oracle=source)
+        return diam / getattr(source, "scale", 1.0) * scale
+    return scale
 
 
 def _timing(n_pairs: int, total: float, t_predict: float, t_geo: float) -> dict[str, float]:

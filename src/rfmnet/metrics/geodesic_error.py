@@ -3,7 +3,8 @@
 For a pair (M, N), a predicted map ``T`` from vertices of M to vertices of N (``p2p [m]``) and
 ground-truth rows ``r`` (``corres_M[r]`` on M corresponds to ``corres_N[r]`` on N), the error of
 row ``r`` is ``e_r = d_N(T(corres_M[r]), corres_N[r]) / norm``, with ``norm = sqrt(area_N)`` (the
-default; 1 for unit-area shapes) or the geodesic diameter of N. Papers report ``100 * mean``.
+default; 1 for unit-area shapes) or the geodesic diameter of the source M (the paper's rule; of
+the full shape when M is partial). Papers report ``100 * mean``.
 
 Ground-truth indices are 0-based; ``-1`` marks a row with no correspondence (a template point
 removed from a partial or remeshed shape). Such rows are skipped: they contribute to no mean,
@@ -119,9 +120,10 @@ def normalization(
 
     Args:
         kind: ``"sqrt_area"`` (``sqrt(area)``; 1 for unit-area shapes) or ``"diameter"``
-            (``oracle.diameter()``, the target's approximate geodesic diameter).
+            (``oracle.diameter()``, that shape's approximate geodesic diameter).
         area: target surface area, needed by ``"sqrt_area"``.
-        oracle: target geodesics, needed by ``"diameter"``.
+        oracle: geodesics of the shape whose diameter divides (the paper: the source), needed
+            by ``"diameter"``.
 
     Returns:
         The positive divisor.
@@ -132,7 +134,7 @@ def normalization(
         return float(np.sqrt(area))
     if kind == "diameter":
         if oracle is None:
-            raise ValueError("normalization 'diameter' needs the target's geodesic oracle")
+            raise ValueError("normalization 'diameter' needs a geodesic oracle")
         diam = float(oracle.diameter())
         if not (np.isfinite(diam) and diam > 0):
             raise ValueError(f"geodesic diameter is {diam}; cannot normalize by it")
