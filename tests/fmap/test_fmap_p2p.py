@@ -45,6 +45,26 @@ def test_nearest_neighbors_exact():
     assert nn.tolist() == [1, 2, 0]
 
 
+def test_brute_force_is_exact_where_a_float32_search_is_not():
+    """Neighbours a float32 GEMM cannot tell apart (gaps of 1e-5 on coordinates of size 30) and
+    exact ties: the float32 screen with its float64 decision finds the float64 answer, the
+    first point on a tie."""
+    from rfmnet.fmap.p2p import _brute_force_nn
+
+    gen = torch.Generator().manual_seed(0)
+    base = torch.randn(40, 64, generator=gen, dtype=torch.float64) * 30.0
+    pts = torch.cat(
+        [base + 1e-5 * torch.randn(40, 64, generator=gen, dtype=torch.float64) for _ in range(6)]
+    )  # six near-copies of every point
+    q = base + 1e-5 * torch.randn(40, 64, generator=gen, dtype=torch.float64)
+    exact = ((q[:, None, :] - pts[None]) ** 2).sum(-1).argmin(-1)  # float64, no GEMM
+    screen = torch.addmm(pts.float().square().sum(1)[None], q.float(), pts.float().T, alpha=-2)
+    assert not torch.equal(screen.argmin(-1), exact)  # float32 alone gets some wrong
+    assert torch.equal(_brute_force_nn(q, pts), exact)
+    twins = torch.cat([pts, pts])  # every point twice: the first copy wins
+    assert torch.equal(_brute_force_nn(q, twins), exact)
+
+
 @pytest.mark.parametrize("d", [3, 40])
 def test_brute_force_and_kdtree_agree_in_blocks_and_batches(d, monkeypatch):
     import rfmnet.fmap.p2p as p2p_mod

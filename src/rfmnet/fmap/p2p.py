@@ -19,7 +19,7 @@ from rfmnet.errors import ConfigError, ShapeError
 from rfmnet.fmap.spectrum import Spectrum
 
 KDTREE_MAX_DIM = 8  # above this, a KD-tree visits most leaves: blocked brute force is faster
-_BLOCK_ELEMS = 1 << 22  # distance entries per block of the brute-force search (32 MiB, float64)
+_BLOCK_ELEMS = 1 << 22  # distance entries per block of the brute-force search (16 MiB, float32)
 
 
 def nearest_neighbors(
@@ -32,9 +32,10 @@ def nearest_neighbors(
         points: ``[B, n, d]`` or ``[n, d]``.
         workers: threads for the KD-tree queries (-1: all cores).
         method: ``kdtree`` (scipy ``cKDTree``), ``brute`` (exact blocked search with one GEMM per
-            block of rows, float64, never an ``m x n`` matrix), or ``auto``: the KD-tree up to
-            ``KDTREE_MAX_DIM`` dimensions, brute force above (spectral embeddings have 30-200
-            dimensions, where a KD-tree query of 5K points takes seconds and the GEMM 50 ms).
+            block of rows, a float32 screen and a float64 decision, never an ``m x n`` matrix),
+            or ``auto``: the KD-tree up to ``KDTREE_MAX_DIM`` dimensions, brute force above
+            (spectral embeddings have 30-200 dimensions, where a KD-tree query of 5K points
+            takes seconds and the GEMM 50 ms).
 
     Returns:
         ``[B, m]`` (or ``[m]``) ``torch.long`` indices into ``points``, on the device of ``query``.
@@ -56,16 +57,40 @@ def nearest_neighbors(
 
 
 def _brute_force_nn(query: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
-    """Exact nearest neighbours ``[m]``: ``argmin_j |p_j|^2 - 2 q.p_j`` in blocks of rows."""
+    """Exact nearest neighbours ``[m]``, in blocks of rows: a float32 GEMM screens
+    ``|p_j|^2 - 2 q.p_j``, and float64 decides among the candidates.
+
+    The float32 screen is off by at most ``err`` per row (a bound on the rounding of a
+    ``d``-term dot product and of the squared norms), so the true nearest point is among the
+    ``j`` whose screened value is within ``2 err`` of the row's screened minimum. Those
+    candidates (one or a few per row) get their float64 distances and the nearest wins (the
+    first on a tie): the result is that of a float64 search, at the cost of a float32 one.
+    """
     q, p = query.double(), points.double()
     centre = p.mean(dim=0, keepdim=True)  # distances do not change; precision does
     q, p = q - centre, p - centre
-    p_sq = p.square().sum(dim=1)  # [n]
+    q32, p32 = q.float(), p.float()
+    p_sq = p32.square().sum(dim=1)  # [n]
+    d = q.shape[1]
+    unit = float(torch.finfo(torch.float32).eps)
+    p_max = float(p.norm(dim=1).max()) if p.shape[0] else 0.0
+    q_norm = q.norm(dim=1)
     rows = max(1, _BLOCK_ELEMS // max(p.shape[0], 1))
     out = torch.empty(q.shape[0], dtype=torch.long, device=q.device)
     for i0 in range(0, q.shape[0], rows):
-        d2 = torch.addmm(p_sq[None, :], q[i0 : i0 + rows], p.T, alpha=-2.0)
-        out[i0 : i0 + rows] = d2.argmin(dim=1)
+        i1 = min(i0 + rows, q.shape[0])
+        d2 = torch.addmm(p_sq[None, :], q32[i0:i1], p32.T, alpha=-2.0)
+        err = (d + 4) * unit * (q_norm[i0:i1] + p_max).square()  # [r], float64
+        low = d2.amin(dim=1).double()
+        # 2.5 err: 2 err, and room for the rounding of the threshold itself
+        rr, cc = torch.nonzero(d2 <= (low + 2.5 * err).to(d2.dtype)[:, None], as_tuple=True)
+        exact = (q[i0:i1][rr] - p[cc]).square().sum(dim=1)  # float64 distances of the candidates
+        best = torch.full((i1 - i0,), float("inf"), dtype=torch.float64, device=q.device)
+        best.scatter_reduce_(0, rr, exact, reduce="amin")
+        win = exact == best[rr]
+        pick = torch.full((i1 - i0,), p.shape[0], dtype=torch.long, device=q.device)
+        pick.scatter_reduce_(0, rr[win], cc[win], reduce="amin")
+        out[i0:i1] = pick
     return out
 
 
