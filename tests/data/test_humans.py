@@ -11,6 +11,7 @@ between test runs.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import shutil
@@ -63,7 +64,7 @@ def _angle(u: np.ndarray, w: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(cos, -1, 1))))
 
 
-@pytest.mark.parametrize("family", P.FAMILY_NAMES)
+@pytest.mark.parametrize("family", P.ALL_FAMILIES)
 def test_bone_rotations_are_rotations(family):
     pose = P.sample_pose(family, np.random.default_rng(3))
     for label, rot in P.bone_rotations(pose.angles, _skeleton()).items():
@@ -144,6 +145,55 @@ def test_mirror_is_an_involution():
     assert mirrored["hip_flex_l"] == pose["hip_flex_r"]
     assert mirrored["spine_twist"] == -pose["spine_twist"]
     assert P.mirror_angles(mirrored) == dict(pose)
+
+
+def test_the_scanned_pose_set_adds_families_and_leaves_the_standard_draws_alone():
+    """``poses=scanned`` draws from 22 families (the 15 standard ones first); the standard set
+    is the 15 of every earlier dataset, its draws unchanged, and the config key is left out of
+    the manifest at ``standard`` so that the folders written before it stay complete."""
+    from rfmnet.data.humans import poser as gen
+
+    assert P.POSE_SETS["standard"] == P.FAMILY_NAMES and len(P.FAMILY_NAMES) == 15
+    scanned = P.POSE_SETS["scanned"]
+    assert scanned[:15] == P.FAMILY_NAMES and len(set(scanned)) == 22
+    assert "poses" not in HumansConfig().to_dict()
+    assert HumansConfig(poses="scanned").to_dict()["poses"] == "scanned"
+    with pytest.raises(ConfigError, match="poses='wide': use one of standard, scanned"):
+        HumansConfig(poses="wide").validate()
+
+    class Model:  # the subjects are not needed to draw the poses
+        def sample_subject(self, index, seed, min_age, max_age):
+            return None
+
+    cfg = dict(n_train_poses=22, n_test_poses=5, n_val_poses=3)
+    standard = gen.Poser(HumansConfig(**cfg), Model()).poses
+    wide = gen.Poser(HumansConfig(poses="scanned", **cfg), Model()).poses
+    assert {p.family for p in standard} <= set(P.FAMILY_NAMES)
+    assert {p.family for p in wide[:22]} == set(scanned)  # every family in training
+    # a family drawn with the same seed stream gives the same angles in either set
+    same = [j for j, (a, b) in enumerate(zip(standard, wide, strict=True)) if a.family == b.family]
+    assert all(standard[j].as_dict() == wide[j].as_dict() for j in same)
+    # the default dataset's 18 poses are those of the code before the scanned set: families and
+    # angles (the hash was taken from that code)
+    default = gen.Poser(HumansConfig(), Model()).poses
+    assert [p.family for p in default][:4] == ["tpose", "star", "arms_up", "apose"]
+    angles = json.dumps([p.as_dict() for p in default], sort_keys=True).encode()
+    digest = "143a8bbe4d2dfb77fa2b4b49ddfb689a005c7c717759088825f31955633754b3"
+    assert hashlib.sha256(angles).hexdigest() == digest
+
+
+@pytest.mark.parametrize("family", list(P.SCANNED_FAMILIES))
+def test_scanned_families_stay_within_the_joint_limits_and_mirror(family):
+    pose = P.sample_pose(family, np.random.default_rng(11))
+    for key, value in pose.angles.items():
+        lo, hi = P.LIMITS[key[:-2] if key[-2:] in ("_l", "_r") else key]
+        assert lo <= value <= hi, key
+    if family in P.ASYMMETRIC:  # mirrored with probability 1/2: both sides occur
+        lifted = {
+            P.sample_pose(family, np.random.default_rng(s)).angles["hip_flex_l"] > 50
+            for s in range(12)
+        }
+        assert family != "knee_up" or lifted == {True, False}
 
 
 def test_test_poses_use_unseen_families_first():

@@ -71,6 +71,14 @@ def _add_size_args(p: argparse.ArgumentParser, defaults: HumansConfig) -> None:
         help="non-isometric benchmark: this many of the test and of the validation subjects "
         "are children aged 4-11 (default: 0, all adults; use another --name)",
     )
+    p.add_argument(
+        "--poses",
+        choices=("standard", "scanned"),
+        default=None,
+        help="pose families: standard (default) or scanned (also hands on hips or head, arms "
+        "crossed, crouching, touching the toes, a raised knee, a twisted torso; use another "
+        "--name)",
+    )
 
 
 def _add_benchmark_args(p: argparse.ArgumentParser, scan: ScanConfig) -> None:
@@ -158,6 +166,7 @@ def config_from_args(args: argparse.Namespace) -> HumansConfig:
         "n_val_poses": args.val_poses,
         "target_vertices": args.vertices,
         "children": args.children,
+        "poses": args.poses,
         "name": args.name,
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}

@@ -21,6 +21,7 @@ from rfmnet.data.humans.benchmark_config import (  # re-exported: imported from 
     ScanConfig,
     check_no_clash,
 )
+from rfmnet.data.humans.poses import POSE_SETS
 from rfmnet.errors import ConfigError
 
 #: Bumped whenever a change in the generator changes the files it writes for a given config.
@@ -103,6 +104,7 @@ _ADDED_LATER = {
     "child_max_age": 11.0,
     "partial": None,
     "scan": None,
+    "poses": "standard",
 }
 #: the same for the fields of ``partial`` (PartialConfig) and ``scan`` (ScanConfig)
 _BENCHMARK_ADDED_LATER = {"partial": {"train_copies": 0}, "scan": {"val_copies": 0}}
@@ -148,6 +150,11 @@ class HumansConfig:
         scan: the scan-like benchmark of the test split (``<name>_scan``, ``<name>_scan_ref``,
             ``<name>_scan_null``; see :class:`ScanConfig`), or ``None`` (default: none);
             independent of the dataset and of ``partial`` as ``partial`` is.
+        poses: the pose families (``rfmnet.data.humans.poses.POSE_SETS``): ``standard``
+            (default; every dataset made before ``scanned``, byte for byte) or ``scanned`` (the
+            standard families and seven more of the postures people are scanned in: hands on
+            hips or head, arms crossed, crouching, touching the toes, a raised knee, a twisted
+            torso with the hands in front).
         remesh_iterations: iterations of the isotropic remeshing.
         max_surface_distance: the remeshing rejects edits that move the surface further than
             this fraction of the target edge length.
@@ -173,6 +180,7 @@ class HumansConfig:
     child_max_age: float = 11.0
     partial: PartialConfig | None = None
     scan: ScanConfig | None = None
+    poses: str = "standard"
     remesh_iterations: int = 10
     max_surface_distance: float = 0.5
     max_attempts: int = 8
@@ -245,6 +253,8 @@ class HumansConfig:
             )
         if not self.name or "/" in self.name:
             raise ConfigError(f"dataset name {self.name!r} must be a plain folder name")
+        if self.poses not in POSE_SETS:
+            raise ConfigError(f"poses={self.poses!r}: use one of {', '.join(POSE_SETS)}")
 
     def _validate_ages(self) -> None:
         """The adults' ages, the number of children and their ages."""

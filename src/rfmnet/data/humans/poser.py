@@ -65,13 +65,14 @@ class Poser:
             model.sample_subject(i, config.seed, *config.age_range(i))
             for i in range(config.n_subjects)
         ]
+        names = P.POSE_SETS[config.poses]
         families = P.pose_families(
-            config.n_train_poses, config.n_test_poses, seeded_rng(config.seed, _FAMILIES)
+            config.n_train_poses, config.n_test_poses, seeded_rng(config.seed, _FAMILIES), names
         )
         # validation poses: their own stream (so the training and test poses stay those of
         # generator version 1), families cycled in a shuffled order
-        order = seeded_rng(config.seed, _VAL_FAMILIES).permutation(len(P.FAMILY_NAMES))
-        families += [P.FAMILY_NAMES[order[i % len(order)]] for i in range(config.n_val_poses)]
+        order = seeded_rng(config.seed, _VAL_FAMILIES).permutation(len(names))
+        families += [names[order[i % len(order)]] for i in range(config.n_val_poses)]
         self.poses = [
             P.sample_pose(fam, seeded_rng(config.seed, _POSE, j)) for j, fam in enumerate(families)
         ]

@@ -215,9 +215,64 @@ FAMILIES: dict[str, dict[str, tuple[float, float]]] = {
         **_both(arm_elev=(125, 12), arm_azim=(0, 10), elbow=(8, 6), hip_abd=(30, 6)),
     },
 }
-ASYMMETRIC = frozenset({"one_arm_up", "side_bend", "twist", "lunge", "kick", "walk", "guard"})
+#: Families of the ``scanned`` pose set, added to ``FAMILIES``: the postures people are scanned
+#: in (FAUST's and SCAPE's kinds) that the standard set lacks: hands on the body, a crouch, a
+#: deep bend, a raised knee, a twisted torso with the hands in front. Hands come near the body
+#: but never into it: a pose that self-intersects is re-drawn as any other (``Poser``).
+SCANNED_FAMILIES: dict[str, dict[str, tuple[float, float]]] = {
+    "hands_on_hips": {
+        **_both(arm_elev=(42, 5), arm_azim=(-20, 8), arm_twist=(40, 6), elbow=(95, 8)),
+        **_both(hip_abd=(6, 2)),
+    },
+    "arms_crossed": {
+        **_both(arm_elev=(40, 6), arm_azim=(90, 6), arm_twist=(35, 8), elbow=(105, 8)),
+        **_both(hip_abd=(6, 2)),
+    },
+    "hands_on_head": {
+        **_both(arm_elev=(130, 8), arm_azim=(15, 8), arm_twist=(30, 8), elbow=(140, 5)),
+        **_both(hip_abd=(7, 2)),
+    },
+    "crouch": {
+        "root_pitch": (40, 8),
+        "spine_flex": (45, 10),
+        "neck_flex": (-25, 8),
+        **_both(hip_flex=(115, 8), knee=(125, 8), ankle=(35, 4), hip_abd=(18, 5)),
+        **_both(arm_elev=(55, 10), arm_azim=(85, 8), elbow=(35, 15)),
+    },
+    "touch_toes": {
+        "root_pitch": (45, 6),
+        "spine_flex": (50, 8),
+        "neck_flex": (-10, 8),
+        **_both(hip_flex=(45, 6), arm_elev=(85, 8), arm_azim=(90, 6), elbow=(10, 6)),
+        **_both(hip_abd=(10, 3), knee=(6, 4)),
+    },
+    "knee_up": {
+        "hip_flex_l": (95, 10),
+        "knee_l": (100, 10),
+        "knee_r": (5, 4),
+        **_both(hip_abd=(7, 3), arm_elev=(45, 10), arm_azim=(20, 10), elbow=(35, 15)),
+    },
+    "twist_hands_in": {
+        "spine_twist": (40, 5),
+        "neck_twist": (25, 8),
+        "root_yaw": (10, 5),
+        **_both(arm_elev=(30, 8), arm_azim=(60, 10), elbow=(95, 15), hip_abd=(8, 3)),
+    },
+}
+#: Every family either pose set draws from.
+ALL_FAMILIES = {**FAMILIES, **SCANNED_FAMILIES}
+ASYMMETRIC = frozenset(
+    {"one_arm_up", "side_bend", "twist", "lunge", "kick", "walk", "guard", "knee_up"}
+    | {"twist_hands_in"}
+)
 #: Order in which training poses cycle through the families (shuffled per seed).
 FAMILY_NAMES = tuple(FAMILIES)
+#: ``HumansConfig.poses`` -> its families: ``standard`` (every dataset made before the
+#: ``scanned`` set, unchanged) or ``scanned`` (the standard families, then the scanned ones).
+POSE_SETS: dict[str, tuple[str, ...]] = {
+    "standard": FAMILY_NAMES,
+    "scanned": FAMILY_NAMES + tuple(SCANNED_FAMILIES),
+}
 
 
 @dataclass(frozen=True)
@@ -275,7 +330,7 @@ def sample_pose(
     """Draw a pose of one family: family centers, uniform jitter, mirroring, joint limits.
 
     Args:
-        family: a key of ``FAMILIES``.
+        family: a key of ``ALL_FAMILIES``.
         rng: random generator (every draw comes from it, in a fixed order).
         spread: degrees added to ``arm_elev`` of arms below horizontal and half of it to
             ``hip_abd``, to move limbs away from the body when a pose self-intersects.
@@ -285,9 +340,9 @@ def sample_pose(
     Returns:
         The pose, clipped to ``LIMITS``.
     """
-    if family not in FAMILIES:
-        raise KeyError(f"unknown pose family {family!r}; known: {', '.join(FAMILY_NAMES)}")
-    spec = FAMILIES[family]
+    if family not in ALL_FAMILIES:
+        raise KeyError(f"unknown pose family {family!r}; known: {', '.join(ALL_FAMILIES)}")
+    spec = ALL_FAMILIES[family]
     angles = dict(NEUTRAL)
     for key in PARAMS:  # fixed order: the same draws for the same seed
         center, half = spec.get(key, (NEUTRAL[key], 0.0))
@@ -305,20 +360,23 @@ def sample_pose(
     return Pose(family, clip_to_limits(angles))
 
 
-def pose_families(n_train: int, n_test: int, rng: np.random.Generator) -> list[str]:
+def pose_families(
+    n_train: int, n_test: int, rng: np.random.Generator, names: tuple[str, ...] = FAMILY_NAMES
+) -> list[str]:
     """Family of every pose index. Training poses cycle through the shuffled families; test
-    poses take the families no training pose uses first (so with the 15 families, 10 training
-    and 5 test poses are of different kinds), then reuse the training ones (new draws).
+    poses take the families no training pose uses first (so with the 15 standard families, 10
+    training and 5 test poses are of different kinds), then reuse the training ones (new draws).
 
     Args:
         n_train: number of training poses.
         n_test: number of test poses.
         rng: random generator.
+        names: the families to draw from (a value of ``POSE_SETS``).
 
     Returns:
         ``n_train + n_test`` family names.
     """
-    order = [FAMILY_NAMES[i] for i in rng.permutation(len(FAMILY_NAMES))]
+    order = [names[i] for i in rng.permutation(len(names))]
     train = [order[i % len(order)] for i in range(n_train)]
     unseen = [f for f in order if f not in train]
     seen = list(dict.fromkeys(train))
