@@ -200,6 +200,18 @@ def test_plot_is_a_png(tmp_path):
         plot_pck(tmp_path / "x.png", {})
 
 
+def test_flipped_rows_counts_the_rows_on_the_wrong_side_only():
+    """A row is flipped when it is far from the truth (above 5) and under half as far from the
+    mirrored truth; a part-flipped map (a third of its rows mirrored) scores a third."""
+    from rfmnet.metrics.geodesic_error import flipped_rows
+
+    true = np.array([0.01, 0.02, 0.3, 0.3, 0.3, 0.01])
+    mirrored = np.array([0.3, 0.3, 0.01, 0.2, 0.01, 0.004])  # rows 2 and 4 are flipped
+    assert flipped_rows(true, mirrored) == pytest.approx(2 / 6)
+    assert flipped_rows(true, true) == 0.0  # nearer neither: not flipped
+    assert flipped_rows(np.zeros(0), np.zeros(0)) == 0.0
+
+
 def test_flips_pairs_above_10_and_both_normalizations(tmp_path):
     """With ``corres_sym/``: the ground-truth map has no flip; the map onto the mirrored truth
     flips every pair, scores zero against that truth and fails against the real one. Each pair
@@ -248,6 +260,10 @@ def test_flips_pairs_above_10_and_both_normalizations(tmp_path):
     assert bad["geo_err_mean"] > 10
     rows = acc.pair_rows()
     assert all(r["sym_flip"] == 1 and r["geo_err_sym"] < 1e-6 for r in rows)
+    assert good["flipped_rows_mean"] == 0 and good["n_pairs_part_flipped"] == 0
+    # every row off the symmetry plane is flipped; the rows on it map onto themselves
+    assert bad["n_pairs_part_flipped"] == 3 and 0.5 < bad["flipped_rows_mean"] <= 1
+    assert all(r["flipped_rows"] == pytest.approx(bad["flipped_rows_mean"]) for r in rows)
     diams = {name: ss.oracle(i).diameter() for i, name in enumerate(ss.names)}
     assert max(diams.values()) > 1.01 * min(diams.values())  # the shapes tell source from target
     for row in rows:  # sqrt(area) = 1: the other normalization's number is error x diameter

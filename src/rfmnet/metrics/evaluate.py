@@ -22,6 +22,7 @@ from rfmnet.errors import ConfigError
 from rfmnet.metrics.geodesic_error import (
     GeodesicErrorAccumulator,
     check_norm,
+    flipped_rows,
     normalization,
     pair_geodesic_errors,
 )
@@ -136,7 +137,10 @@ def _pair_errors(
         {other: float(errors.mean()) * div / _divisor(other, oracle, source)} if len(errors) else {}
     )
     if cy_sym is not None and len(errors):
-        extras["sym"] = float(pair_geodesic_errors(p2p, cx, cy_sym, oracle, norm=div).mean())
+        sym = pair_geodesic_errors(p2p, cx, cy_sym, oracle, norm=div)
+        extras["sym"] = float(sym.mean())
+        if len(sym) == len(errors):  # the same rows (no row missing on one side only)
+            extras["flipped_rows"] = flipped_rows(errors, sym)
     return errors, extras
 
 

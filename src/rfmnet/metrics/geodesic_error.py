@@ -97,6 +97,23 @@ def pair_geodesic_errors(
 FAILED_PAIR = 10.0
 
 
+#: a row is flipped when its error is above this (x 100, the run's normalization) and its
+#: error against the mirrored ground truth is under half of it: the map landed on the wrong side
+FLIPPED_ROW = 5.0
+#: a pair is part-flipped when at least this share of its rows is flipped (a whole limb or the
+#: upper body on the wrong side, while the pair's mean stays nearer the true ground truth)
+PART_FLIPPED = 0.1
+
+
+def flipped_rows(errors: np.ndarray, sym_errors: np.ndarray) -> float:
+    """Share of the rows of a pair that are flipped (see :data:`FLIPPED_ROW`), from its row
+    errors and its row errors against the mirrored ground truth (not x 100)."""
+    errors, sym_errors = np.asarray(errors), np.asarray(sym_errors)
+    if errors.size == 0:
+        return 0.0
+    return float(((100.0 * errors > FLIPPED_ROW) & (sym_errors < 0.5 * errors)).mean())
+
+
 def _flipped(error, sym_error):
     """A symmetric flip: the map is nearer the mirrored ground truth than the true one."""
     return np.asarray(sym_error) < np.asarray(error)
@@ -157,7 +174,8 @@ class GeodesicErrorAccumulator:
     errors: list[np.ndarray] = field(default_factory=list)
     timing: dict[str, float] = field(default_factory=dict)  # seconds, set by evaluate_pairs
     #: per pair, more mean errors (not x 100): under another normalization, by its name
-    #: (``diameter`` / ``sqrt_area``), and ``sym``, against the left-right mirrored ground truth
+    #: (``diameter`` / ``sqrt_area``), and ``sym``, against the left-right mirrored ground truth;
+    #: and ``flipped_rows``, the share of its rows that are flipped (:func:`flipped_rows`)
     extras: list[dict[str, float]] = field(default_factory=list)
 
     def add(self, name: str, errors: np.ndarray, **extras: float) -> float:
@@ -205,7 +223,10 @@ class GeodesicErrorAccumulator:
                 "n_rows": int(e.size),
             }
             for key, value in more.items():
-                row[f"geo_err_{key}"] = 100.0 * value
+                if key == "flipped_rows":  # a share of rows, not an error
+                    row[key] = value
+                else:
+                    row[f"geo_err_{key}"] = 100.0 * value
             if "sym" in more:
                 row["sym_flip"] = int(_flipped(float(e.mean()), more["sym"]))
             rows.append(row)
@@ -222,7 +243,9 @@ class GeodesicErrorAccumulator:
         Returns:
             ``{geo_err_mean, geo_err_median, n_pairs, n_rows, dataset, method, pck_auc,
             n_pairs_above_10, worst_pair}``, plus ``geo_err_mean_<norm>`` for another
-            normalization and ``n_sym_flips`` when every pair has those extras.
+            normalization and ``n_sym_flips``, ``flipped_rows_mean`` (the mean share of flipped
+            rows) and ``n_pairs_part_flipped`` (pairs with at least :data:`PART_FLIPPED` of
+            their rows flipped) when every pair has those extras.
         """
         from rfmnet.metrics.pck import DEFAULT_THRESHOLDS, pck_auc, pck_curve
 
@@ -249,4 +272,8 @@ class GeodesicErrorAccumulator:
         sym = self.extra_means("sym")
         if sym is not None:
             out["n_sym_flips"] = int(_flipped(means, sym).sum())
+        part = self.extra_means("flipped_rows")
+        if part is not None:
+            out["flipped_rows_mean"] = float(part.mean())
+            out["n_pairs_part_flipped"] = int((part >= PART_FLIPPED).sum())
         return out
