@@ -355,6 +355,36 @@ def test_the_kids_data_config_is_the_documented_command(tmp_path, ensure_humans_
     assert seen[0].seed != HumansConfig().seed
 
 
+def test_the_people_data_config_is_the_documented_command(tmp_path, ensure_humans_calls):
+    """``data=humans_people`` asks for the folder its comment's command writes: children in
+    training too (the last 4 of 16 training subjects, one test and one validation child), the
+    scanned pose set, adults up to 80."""
+    from hydra import compose, initialize_config_dir
+
+    from rfmnet.cli.builders import build_datamodule
+    from rfmnet.data.humans.__main__ import build_parser, config_from_args
+
+    seen = ensure_humans_calls
+    conf = Path(__file__).resolve().parents[2] / "conf"
+    with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
+        cfg = compose("train", overrides=["data=humans_people", f"paths.data_dir={tmp_path}"])
+    with pytest.raises(RuntimeError, match="stop here"):
+        build_datamodule(cfg.data)
+    text = (conf / "data" / "humans_people.yaml").read_text()
+    command = text.split("`python -m rfmnet.data.humans", 1)[1].split("`", 1)[0]
+    args = build_parser().parse_args(command.replace("#", " ").split())
+    assert seen == [config_from_args(args)]
+    people = seen[0]
+    assert people.poses == "scanned" and people.max_age == 80
+    children = [i for i in range(people.n_subjects) if people.is_child(i)]
+    assert children == [12, 13, 14, 15, 19, 22]  # 4 training, the last test and val subject
+    assert people.age_range(12) == (4.0, 11.0) and people.age_range(0) == (18.0, 80.0)
+    assert people.seed not in (HumansConfig().seed, 1)  # data=humans, data=humans_kids
+    with pytest.raises(ConfigError, match="train_children=16"):
+        HumansConfig(n_train_subjects=16, train_children=16).validate()
+    assert "train_children" not in HumansConfig().to_dict()  # old manifests still match
+
+
 def test_splits_are_disjoint_by_construction():
     train, test = split_names(HumansConfig())
     val = val_names(HumansConfig())

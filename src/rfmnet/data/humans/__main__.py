@@ -72,6 +72,18 @@ def _add_size_args(p: argparse.ArgumentParser, defaults: HumansConfig) -> None:
         "are children aged 4-11 (default: 0, all adults; use another --name)",
     )
     p.add_argument(
+        "--max-age",
+        type=float,
+        default=None,
+        help=f"oldest adult, morphological years (default: {defaults.max_age:g})",
+    )
+    p.add_argument(
+        "--train-children",
+        type=int,
+        default=None,
+        help="this many of the training subjects are children aged 4-11 too (default: 0)",
+    )
+    p.add_argument(
         "--poses",
         choices=("standard", "scanned"),
         default=None,
@@ -167,6 +179,8 @@ def config_from_args(args: argparse.Namespace) -> HumansConfig:
         "target_vertices": args.vertices,
         "children": args.children,
         "poses": args.poses,
+        "train_children": args.train_children,
+        "max_age": args.max_age,
         "name": args.name,
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}

@@ -105,6 +105,7 @@ _ADDED_LATER = {
     "partial": None,
     "scan": None,
     "poses": "standard",
+    "train_children": 0,
 }
 #: the same for the fields of ``partial`` (PartialConfig) and ``scan`` (ScanConfig)
 _BENCHMARK_ADDED_LATER = {"partial": {"train_copies": 0}, "scan": {"val_copies": 0}}
@@ -141,6 +142,8 @@ class HumansConfig:
             of the validation split, are children (morphological ages uniform in
             ``[child_min_age, child_max_age]``) instead of adults; training stays adult. ``0``
             (default): every subject is an adult, the folders of earlier versions byte for byte.
+        train_children: the last ``train_children`` training subjects are children too (ages as
+            above), for a model that should map children; ``0`` (default): adult training.
         child_min_age: youngest child (years).
         child_max_age: oldest child (years).
         partial: the partial benchmark (``<name>_null``, ``<name>_cuts``, ``<name>_holes``: the
@@ -176,6 +179,7 @@ class HumansConfig:
     min_age: float = 18.0
     max_age: float = 70.0
     children: int = 0
+    train_children: int = 0
     child_min_age: float = 4.0
     child_max_age: float = 11.0
     partial: PartialConfig | None = None
@@ -270,6 +274,11 @@ class HumansConfig:
                 f"children={self.children}: must be between 0 and the number of test subjects "
                 f"({self.n_test_subjects}) and of validation subjects ({self.n_val_subjects})"
             )
+        if not 0 <= self.train_children < self.n_train_subjects:
+            raise ConfigError(
+                f"train_children={self.train_children}: must be between 0 and one less than the "
+                f"number of training subjects ({self.n_train_subjects}): training keeps an adult"
+            )
         if not 0 <= self.child_min_age < self.child_max_age <= 18:
             raise ConfigError(
                 "child ages must satisfy 0 <= child_min_age < child_max_age <= 18, got "
@@ -319,6 +328,8 @@ class HumansConfig:
 
     def is_child(self, subject: int) -> bool:
         """Whether subject ``subject`` (index over training, test, validation) is a child."""
+        if subject < self.n_train_subjects:
+            return subject >= self.n_train_subjects - self.train_children
         if self.children == 0:
             return False
         test_end = self.n_train_subjects + self.n_test_subjects
