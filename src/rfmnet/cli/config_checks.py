@@ -49,8 +49,8 @@ def check_run_config(cfg: Mapping) -> None:
             "backbone.input_features=xyz"
         )
 
-    _check_optim(cfg.get("optim") or {})
     trainer = cfg.get("trainer") or {}
+    _check_optim(cfg.get("optim") or {}, trainer.get("max_steps"))
     if trainer.get("max_steps") == 0:
         raise ConfigError(
             "trainer.max_steps=0 trains nothing (its checkpoint would be reported as the best "
@@ -66,9 +66,18 @@ def check_run_config(cfg: Mapping) -> None:
         )
 
 
-def _check_optim(optim: Mapping) -> None:
+def _check_optim(optim: Mapping, max_steps) -> None:
     """The optimizer's numbers: a positive, finite ``lr``; ``weight_decay`` and ``momentum``
-    (where given) finite and not negative."""
+    (where given) finite and not negative; a schedule that is known and has a length (its
+    ``schedule_steps``, else ``trainer.max_steps``)."""
+    schedule = optim.get("schedule")
+    if schedule is not None:
+        from rfmnet.lit.optim import check_schedule
+
+        steps = optim.get("schedule_steps")
+        if steps is None and isinstance(max_steps, int) and max_steps > 0:
+            steps = max_steps
+        check_schedule(schedule, steps, optim.get("final_lr_ratio", 0.01))
     lr = optim.get("lr")
     if lr is not None and not (_finite(lr) and lr > 0):
         raise ConfigError(f"optim.lr={lr!r}: the learning rate must be a positive number")

@@ -32,7 +32,7 @@ from rfmnet.fmap.refine import DEFAULT_ZOOMOUT, check_refinement, refine_map
 from rfmnet.fmap.spectrum import Spectrum
 from rfmnet.geometry.descriptors import DESCRIPTOR_DIMS
 from rfmnet.lit.guard import NonFiniteError, NonFiniteGuard
-from rfmnet.lit.optim import build_optimizer
+from rfmnet.lit.optim import build_optimizer, build_schedule
 from rfmnet.losses import REVERSE_MAP, build_loss
 
 __all__ = ["NonFiniteError", "RFMNetModule"]
@@ -174,6 +174,9 @@ class RFMNetModule(L.LightningModule):
         pair = f"{batch['x']['name']} -> {batch['y']['name']}"
         if not self.guard.step(self, self.optimizers(), loss, pair):
             return None
+        scheduler = self.lr_schedulers()  # manual optimization: stepped here, with the optimizer
+        if scheduler is not None:
+            scheduler.step()
         self.log("perf/step_s", time.perf_counter() - start, on_step=True, batch_size=1)
         self.log("train/loss", loss.detach(), prog_bar=True, on_step=True, batch_size=1)
         for name, value in parts.items():
@@ -223,11 +226,25 @@ class RFMNetModule(L.LightningModule):
 
     def configure_optimizers(self):
         """The ``optim`` config's optimizer (:data:`~rfmnet.lit.optim.OPTIMIZERS`), with the
-        options the non-finite guard needs."""
+        options the non-finite guard needs, and its learning-rate schedule when it has one
+        (:func:`~rfmnet.lit.optim.build_schedule`, stepped every optimizer step)."""
         cfg = dict(self.optim_cfg)
         name = cfg.pop("name", "adam")
+        schedule = cfg.pop("schedule", None)
+        steps = cfg.pop("schedule_steps", None)
+        final_ratio = cfg.pop("final_lr_ratio", 0.01)
         cfg.update(self.guard.optimizer_options(self.device))
-        return build_optimizer(name, self.parameters(), **cfg)
+        optimizer = build_optimizer(name, self.parameters(), **cfg)
+        if schedule is None:
+            return optimizer
+        if steps is None:
+            max_steps = getattr(self.trainer, "max_steps", -1)
+            steps = max_steps if max_steps and max_steps > 0 else None
+        scheduler = build_schedule(optimizer, schedule, steps, final_ratio)
+        return {
+            "optimizer": optimizer,
+            "lr_scheduler": {"scheduler": scheduler, "interval": "step"},
+        }
 
     # ------------------------------------------------------------- prediction
     @torch.no_grad()
