@@ -69,6 +69,22 @@ def test_resume_continues_the_run_bit_for_bit_and_appends_to_its_log(root, tmp_p
     assert last["global_step"] == 8
 
 
+def test_a_resume_continues_the_learning_rate_schedule(root, tmp_path):
+    """A cosine run of 6 steps stopped at 3 and resumed logs the rates and losses of the run
+    that was never stopped (the schedule's length fixed by ``optim.schedule_steps``)."""
+    sched = ("optim.schedule=cosine", "optim.schedule_steps=6")
+    _train(root, tmp_path / "a", "trainer.max_steps=6", *sched)
+    _train(root, tmp_path / "b", "trainer.max_steps=3", *sched)
+    cli = ["trainer.max_steps=6", "ckpt_path=last"]
+    _train(root, tmp_path / "b", *sched, *cli, cli=cli)
+    keys = ("step", "train/loss", "lr-Adam")
+    a = [[r.get(k) for k in keys] for r in _rows(tmp_path / "a")]
+    b = [[r.get(k) for k in keys] for r in _rows(tmp_path / "b")]
+    assert a == b
+    rates = [float(r[2]) for r in a if r[2]]
+    assert rates[0] == pytest.approx(1e-3) and rates[-1] < 0.5e-3  # it decays
+
+
 def test_resume_restores_the_runs_config_and_refuses_changes(root, tmp_path):
     run = tmp_path / "run"
     _train(root, run, "trainer.max_steps=2", "optim.lr=0.0005", "k=12")
