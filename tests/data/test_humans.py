@@ -331,24 +331,30 @@ def test_children_are_the_last_test_and_validation_subjects_and_old_folders_stay
     assert all(ranges[i] == (18.0, 70.0) for i in range(10))
 
 
-def test_the_kids_data_config_is_the_documented_command(tmp_path, ensure_humans_calls):
-    """``data=humans_kids`` asks the generator for the folder that its comment's
-    ``python -m rfmnet.data.humans ...`` command writes (so either makes it complete)."""
+def _documented_config(data: str, app: str, tmp_path: Path) -> HumansConfig:
+    """Build ``data=DATA``'s data module (the generator stand-in stops it at the generator)
+    and return the ``HumansConfig`` of the command in the config file's comment."""
     from hydra import compose, initialize_config_dir
 
     from rfmnet.cli.builders import build_datamodule
     from rfmnet.data.humans.__main__ import build_parser, config_from_args
 
-    seen = ensure_humans_calls  # the configs the generator is asked for
     conf = Path(__file__).resolve().parents[2] / "conf"
     with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
-        cfg = compose("eval", overrides=["data=humans_kids", f"paths.data_dir={tmp_path}"])
+        cfg = compose(app, overrides=[f"data={data}", f"paths.data_dir={tmp_path}"])
     with pytest.raises(RuntimeError, match="stop here"):
         build_datamodule(cfg.data)
-    text = (conf / "data" / "humans_kids.yaml").read_text()
+    text = (conf / "data" / f"{data}.yaml").read_text()
     command = text.split("`python -m rfmnet.data.humans", 1)[1].split("`", 1)[0]
-    args = build_parser().parse_args(command.replace("#", " ").split())
-    assert seen == [config_from_args(args)]
+    return config_from_args(build_parser().parse_args(command.replace("#", " ").split()))
+
+
+def test_the_kids_data_config_is_the_documented_command(tmp_path, ensure_humans_calls):
+    """``data=humans_kids`` asks the generator for the folder that its comment's
+    ``python -m rfmnet.data.humans ...`` command writes (so either makes it complete)."""
+    documented = _documented_config("humans_kids", "eval", tmp_path)
+    seen = ensure_humans_calls  # the configs the generator was asked for
+    assert seen == [documented]
     assert seen[0].children == 2 and seen[0].is_child(seen[0].n_subjects - 1)
     # bodies and poses are drawn per (seed, index): with data=humans' seed the test adults would
     # be HUMANS training shapes, byte for byte (it was so before this check)
@@ -359,21 +365,9 @@ def test_the_people_data_config_is_the_documented_command(tmp_path, ensure_human
     """``data=humans_people`` asks for the folder its comment's command writes: children in
     training too (the last 4 of 16 training subjects, one test and one validation child), the
     scanned pose set, adults up to 80."""
-    from hydra import compose, initialize_config_dir
-
-    from rfmnet.cli.builders import build_datamodule
-    from rfmnet.data.humans.__main__ import build_parser, config_from_args
-
+    documented = _documented_config("humans_people", "train", tmp_path)
     seen = ensure_humans_calls
-    conf = Path(__file__).resolve().parents[2] / "conf"
-    with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
-        cfg = compose("train", overrides=["data=humans_people", f"paths.data_dir={tmp_path}"])
-    with pytest.raises(RuntimeError, match="stop here"):
-        build_datamodule(cfg.data)
-    text = (conf / "data" / "humans_people.yaml").read_text()
-    command = text.split("`python -m rfmnet.data.humans", 1)[1].split("`", 1)[0]
-    args = build_parser().parse_args(command.replace("#", " ").split())
-    assert seen == [config_from_args(args)]
+    assert seen == [documented]
     people = seen[0]
     assert people.poses == "scanned" and people.max_age == 80
     children = [i for i in range(people.n_subjects) if people.is_child(i)]
