@@ -172,7 +172,7 @@ def test_the_scanned_pose_set_adds_families_and_leaves_the_standard_draws_alone(
     assert {p.family for p in wide[:22]} == set(scanned)  # every family in training
     # a family drawn with the same seed stream gives the same angles in either set
     same = [j for j, (a, b) in enumerate(zip(standard, wide, strict=True)) if a.family == b.family]
-    assert all(standard[j].as_dict() == wide[j].as_dict() for j in same)
+    assert same and all(standard[j].as_dict() == wide[j].as_dict() for j in same)
     # the default dataset's 18 poses are those of the code before the scanned set: families and
     # angles (the hash was taken from that code)
     default = gen.Poser(HumansConfig(), Model()).poses
@@ -183,17 +183,24 @@ def test_the_scanned_pose_set_adds_families_and_leaves_the_standard_draws_alone(
 
 
 @pytest.mark.parametrize("family", list(P.SCANNED_FAMILIES))
-def test_scanned_families_stay_within_the_joint_limits_and_mirror(family):
+def test_scanned_families_stay_within_the_joint_limits(family):
     pose = P.sample_pose(family, np.random.default_rng(11))
     for key, value in pose.angles.items():
         lo, hi = P.LIMITS[key[:-2] if key[-2:] in ("_l", "_r") else key]
         assert lo <= value <= hi, key
-    if family in P.ASYMMETRIC:  # mirrored with probability 1/2: both sides occur
-        lifted = {
-            P.sample_pose(family, np.random.default_rng(s)).angles["hip_flex_l"] > 50
-            for s in range(12)
-        }
-        assert family != "knee_up" or lifted == {True, False}
+
+
+@pytest.mark.parametrize(
+    "family,side",  # the sign that tells the pose from its mirror image
+    [
+        ("knee_up", lambda a: a["hip_flex_l"] - a["hip_flex_r"]),
+        ("twist_hands_in", lambda a: a["spine_twist"]),
+    ],
+)
+def test_asymmetric_scanned_families_come_in_both_mirror_images(family, side):
+    assert family in P.ASYMMETRIC
+    signs = {side(P.sample_pose(family, np.random.default_rng(s)).angles) > 0 for s in range(12)}
+    assert signs == {True, False}
 
 
 def test_test_poses_use_unseen_families_first():

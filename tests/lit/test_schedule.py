@@ -12,16 +12,15 @@ from synthdata import write_dataset
 
 from rfmnet.errors import ConfigError
 from rfmnet.lit.checkpoint_io import read_checkpoint
-from rfmnet.lit.optim import check_schedule, lr_factor
+from rfmnet.lit.optim import check_schedule, lr_factor, schedule_length
 
 
 def test_cosine_goes_from_one_to_the_final_ratio_and_holds():
-    assert [lr_factor(None, s, 10, 0.01) for s in (0, 5, 50)] == [1.0, 1.0, 1.0]
-    assert lr_factor("cosine", 0, 10, 0.01) == 1.0
-    assert lr_factor("cosine", 5, 10, 0.01) == pytest.approx(0.505)  # halfway: the mean
-    assert lr_factor("cosine", 10, 10, 0.01) == pytest.approx(0.01)
-    assert lr_factor("cosine", 25, 10, 0.01) == pytest.approx(0.01)  # held after the end
-    values = [lr_factor("cosine", s, 10, 0.1) for s in range(11)]
+    assert lr_factor(0, 10, 0.01) == 1.0
+    assert lr_factor(5, 10, 0.01) == pytest.approx(0.505)  # halfway: the mean
+    assert lr_factor(10, 10, 0.01) == pytest.approx(0.01)
+    assert lr_factor(25, 10, 0.01) == pytest.approx(0.01)  # held after the end
+    values = [lr_factor(s, 10, 0.1) for s in range(11)]
     assert all(a > b for a, b in zip(values, values[1:], strict=False))
     assert values[3] == pytest.approx(0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * 0.3)))
 
@@ -37,6 +36,8 @@ def test_cosine_goes_from_one_to_the_final_ratio_and_holds():
     ],
 )
 def test_bad_schedules_are_config_errors(schedule, steps, ratio, match):
+    assert schedule_length(None, -1) is None and schedule_length(None, 40) == 40
+    assert schedule_length(12, 40) == 12  # an explicit length wins
     with pytest.raises(ConfigError, match=match):
         check_schedule(schedule, steps, ratio)
     check_schedule(None, None, None)  # a constant rate needs nothing

@@ -210,6 +210,12 @@ def test_flipped_rows_counts_the_rows_on_the_wrong_side_only():
     assert flipped_rows(true, mirrored) == pytest.approx(2 / 6)
     assert flipped_rows(true, true) == 0.0  # nearer neither: not flipped
     assert flipped_rows(np.zeros(0), np.zeros(0)) == 0.0
+    acc = GeodesicErrorAccumulator()
+    acc.add("a->b", true, sym_errors=mirrored)
+    assert acc.pair_rows()[0]["flipped_rows"] == pytest.approx(2 / 6)
+    acc.add("b->a", true, sym_errors=mirrored[:4])  # rows missing on one side: no row match
+    assert "flipped_rows" not in acc.pair_rows()[1] and "geo_err_sym" in acc.pair_rows()[1]
+    assert "flipped_rows_mean" not in acc.summary("X", "m")  # not every pair has it
 
 
 def test_flips_pairs_above_10_and_both_normalizations(tmp_path):

@@ -72,12 +72,10 @@ def _check_optim(optim: Mapping, max_steps) -> None:
     ``schedule_steps``, else ``trainer.max_steps``)."""
     schedule = optim.get("schedule")
     if schedule is not None:
-        from rfmnet.lit.optim import check_schedule
+        from rfmnet.lit.optim import DEFAULT_FINAL_LR_RATIO, check_schedule, schedule_length
 
-        steps = optim.get("schedule_steps")
-        if steps is None and isinstance(max_steps, int) and max_steps > 0:
-            steps = max_steps
-        check_schedule(schedule, steps, optim.get("final_lr_ratio", 0.01))
+        steps = schedule_length(optim.get("schedule_steps"), max_steps)
+        check_schedule(schedule, steps, optim.get("final_lr_ratio", DEFAULT_FINAL_LR_RATIO))
     lr = optim.get("lr")
     if lr is not None and not (_finite(lr) and lr > 0):
         raise ConfigError(f"optim.lr={lr!r}: the learning rate must be a positive number")

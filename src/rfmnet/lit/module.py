@@ -32,7 +32,12 @@ from rfmnet.fmap.refine import DEFAULT_ZOOMOUT, check_refinement, refine_map
 from rfmnet.fmap.spectrum import Spectrum
 from rfmnet.geometry.descriptors import DESCRIPTOR_DIMS
 from rfmnet.lit.guard import NonFiniteError, NonFiniteGuard
-from rfmnet.lit.optim import build_optimizer, build_schedule
+from rfmnet.lit.optim import (
+    DEFAULT_FINAL_LR_RATIO,
+    build_optimizer,
+    build_schedule,
+    schedule_length,
+)
 from rfmnet.losses import REVERSE_MAP, build_loss
 
 __all__ = ["NonFiniteError", "RFMNetModule"]
@@ -232,14 +237,12 @@ class RFMNetModule(L.LightningModule):
         name = cfg.pop("name", "adam")
         schedule = cfg.pop("schedule", None)
         steps = cfg.pop("schedule_steps", None)
-        final_ratio = cfg.pop("final_lr_ratio", 0.01)
+        final_ratio = cfg.pop("final_lr_ratio", DEFAULT_FINAL_LR_RATIO)
         cfg.update(self.guard.optimizer_options(self.device))
         optimizer = build_optimizer(name, self.parameters(), **cfg)
         if schedule is None:
             return optimizer
-        if steps is None:
-            max_steps = getattr(self.trainer, "max_steps", -1)
-            steps = max_steps if max_steps and max_steps > 0 else None
+        steps = schedule_length(steps, self.trainer.max_steps)
         scheduler = build_schedule(optimizer, schedule, steps, final_ratio)
         return {
             "optimizer": optimizer,

@@ -23,12 +23,14 @@ from rfmnet.errors import ConfigError
 from rfmnet.registry import Registry
 
 __all__ = [
+    "DEFAULT_FINAL_LR_RATIO",
     "OPTIMIZERS",
     "SCHEDULES",
     "build_optimizer",
     "build_schedule",
     "check_schedule",
     "lr_factor",
+    "schedule_length",
 ]
 
 OPTIMIZERS = Registry("optimizer")
@@ -56,20 +58,24 @@ def build_optimizer(
 
 #: ``optim.schedule`` choices (``None``: a constant rate)
 SCHEDULES = ("cosine",)
+#: ``optim.final_lr_ratio`` when a config leaves it out
+DEFAULT_FINAL_LR_RATIO = 0.01
 
 
-def lr_factor(schedule: str | None, step: int, steps: int, final_ratio: float) -> float:
-    """The multiple of the base rate at optimizer step ``step`` (0-based).
+def schedule_length(schedule_steps: int | None, max_steps) -> int | None:
+    """The schedule's length: ``optim.schedule_steps``, else a positive ``trainer.max_steps``,
+    else ``None`` (no length: :func:`check_schedule` refuses it)."""
+    if schedule_steps is not None:
+        return schedule_steps
+    if isinstance(max_steps, int) and not isinstance(max_steps, bool) and max_steps > 0:
+        return max_steps
+    return None
 
-    Args:
-        schedule: ``None`` (1 throughout) or ``cosine`` (half a cosine from 1 at step 0 to
-            ``final_ratio`` at step ``steps``, then ``final_ratio``).
-        step: the optimizer step.
-        steps: the schedule's length.
-        final_ratio: the last multiple.
-    """
-    if schedule is None:
-        return 1.0
+
+def lr_factor(step: int, steps: int, final_ratio: float) -> float:
+    """The multiple of the base rate at optimizer step ``step`` (0-based) of the cosine
+    schedule: half a cosine from 1 at step 0 to ``final_ratio`` at step ``steps``, then
+    ``final_ratio``."""
     done = min(max(step, 0), steps) / steps
     return final_ratio + (1.0 - final_ratio) * 0.5 * (1.0 + math.cos(math.pi * done))
 
@@ -99,7 +105,7 @@ def build_schedule(
     optimizer: torch.optim.Optimizer,
     schedule: str | None,
     steps: int | None,
-    final_ratio: float = 0.01,
+    final_ratio: float = DEFAULT_FINAL_LR_RATIO,
 ) -> torch.optim.lr_scheduler.LambdaLR | None:
     """The scheduler of ``optim.schedule`` on ``optimizer`` (stepped once per optimizer step),
     or ``None`` for a constant rate.
@@ -111,5 +117,5 @@ def build_schedule(
         return None
     check_schedule(schedule, steps, final_ratio)
     return torch.optim.lr_scheduler.LambdaLR(
-        optimizer, lambda step: lr_factor(schedule, step, steps, final_ratio)
+        optimizer, lambda step: lr_factor(step, steps, final_ratio)
     )

@@ -22,7 +22,6 @@ from rfmnet.errors import ConfigError
 from rfmnet.metrics.geodesic_error import (
     GeodesicErrorAccumulator,
     check_norm,
-    flipped_rows,
     normalization,
     pair_geodesic_errors,
 )
@@ -114,11 +113,12 @@ def _pair_errors(
     subsets: dict[int, np.ndarray | None],
     rows: int | None,
     rows_seed: int,
-) -> tuple[np.ndarray, dict[str, float]]:
+) -> tuple[np.ndarray, dict]:
     """``([r] errors, extras)``: the normalized geodesic errors of the map ``p2p [m]`` of pair
     ``(i, j)`` on its ground-truth rows (their seeded subset, drawn once per row count into
-    ``subsets``), and the pair's mean error under the other normalization (keyed by its name)
-    and against the mirrored ground truth (``sym``, where the dataset has it)."""
+    ``subsets``), and the keyword arguments of ``GeodesicErrorAccumulator.add``: the pair's mean
+    error under the other normalization (keyed by its name) and its row errors against the
+    mirrored ground truth (``sym_errors``, where the dataset has it)."""
     cx, cy = set_x.pair_corres(i, set_y, j)
     cy_sym = set_x.pair_corres_sym(i, set_y, j)
     if len(cx) not in subsets:  # the same rows for every pair of a row count
@@ -137,10 +137,7 @@ def _pair_errors(
         {other: float(errors.mean()) * div / _divisor(other, oracle, source)} if len(errors) else {}
     )
     if cy_sym is not None and len(errors):
-        sym = pair_geodesic_errors(p2p, cx, cy_sym, oracle, norm=div)
-        extras["sym"] = float(sym.mean())
-        if len(sym) == len(errors):  # the same rows (no row missing on one side only)
-            extras["flipped_rows"] = flipped_rows(errors, sym)
+        extras["sym_errors"] = pair_geodesic_errors(p2p, cx, cy_sym, oracle, norm=div)
     return errors, extras
 
 

@@ -174,13 +174,19 @@ class GeodesicErrorAccumulator:
     errors: list[np.ndarray] = field(default_factory=list)
     timing: dict[str, float] = field(default_factory=dict)  # seconds, set by evaluate_pairs
     #: per pair, more mean errors (not x 100): under another normalization, by its name
-    #: (``diameter`` / ``sqrt_area``), and ``sym``, against the left-right mirrored ground truth;
-    #: and ``flipped_rows``, the share of its rows that are flipped (:func:`flipped_rows`)
+    #: (``diameter`` / ``sqrt_area``), and ``sym``, against the left-right mirrored ground truth
     extras: list[dict[str, float]] = field(default_factory=list)
+    #: per pair, the share of its rows that are flipped (:func:`flipped_rows`), ``None`` for a
+    #: pair without mirrored ground truth on the same rows
+    flipped: list[float | None] = field(default_factory=list)
 
-    def add(self, name: str, errors: np.ndarray, **extras: float) -> float:
-        """Record one pair's row errors ``[R']`` (not x 100) and its ``extras`` (mean errors,
-        see :attr:`extras`); returns the pair's mean."""
+    def add(
+        self, name: str, errors: np.ndarray, sym_errors: np.ndarray | None = None, **extras: float
+    ) -> float:
+        """Record one pair's row errors ``[R']`` (not x 100), its row errors against the
+        mirrored ground truth where the dataset has it (``sym_errors``: their mean becomes the
+        ``sym`` extra, and, on the same rows, the pair's flipped share) and its ``extras``
+        (mean errors, see :attr:`extras`); returns the pair's mean."""
         errors = np.asarray(errors, dtype=np.float64).reshape(-1)
         if errors.size == 0:
             raise CorrespondenceError(
@@ -188,9 +194,17 @@ class GeodesicErrorAccumulator:
             )
         if np.isnan(errors).any():
             raise ValueError(f"pair {name}: geodesic errors contain NaN")
+        more = {k: float(v) for k, v in extras.items()}
+        share = None
+        if sym_errors is not None and len(sym_errors):
+            sym_errors = np.asarray(sym_errors, dtype=np.float64).reshape(-1)
+            more["sym"] = float(sym_errors.mean())
+            if len(sym_errors) == len(errors):  # rows missing on one side only: no row match
+                share = flipped_rows(errors, sym_errors)
         self.names.append(str(name))
         self.errors.append(errors)
-        self.extras.append({k: float(v) for k, v in extras.items()})
+        self.extras.append(more)
+        self.flipped.append(share)
         return float(errors.mean())
 
     def extra_means(self, key: str) -> np.ndarray | None:
@@ -215,7 +229,9 @@ class GeodesicErrorAccumulator:
     def pair_rows(self) -> list[dict]:
         """One dict per pair for :func:`rfmnet.metrics.report.write_pair_csv`."""
         rows = []
-        for n, e, more in zip(self.names, self.errors, self.extras, strict=True):
+        for n, e, more, share in zip(
+            self.names, self.errors, self.extras, self.flipped, strict=True
+        ):
             row = {
                 "pair": n,
                 "geo_err": 100.0 * float(e.mean()),
@@ -223,12 +239,11 @@ class GeodesicErrorAccumulator:
                 "n_rows": int(e.size),
             }
             for key, value in more.items():
-                if key == "flipped_rows":  # a share of rows, not an error
-                    row[key] = value
-                else:
-                    row[f"geo_err_{key}"] = 100.0 * value
+                row[f"geo_err_{key}"] = 100.0 * value
             if "sym" in more:
                 row["sym_flip"] = int(_flipped(float(e.mean()), more["sym"]))
+            if share is not None:
+                row["flipped_rows"] = share
             rows.append(row)
         return rows
 
@@ -272,8 +287,8 @@ class GeodesicErrorAccumulator:
         sym = self.extra_means("sym")
         if sym is not None:
             out["n_sym_flips"] = int(_flipped(means, sym).sum())
-        part = self.extra_means("flipped_rows")
-        if part is not None:
+        if self.flipped and all(share is not None for share in self.flipped):
+            part = np.array(self.flipped, dtype=np.float64)
             out["flipped_rows_mean"] = float(part.mean())
             out["n_pairs_part_flipped"] = int((part >= PART_FLIPPED).sum())
         return out

@@ -262,8 +262,8 @@ SCANNED_FAMILIES: dict[str, dict[str, tuple[float, float]]] = {
 #: Every family either pose set draws from.
 ALL_FAMILIES = {**FAMILIES, **SCANNED_FAMILIES}
 ASYMMETRIC = frozenset(
-    {"one_arm_up", "side_bend", "twist", "lunge", "kick", "walk", "guard", "knee_up"}
-    | {"twist_hands_in"}
+    {"one_arm_up", "side_bend", "twist", "lunge", "kick", "walk", "guard"}  # standard
+    | {"knee_up", "twist_hands_in"}  # scanned
 )
 #: Order in which training poses cycle through the families (shuffled per seed).
 FAMILY_NAMES = tuple(FAMILIES)
@@ -310,14 +310,7 @@ def mirror_angles(angles: Mapping[str, float]) -> dict[str, float]:
             out[key[:-2] + "_r"] = value
         elif key.endswith("_r"):
             out[key[:-2] + "_l"] = value
-        elif key in (
-            "root_roll",
-            "root_yaw",
-            "spine_side",
-            "spine_twist",
-            "neck_side",
-            "neck_twist",
-        ):
+        elif key in _MIRROR_NEGATED:
             out[key] = -value
         else:
             out[key] = value
