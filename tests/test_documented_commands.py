@@ -322,6 +322,17 @@ def compose_config(overrides: list[str], name: str = "train", hydra: bool = Fals
         return compose(name, overrides=overrides, return_hydra_config=hydra)
 
 
+def _standin_also(args: list[str]) -> list[str]:
+    """The datasets of ``data.train_also`` that a command reaches (through its experiment file),
+    on the stand-ins' list files: their benchmark splits (``first:51``) are too large for them."""
+    plain = [a for a in args if "=" in a and not a.startswith("hydra.")]
+    also = compose_config(plain).data.get("train_also") or []
+    if not also:
+        return []
+    entries = ",".join(f"{{name:{e['name']},train_split:file,test_split:file}}" for e in also)
+    return [f"data.train_also=[{entries}]"]
+
+
 def first_job(overrides: list[str]) -> tuple[list[str], list[list[str]]]:
     """The first job of a ``-m`` command (every swept key at its first value, the sweep file's
     ``hydra.sweeper.params`` included: a command-line value of a key replaces the file's) and
@@ -519,6 +530,8 @@ class DocRunner:
         if out_key not in keys:
             tiny.append(f"{out_key}={self.out / slug}")
         args = args + tiny
+        if program == "train.py" and "data.train_also" not in keys:
+            args += _standin_also(first_job(args)[0] if multirun else args)
         first, jobs = first_job(args) if multirun else (args, [args])
         self._check_jobs(cmd, program.removesuffix(".py"), jobs)
         return (["-m"] if multirun else []) + first
@@ -532,7 +545,8 @@ class DocRunner:
             cfg = compose_config([o for o in job if not o.startswith("hydra.")], config)
             data = cfg.data
             assert Path(data.root) == self.root and not data.get("generate"), (cmd, job)
-            for name in (data.name, data.get("test_name"), data.get("full_name")):
+            also = [e["name"] for e in data.get("train_also") or []]
+            for name in (data.name, data.get("test_name"), data.get("full_name"), *also):
                 if name is not None and name not in STANDINS:
                     raise CannotRun(f"{cmd}: no stand-in for dataset {name!r}; add it to STANDINS")
 

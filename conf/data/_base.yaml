@@ -14,6 +14,7 @@ full_split: all
 pairs: all
 include_self: false
 test_in_train: false       # true: test shapes may be trained on (an unsupervised protocol on every shape, TOSCA_r's)
+train_also: null           # more datasets to train on: a list of {name, train_split, test_split[, root, val_split]} (experiment=table1_both)
 feature: ${oc.select:backbone.input_features,hks}   # the backbone's input descriptor
 k: ${oc.select:k,128}              # the run's k (train.yaml / eval.yaml)
 preprocess:

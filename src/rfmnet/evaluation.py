@@ -162,10 +162,14 @@ def data_for_model(data_cfg: DictConfig, model) -> DictConfig:
 
 
 def model_train_dataset(model) -> str | None:
-    """The name of the dataset a model was trained on (its stored ``data.name``), ``None`` when
-    it stores no data config."""
+    """The name of the dataset a model was trained on (its stored ``data.name``, joined by ``+``
+    to those of ``data.train_also``: ``FAUST_r+SCAPE_r``), ``None`` when it stores no data
+    config."""
     stored = (model.hparams.get("config") or {}).get("data") or {}
-    return None if stored.get("name") is None else str(stored["name"])
+    if stored.get("name") is None:
+        return None
+    also = [str(e["name"]) for e in stored.get("train_also") or [] if isinstance(e, dict)]
+    return "+".join([str(stored["name"]), *also])
 
 
 def model_mesh_normals(model) -> str | None:

@@ -28,6 +28,7 @@ import torch
 from torch.utils.data import DataLoader, Sampler
 
 from rfmnet.data.augment import CloudTwins
+from rfmnet.data.combined import ConcatPairs, also_entries
 from rfmnet.data.layout import default_data_root, locate_dataset
 from rfmnet.data.pairs import PairDataset, add_geo_rows
 from rfmnet.data.rotate import augment_rotation, eval_rotation, turn_shapes
@@ -179,6 +180,11 @@ class ShapePairDataModule(L.LightningDataModule):
         test_in_train: test shapes may be in the training split (an unsupervised protocol that
             trains on every shape, as TOSCA_r's); otherwise such an overlap is an error (a
             dataset without any split, where both are every shape, only warns).
+        train_also: more datasets to train on (:mod:`rfmnet.data.combined`): a list of dicts
+            ``{name, train_split, test_split}`` (optionally ``root``, ``val_split``). Each
+            gives its own pairs (never pairs across datasets) and validation shapes, held out as
+            this dataset's are; its test split is never trained on. Validation and training
+            visit the pairs of every dataset; testing is this module's test split alone.
     """
 
     def __init__(
@@ -216,6 +222,7 @@ class ShapePairDataModule(L.LightningDataModule):
         test_rotate_axis: str = "z",
         rotate_pairs: str = "each",
         test_in_train: bool = False,
+        train_also: list[dict] | None = None,
     ):
         super().__init__()
         self.name = name
@@ -247,6 +254,40 @@ class ShapePairDataModule(L.LightningDataModule):
             raise ConfigError(f"data.rotate_pairs={rotate_pairs!r}: use each or together")
         self.rotate_pairs = rotate_pairs
         self.test_in_train = bool(test_in_train)
+        entries = also_entries(train_also)
+        if entries and pairs == "partial":
+            raise ConfigError(
+                "data.train_also is for full-shape pairs; partial pairs (data.pairs=partial) "
+                "map to one full set: set data.train_also=null"
+            )
+        shared = dict(
+            val_split=val_split,
+            val_fraction=val_fraction,
+            pairs=pairs,
+            include_self=include_self,
+            feature=feature,
+            k=k,
+            preprocess=preprocess,
+            geodesic_method=geodesic_method,
+            cache_dir=cache_dir,
+            n_workers=n_workers,
+            num_workers=num_workers,
+            max_val_pairs=max_val_pairs,
+            max_train_pairs=max_train_pairs,
+            seed=seed,
+            shuffle_seed=self.shuffle_seed,
+            progress=progress,
+            cloud_augment=cloud_augment,
+            cloud_copies=cloud_copies,
+            cloud_scan=cloud_scan,
+            rotate_augment=rotate_augment,
+            rotate_pairs=rotate_pairs,
+        )
+        #: the datasets of ``train_also``, one module each (only their fit side is used)
+        self.also: list[ShapePairDataModule] = [
+            ShapePairDataModule(**{**shared, **e, "root": e.get("root") or str(self.root)})
+            for e in entries
+        ]
         self.train_sampler: EpochSampler | None = None
         self.train_set: ShapeSet | None = None
         self.train_clouds: CloudTwins | None = None
@@ -291,7 +332,36 @@ class ShapePairDataModule(L.LightningDataModule):
         train = [n for n in train if n not in held]
         if not train:
             raise ConfigError(f"{self.name}: no training shape is left after the validation split")
+        self._check_also(test)
         return {"train": train, "val": val, "test": test}
+
+    def _check_also(self, test: list[str]) -> None:
+        """The datasets of ``train_also`` are other datasets than this one and each other, train
+        on none of their own test shapes, and neither train nor validate on this module's
+        test shapes when they are the test set."""
+        seen = {(self.root.resolve(), self.name)}
+        test_key = (self.test_root.resolve(), self.test_name)
+        for sub in self.also:
+            key = (sub.root.resolve(), sub.name)
+            if key in seen:
+                raise ConfigError(
+                    f"data.train_also names {sub.name} ({sub.root}) twice or as the main "
+                    "dataset: name each dataset once"
+                )
+            seen.add(key)
+            try:
+                split = sub.split_names()
+            except ConfigError as err:
+                raise ConfigError(f"data.train_also, dataset {sub.name}: {err}") from err
+            own_test = set(split["test"]) | (set(test) if key == test_key else set())
+            clash = sorted(set(split["train"] + split["val"]) & own_test)
+            if clash:
+                raise ConfigError(
+                    f"data.train_also {sub.name}: {len(clash)} of its training or validation "
+                    f"shapes are test shapes (e.g. {clash[:3]}; train split {sub.train_split!r}, "
+                    f"test split {sub.test_split!r}); give it a train_split and a test_split "
+                    "that do not overlap"
+                )
 
     def _check_test_in_train(self, files, train: list[str], test: list[str], in_test: set) -> None:
         """Test shapes in the training split are an error, unless ``data.test_in_train`` says
@@ -369,7 +439,20 @@ class ShapePairDataModule(L.LightningDataModule):
         return self.full_set
 
     def setup(self, stage: str | None = None) -> None:
-        if stage in (None, "fit") and self.train_set is None:
+        if stage in (None, "fit"):
+            self._setup_fit()
+            for sub in self.also:
+                sub._setup_fit()
+        if stage in (None, "fit", "validate", "test", "predict") and self.test_set is None:
+            self.test_set = self._set(
+                self.test_root, self.test_name, self.test_split, "test", self._full(self.test_root)
+            )
+            if self.turn is not None:
+                turn_shapes(self.test_set.shapes, self.turn)
+
+    def _setup_fit(self) -> None:
+        """The training shapes (with their cloud twins) and the validation shapes."""
+        if self.train_set is None:
             splits = self.split_names()
             full = self._full(self.root)
             self.train_set = self._set(self.root, self.name, splits["train"], "train", full)
@@ -384,22 +467,26 @@ class ShapePairDataModule(L.LightningDataModule):
                     progress=self.progress,
                     scan=self.cloud_scan,
                 )
-            if self.has_validation and self.val_set is None:
+            if self._own_validation and self.val_set is None:
                 self.val_set = self._set(self.root, self.name, splits["val"], "val", full)
-        if stage in (None, "fit", "validate", "test", "predict") and self.test_set is None:
-            self.test_set = self._set(
-                self.test_root, self.test_name, self.test_split, "test", self._full(self.test_root)
-            )
-            if self.turn is not None:
-                turn_shapes(self.test_set.shapes, self.turn)
 
     @property
-    def has_validation(self) -> bool:
-        """Whether the run has validation pairs (else model selection keeps the last step)."""
+    def _own_validation(self) -> bool:
         val = self.split_names()["val"]
         if self.pair_mode == "partial":
             return bool(val)
         return bool(make_pairs(val, mode=self.pair_mode))
+
+    @property
+    def has_validation(self) -> bool:
+        """Whether the run has validation pairs (else model selection keeps the last step)."""
+        return any(m._own_validation for m in (self, *self.also))
+
+    @property
+    def train_name(self) -> str:
+        """The training data's name: this dataset's, joined by ``+`` to those of
+        ``train_also`` (``FAUST_r+SCAPE_r``)."""
+        return "+".join(m.name for m in (self, *self.also))
 
     # ---------------------------------------------------------------- pairs
     def target_of(self, shape_set: ShapeSet) -> ShapeSet:
@@ -421,7 +508,13 @@ class ShapePairDataModule(L.LightningDataModule):
             return pairs
         return sorted(random.Random(self.seed).sample(pairs, cap))
 
-    def train_pairs(self) -> PairDataset:
+    def train_pairs(self) -> PairDataset | ConcatPairs:
+        """The training pairs; with ``train_also``, those of every dataset as one."""
+        if not self.also:
+            return self._own_train_pairs()
+        return ConcatPairs([m._own_train_pairs() for m in (self, *self.also)])
+
+    def _own_train_pairs(self) -> PairDataset:
         target, pairs = self.pairs_of(self.train_set, train=True)
         pairs = self._sample(pairs, self.max_train_pairs)
         return PairDataset(
@@ -437,13 +530,34 @@ class ShapePairDataModule(L.LightningDataModule):
             rotate_together=self.rotate_pairs == "together",
         )
 
-    def val_pairs(self) -> PairDataset | None:
-        """The validation pairs (seeded sample of ``max_val_pairs``), ``None`` without any."""
-        if self.val_set is None:
+    def _val_sources(self) -> list[ShapePairDataModule]:
+        """The modules whose validation pairs the run validates on, in the order of
+        :meth:`val_pairs`' parts."""
+        return [m for m in (self, *self.also) if m.val_set is not None]
+
+    def val_pairs(self) -> PairDataset | ConcatPairs | None:
+        """The validation pairs (a seeded sample of ``max_val_pairs`` per dataset), ``None``
+        without any; with ``train_also``, those of every dataset as one."""
+        sources = self._val_sources()
+        if not sources:
             return None
+        if not self.also:
+            return self._own_val_pairs()
+        return ConcatPairs([m._own_val_pairs() for m in sources])
+
+    def _own_val_pairs(self) -> PairDataset:
         target, pairs = self.pairs_of(self.val_set, train=False)
         pairs = self._sample(pairs, self.max_val_pairs)
         return PairDataset(self.val_set, target, pairs, self.k, self.feature)
+
+    def val_pair_sets(self, batch: dict) -> tuple[ShapeSet, ShapeSet] | None:
+        """``(source set, target set)`` that a validation pair's ``index`` refers to, ``None``
+        when the run has no validation shapes."""
+        sources = self._val_sources()
+        if not sources:
+            return None
+        source = sources[int(batch.get("part", 0))]
+        return source.val_set, source.target_of(source.val_set)
 
     def test_pairs(self, cap: int | None = -1) -> PairDataset:
         target, pairs = self.pairs_of(self.test_set, train=False)
@@ -467,6 +581,11 @@ class ShapePairDataModule(L.LightningDataModule):
         if unknown:
             raise ConfigError(f"the training data cannot provide {unknown}; it provides geo_rows")
         if "geo_rows" in needs:
+            if self.also:
+                raise ConfigError(
+                    "loss=fmnet_sup reads the geodesic rows of one training set; with "
+                    "data.train_also the pairs come from several: set data.train_also=null"
+                )
             if self.train_clouds is not None:
                 raise ConfigError(
                     "loss=fmnet_sup reads geodesic rows of the training meshes, which the "
@@ -488,7 +607,11 @@ class ShapePairDataModule(L.LightningDataModule):
             return [[ds.set_x.names[i], ds.set_y.names[j]] for i, j in ds.pairs]
 
         record["n_train_pairs"] = len(self.train_pairs()) if self.train_set is not None else 0
-        record["val_pairs"] = named(self.val_pairs())
+        record["val_pairs"] = [p for m in self._val_sources() for p in named(m._own_val_pairs())]
+        if self.also:
+            record["train_also"] = [
+                {"dataset": m.name, "root": str(m.root), **m.split_names()} for m in self.also
+            ]
         if self.test_set is not None:
             record["test_pairs"] = named(self.test_pairs())
         elif self.pair_mode != "partial":  # from the names: the test set is not loaded yet

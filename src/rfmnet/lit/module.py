@@ -297,11 +297,12 @@ class RFMNetModule(L.LightningModule):
     # ------------------------------------------------------------- validation
     def validation_step(self, batch: dict, batch_idx: int):
         dm = getattr(self.trainer, "datamodule", None)
-        if dm is None or dm.val_set is None:
+        sets = None if dm is None else dm.val_pair_sets(batch)
+        if sets is None:
             return None
+        source, target = sets  # with data.train_also: the pair's own dataset
         i, j = (int(t) for t in batch["index"])
-        target = dm.full_set if self.partial else dm.val_set
-        cx, cy = dm.val_set.pair_corres(i, target, j)
+        cx, cy = source.pair_corres(i, target, j)
         p2p = self.predict_p2p(batch, refine=None)
         from rfmnet.metrics import pair_geodesic_errors
 

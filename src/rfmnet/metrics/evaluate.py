@@ -240,7 +240,8 @@ def evaluate_with(
         rows=rows,
         rows_seed=rows_seed,
     )
-    setting = dm.test_name if dm.test_name == dm.name else f"{dm.name}-on-{dm.test_name}"
+    trained = getattr(dm, "train_name", dm.name)  # FAUST_r+SCAPE_r with data.train_also
+    setting = dm.test_name if dm.test_name == trained else f"{trained}-on-{dm.test_name}"
     summary = _summary(acc, dm, method, setting, norm, rows, rows_seed, extra)
     _write_results(out_dir, acc, summary, method, setting)
     log.info(
@@ -304,7 +305,9 @@ def _summary(
     summary = acc.summary(dataset=dm.test_name, method=method)
     # the data module's training set; a model's evaluation replaces it with the model's own
     # (``extra``), a method without training has none
-    summary.update({"train_dataset": dm.name, "setting": setting, "norm": norm})
+    summary.update(
+        {"train_dataset": getattr(dm, "train_name", dm.name), "setting": setting, "norm": norm}
+    )
     summary.update({"eval_rows": "all" if rows is None else int(rows)})
     if rows is not None:
         summary["eval_rows_seed"] = int(rows_seed)
