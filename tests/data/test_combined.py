@@ -168,3 +168,17 @@ def test_a_run_on_both_trains_validates_and_names_both(two, tmp_path):
     with next(run.glob("csv/**/metrics.csv")).open() as f:
         vals = [float(r["val/geo_err"]) for r in csv.DictReader(f) if r.get("val/geo_err")]
     assert vals and np.isfinite(vals).all()  # validated over the pairs of A and B
+
+
+def test_a_list_of_validation_names_is_the_main_sets_own(two):
+    """``val_split`` as names of A's shapes does not carry over to B (whose shapes those are
+    not): B holds out its own, as a rule would."""
+    dm = _dm(two, val_split=["shape_002"])
+    assert dm.split_names()["val"] == ["shape_002"]
+    b = dm.also[0].split_names()
+    assert len(b["val"]) == 2 and set(b["val"]) <= {
+        "shape_000",
+        "shape_001",
+        "shape_002",
+        "shape_003",
+    }

@@ -261,7 +261,8 @@ class ShapePairDataModule(L.LightningDataModule):
                 "map to one full set: set data.train_also=null"
             )
         shared = dict(
-            val_split=val_split,
+            # a rule (auto / holdout / none) carries over; a list of this set's names does not
+            val_split=val_split if val_split in ("auto", "holdout", "none") else "auto",
             val_fraction=val_fraction,
             pairs=pairs,
             include_self=include_self,
