@@ -557,3 +557,52 @@ def test_losses_declare_the_inputs_they_need():
     assert build_loss("fmnet_sup").needs == {GEO_ROWS}
     assert build_loss("fmnet_sup", w_bij=1.0).needs == {GEO_ROWS, REVERSE_MAP}
     assert build_loss("fmnet_sup", w_main=0.0, w_orth=1.0).needs == frozenset()  # no main term
+
+
+def test_w_sup_adds_fmap_sup_to_eq7_and_tells_a_map_from_its_mirror_image():
+    """``w_sup`` adds nothing at the ground truth and ``||C - C_gt||^2`` at a map that flips
+    the antisymmetric modes, as a left-right mirror image does (Eq. 7 alone cannot tell a
+    consistently mirrored map from the true one)."""
+    ex, mass = _basis(30, 8, seed=95)
+    sign = torch.tensor([1.0, -1.0, 1.0, -1.0, 1.0, 1.0, -1.0, 1.0], dtype=F64)
+    side = {"evecs": ex, "mass": mass, "evals": _evals(8, 10.0, 96), "corres": torch.arange(30)}
+    batch = {"x": side, "y": dict(side)}
+    spectra = _spectra(batch)
+    eye, P = torch.eye(8, dtype=F64), torch.eye(30, dtype=F64)
+    truth = FmapOutput(C=eye, C_raw=eye, P=P)
+    mirror = FmapOutput(C=torch.diag(sign), C_raw=torch.diag(sign), P=P)  # antisymmetric modes
+    plain, with_sup = build_loss("unsup"), build_loss("unsup", w_sup=0.5)
+    loss, parts = with_sup(truth, *spectra, batch)
+    assert set(parts) == {"unsup", "sup"} and float(parts["sup"]) < 1e-24
+    torch.testing.assert_close(loss, plain(truth, *spectra, batch)[0])
+    loss, parts = with_sup(mirror, *spectra, batch)
+    torch.testing.assert_close(parts["sup"], torch.tensor(3 * 2.0**2, dtype=F64))  # 3 flips
+    torch.testing.assert_close(loss, parts["unsup"] + 0.5 * parts["sup"])
+    C = torch.diag(sign).requires_grad_()
+    with_sup(FmapOutput(C=C, C_raw=C, P=P), *spectra, batch)[0].backward()
+    assert C.grad is not None and float(C.grad.abs().sum()) > 0
+    no_gt = {s: {k: v for k, v in batch[s].items() if k != "corres"} for s in "xy"}
+    with pytest.raises(ConfigError, match=r"w_sup > 0 needs ground-truth.*set it to 0"):
+        with_sup(truth, *spectra, no_gt)
+    with pytest.raises(ConfigError, match=r"w_sup > 0 needs ground-truth"):
+        with_sup.check_setup(fmap="wavelet", has_corres=False)
+    with pytest.raises(ConfigError, match="w_sup must be >= 0"):
+        build_loss("unsup", w_sup=-1.0)
+    assert with_sup.needs == frozenset()  # the rows travel in every pair that has them
+
+
+def test_a_run_with_w_sup_trains_on_the_ground_truth_and_logs_the_term(tmp_path):
+    import csv
+
+    from configs import tiny_train_config
+    from synthdata import write_dataset
+
+    from rfmnet.cli.train import run_training
+
+    root = tmp_path / "data"
+    write_dataset(root, "TINY", n_shapes=4, subdivisions=2, split=(2, 2))
+    cfg = tiny_train_config(root, "TINY", "data.val_split=none", "loss.w_sup=0.01")
+    run_training(cfg, tmp_path / "run")
+    with next((tmp_path / "run").glob("csv/**/metrics.csv")).open() as f:
+        sup = [float(r["train/sup"]) for r in csv.DictReader(f) if r.get("train/sup")]
+    assert len(sup) == 2 and all(v > 0 for v in sup)  # two steps, off the ground truth

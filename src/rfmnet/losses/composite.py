@@ -18,7 +18,9 @@ Main terms (``name``):
   and FMNet's soft map from ``out.C`` otherwise (``fmnet_soft``).
 
 Structural terms (weights ``w_orth``, ``w_bij``, ``w_lap``, ``w_desc``, all 0 by default) act on
-``out.C``. Bijectivity needs the map of the reversed pair: pass ``out_yx``, the
+``out.C``. ``w_sup`` (0 by default) adds the supervised ``||C - C_gt||^2`` of ``fmap_sup`` to any
+main term: Eq. (7) is the same for a map and its left-right mirror image, so on a training set
+with exact ground truth (the synthetic humans) this term is what tells the two apart. Bijectivity needs the map of the reversed pair: pass ``out_yx``, the
 :class:`FmapOutput` of the pair (y, x), to :meth:`FmapLoss.forward`. Descriptor preservation needs
 the learned features: pass ``feat_x`` / ``feat_y``.
 
@@ -61,7 +63,7 @@ LOSSES = Registry("loss", package="rfmnet.losses")
 ``fmnet_sup``, in that order)."""
 LOSS_NAMES = LOSSES  # the older name: iterating the registry gives the names
 FMNET_SOFT = ("auto", "P", "C")
-WEIGHTS = ("w_orth", "w_bij", "w_lap", "w_desc")
+WEIGHTS = ("w_orth", "w_bij", "w_lap", "w_desc", "w_sup")
 REVERSE_MAP = "reverse_map"  # a need: the FmapOutput of the reversed pair (y, x)
 GEO_ROWS = "geo_rows"  # a need: batch["y"]["geo_rows"], geodesic rows on N
 
@@ -84,6 +86,8 @@ class FmapLoss(nn.Module):
         w_bij: weight of the bijectivity penalty ``||C_xy C_yx - I||^2`` (needs ``out_yx``).
         w_lap: weight of the Laplacian-commutativity penalty (max-normalized eigenvalues).
         w_desc: weight of descriptor preservation ``||C D_hat_N - D_hat_M||^2`` (needs features).
+        w_sup: weight of the supervised ``||C - C_gt||^2`` (``fmap_sup``'s term, reduced by
+            ``penalty_reduction``; needs the pair's ground-truth rows).
         w_main: weight of the main term (0: structural terms only, SURFMNet-style).
         reduction: reduction of the main term, ``"mean"`` or ``"sum"``; ``None`` takes the
             default of the term, :attr:`default_reduction` (``unsup``: mean, as the authors'
@@ -111,6 +115,7 @@ class FmapLoss(nn.Module):
         w_bij: float = 0.0,
         w_lap: float = 0.0,
         w_desc: float = 0.0,
+        w_sup: float = 0.0,
         w_main: float = 1.0,
         reduction: str | None = None,
         penalty_reduction: str = "sum",
@@ -119,20 +124,20 @@ class FmapLoss(nn.Module):
     ) -> None:
         super().__init__()
         weights = {"w_main": w_main, "w_orth": w_orth, "w_bij": w_bij, "w_lap": w_lap}
-        weights["w_desc"] = w_desc
+        weights["w_desc"], weights["w_sup"] = w_desc, w_sup
         for key, value in weights.items():
             if not float(value) >= 0:  # also catches NaN
                 raise ConfigError(f"loss weight {key} must be >= 0, got {value}")
         if all(float(v) == 0 for v in weights.values()):
             raise ConfigError(
                 "the loss has no active term: w_main and all structural weights are 0; set "
-                "w_main > 0 or one of w_orth, w_bij, w_lap, w_desc"
+                "w_main > 0 or one of w_orth, w_bij, w_lap, w_desc, w_sup"
             )
         if reduction is not None:
             check_reduction(reduction)
         check_reduction(penalty_reduction)
         self.w_main, self.w_orth, self.w_bij = float(w_main), float(w_orth), float(w_bij)
-        self.w_lap, self.w_desc = float(w_lap), float(w_desc)
+        self.w_lap, self.w_desc, self.w_sup = float(w_lap), float(w_desc), float(w_sup)
         self.reduction = reduction if reduction is not None else self.default_reduction
         self.penalty_reduction = penalty_reduction
         self.bij_symmetric = bool(bij_symmetric)
@@ -172,6 +177,8 @@ class FmapLoss(nn.Module):
         """
         if self.w_main > 0:
             self._check_main(fmap, has_corres, has_geo_rows)
+        if self.w_sup > 0:
+            self._check_corres(has_corres, what="w_sup > 0")
 
     def _check_main(
         self, fmap: str | None, has_corres: bool | None, has_geo_rows: bool | None
@@ -210,7 +217,7 @@ class FmapLoss(nn.Module):
         Returns:
             ``(loss, parts)``: the scalar loss and the unweighted, detached value of every active
             term (keys ``unsup`` / ``fmap_sup`` / ``fmnet_sup``, ``orth``, ``bij``, ``lap``,
-            ``desc``).
+            ``desc``, ``sup``).
 
         Raises:
             ConfigError: a required input is missing (the message names the loss and the input).
@@ -220,6 +227,8 @@ class FmapLoss(nn.Module):
         if self.w_main > 0:
             terms.append((self.name, self.w_main, self._main(out, spec_x, spec_y, sx, sy)))
         terms += self._structural_terms(out.C, spec_x, spec_y, out_yx, feat_x, feat_y)
+        if self.w_sup > 0:
+            terms.append(("sup", self.w_sup, self._supervised(out.C, spec_x, spec_y, sx, sy)))
         loss = sum(w * v for _, w, v in terms)
         parts = {key: v.detach() for key, _, v in terms}
         return loss, parts
@@ -249,6 +258,16 @@ class FmapLoss(nn.Module):
         if self.w_desc > 0:
             terms.append(("desc", self.w_desc, self._descriptor(C, spec_x, spec_y, feat_x, feat_y)))
         return terms
+
+    def _supervised(
+        self, C: torch.Tensor, spec_x: Spectrum, spec_y: Spectrum, sx: dict, sy: dict
+    ) -> torch.Tensor:
+        """``||C - C_gt||^2`` of the map ``C [B, kx, ky]`` and the pair's ground truth."""
+        cx, cy = self._corres(sx, sy, what="w_sup > 0")
+        kx, ky = C.shape[-2:]
+        with torch.no_grad():  # the target: no gradient flows into the ground truth
+            C_gt = gt_fmap(cx, cy, spec_x.truncate(kx), spec_y.truncate(ky))
+        return fmap_sup_loss(C, C_gt.to(C.dtype), self.penalty_reduction)
 
     def _bijectivity(self, C: torch.Tensor, out_yx: FmapOutput | None) -> torch.Tensor:
         """The bijectivity penalty of ``C`` and the reversed pair's map ``out_yx.C``."""
@@ -306,23 +325,29 @@ class FmapLoss(nn.Module):
         """
         raise NotImplementedError(f"{type(self).__name__} implements no main term (_main)")
 
-    def _corres(self, sx: dict, sy: dict) -> tuple[torch.Tensor, torch.Tensor]:
-        """The ground-truth rows ``(corres_x, corres_y)`` of a pair, for supervised terms."""
+    def _corres(
+        self, sx: dict, sy: dict, what: str | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The ground-truth rows ``(corres_x, corres_y)`` of a pair, for supervised terms
+        (``what`` names the term in the error; default: the loss)."""
         cx, cy = sx.get("corres"), sy.get("corres")
         if cx is None or cy is None:
             missing = " and ".join(
                 f"batch['{s}']['corres']" for s, c in (("x", cx), ("y", cy)) if c is None
             )
+            who, fix = (what, "set it to 0") if what else (f"loss={self.name}", "use loss=unsup")
             raise ConfigError(
-                f"loss={self.name} needs {_CORRES_WHY}: {missing} is missing; add corres/*.vts "
-                "to the dataset or use loss=unsup"
+                f"{who} needs {_CORRES_WHY}: {missing} is missing; add corres/*.vts to the "
+                f"dataset or {fix}"
             )
         return cx, cy
 
-    def _check_corres(self, has_corres: bool | None) -> None:
-        """Raise :class:`ConfigError` when the training set has no ground truth."""
+    def _check_corres(self, has_corres: bool | None, what: str | None = None) -> None:
+        """Raise :class:`ConfigError` when the training set has no ground truth (``what``
+        names the term that needs it; default: the loss)."""
         if has_corres is False:
-            raise ConfigError(f"loss={self.name} needs {_CORRES_WHY}; or use loss=unsup")
+            who, fix = (what, "set it to 0") if what else (f"loss={self.name}", "use loss=unsup")
+            raise ConfigError(f"{who} needs {_CORRES_WHY}; or {fix}")
 
     def extra_repr(self) -> str:
         weights = ", ".join(f"{k}={getattr(self, k)}" for k in ("w_main", *WEIGHTS))
