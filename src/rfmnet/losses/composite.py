@@ -20,8 +20,9 @@ Main terms (``name``):
 Structural terms (weights ``w_orth``, ``w_bij``, ``w_lap``, ``w_desc``, all 0 by default) act on
 ``out.C``. ``w_sup`` (0 by default) adds the supervised ``||C - C_gt||^2`` of ``fmap_sup`` to any
 main term: Eq. (7) is the same for a map and its left-right mirror image, so on a training set
-with exact ground truth (the synthetic humans) this term is what tells the two apart. Bijectivity needs the map of the reversed pair: pass ``out_yx``, the
-:class:`FmapOutput` of the pair (y, x), to :meth:`FmapLoss.forward`. Descriptor preservation needs
+with exact ground truth (the synthetic humans) this term is what tells the two apart.
+Bijectivity needs the map of the reversed pair: pass ``out_yx``, the :class:`FmapOutput` of the
+pair (y, x), to :meth:`FmapLoss.forward`. Descriptor preservation needs
 the learned features: pass ``feat_x`` / ``feat_y``.
 
 What a loss needs beyond the pair's map, its features and its shapes' spectra, it declares in
