@@ -35,6 +35,13 @@ EXPECTED: dict[str, dict] = {
     "table1_scape": {"data.name": "SCAPE_r", "data.train_split": "first:51"},
     "table1_faust_on_scape": {"data.name": "FAUST_r", "data.test_name": "SCAPE_r"},
     "table1_scape_on_faust": {"data.name": "SCAPE_r", "data.test_name": "FAUST_r"},
+    "table1_both": {
+        "data.name": "FAUST_r",
+        "data.test_split": "last:20",
+        "data.train_also.0.name": "SCAPE_r",
+        "data.train_also.0.train_split": "first:51",
+        "data.train_also.0.test_split": "last:20",
+    },
     "table2_orig": {"data.name": "HUMANS", "data.test_name": "HUMANS"},
     **{
         f"table2_{v if v != 'iso2k' else 'iso'}": {
