@@ -229,7 +229,10 @@ class FmapLoss(nn.Module):
             terms.append((self.name, self.w_main, self._main(out, spec_x, spec_y, sx, sy)))
         terms += self._structural_terms(out.C, spec_x, spec_y, out_yx, feat_x, feat_y)
         if self.w_sup > 0:
-            terms.append(("sup", self.w_sup, self._supervised(out.C, spec_x, spec_y, sx, sy)))
+            value = self._supervised(
+                out.C, spec_x, spec_y, sx, sy, self.penalty_reduction, what="w_sup > 0"
+            )
+            terms.append(("sup", self.w_sup, value))
         loss = sum(w * v for _, w, v in terms)
         parts = {key: v.detach() for key, _, v in terms}
         return loss, parts
@@ -261,14 +264,22 @@ class FmapLoss(nn.Module):
         return terms
 
     def _supervised(
-        self, C: torch.Tensor, spec_x: Spectrum, spec_y: Spectrum, sx: dict, sy: dict
+        self,
+        C: torch.Tensor,
+        spec_x: Spectrum,
+        spec_y: Spectrum,
+        sx: dict,
+        sy: dict,
+        reduction: str,
+        what: str | None = None,
     ) -> torch.Tensor:
-        """``||C - C_gt||^2`` of the map ``C [B, kx, ky]`` and the pair's ground truth."""
-        cx, cy = self._corres(sx, sy, what="w_sup > 0")
+        """``||C - C_gt||^2`` of the map ``C [B, kx, ky]`` and the pair's ground truth
+        (``what``: the term's name in an error, see :meth:`_corres`)."""
+        cx, cy = self._corres(sx, sy, what=what)
         kx, ky = C.shape[-2:]
         with torch.no_grad():  # the target: no gradient flows into the ground truth
             C_gt = gt_fmap(cx, cy, spec_x.truncate(kx), spec_y.truncate(ky))
-        return fmap_sup_loss(C, C_gt.to(C.dtype), self.penalty_reduction)
+        return fmap_sup_loss(C, C_gt.to(C.dtype), reduction)
 
     def _bijectivity(self, C: torch.Tensor, out_yx: FmapOutput | None) -> torch.Tensor:
         """The bijectivity penalty of ``C`` and the reversed pair's map ``out_yx.C``."""
@@ -398,11 +409,7 @@ class FmapSupLoss(FmapLoss):
         self._check_corres(has_corres)
 
     def _main(self, out, spec_x, spec_y, sx, sy):
-        cx, cy = self._corres(sx, sy)
-        kx, ky = out.C.shape[-2:]
-        with torch.no_grad():  # the target: no gradient flows into the ground truth
-            C_gt = gt_fmap(cx, cy, spec_x.truncate(kx), spec_y.truncate(ky))
-        return fmap_sup_loss(out.C, C_gt.to(out.C.dtype), self.reduction)
+        return self._supervised(out.C, spec_x, spec_y, sx, sy, self.reduction)
 
 
 @LOSSES.register("fmnet_sup")
