@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 from omegaconf import DictConfig, open_dict
 
+from rfmnet.data.combined import training_name
 from rfmnet.errors import ConfigError
 from rfmnet.metrics import write_pair_csv
 from rfmnet.metrics.evaluate import evaluate_with, evaluation_pairs
@@ -168,8 +169,7 @@ def model_train_dataset(model) -> str | None:
     stored = (model.hparams.get("config") or {}).get("data") or {}
     if stored.get("name") is None:
         return None
-    also = [str(e["name"]) for e in stored.get("train_also") or [] if isinstance(e, dict)]
-    return "+".join([str(stored["name"]), *also])
+    return training_name(stored["name"], stored.get("train_also"))
 
 
 def model_mesh_normals(model) -> str | None:

@@ -9,6 +9,7 @@ import json
 import numpy as np
 import pytest
 from configs import tiny_train_config
+from omegaconf import OmegaConf
 from synthdata import write_dataset
 
 from rfmnet.data.combined import ConcatPairs, also_entries
@@ -144,8 +145,9 @@ def test_training_on_the_other_sets_test_shapes_is_an_error(two):
         _dm(two, pairs="partial", full_name="A")
 
 
-def test_a_run_on_both_trains_validates_and_names_both(two, tmp_path):
+def test_a_run_on_both_trains_validates_and_names_both(two, tmp_path, caplog):
     from rfmnet.cli.train import run_training
+    from rfmnet.report.runs import load_run
 
     cfg = tiny_train_config(
         two,
@@ -160,14 +162,22 @@ def test_a_run_on_both_trains_validates_and_names_both(two, tmp_path):
         "test_after_fit=true",
     )
     run = tmp_path / "run"
-    result = run_training(cfg, run)
+    with caplog.at_level("INFO", logger="rfmnet.lit.module"):
+        result = run_training(cfg, run)
+    # A's 2 validation pairs and B's 2: a validation of A alone would score 2
+    assert any("validation at step 2: 4 pairs" in r.getMessage() for r in caplog.records)
     splits = json.loads((run / "splits.json").read_text())
     assert splits["n_train_pairs"] == 4 and splits["train_also"][0]["dataset"] == "B"
     assert result["test"]["train_dataset"] == "A+B"
     assert result["test"]["n_pairs"] == 2  # the run's own test: A's 2 test shapes
     with next(run.glob("csv/**/metrics.csv")).open() as f:
         vals = [float(r["val/geo_err"]) for r in csv.DictReader(f) if r.get("val/geo_err")]
-    assert vals and np.isfinite(vals).all()  # validated over the pairs of A and B
+    assert vals and np.isfinite(vals).all()
+    (run / ".hydra").mkdir()
+    OmegaConf.save(cfg, run / ".hydra" / "config.yaml")  # what Hydra writes beside a run
+    report = load_run(run)  # the report names the run as its summaries do
+    assert report.train_name == "A+B" and set(report.tests) == {"A+B-on-A"}
+    assert result["test"]["setting"] == "A+B-on-A"
 
 
 def test_a_list_of_validation_names_is_the_main_sets_own(two):

@@ -98,6 +98,10 @@ def test_a_folder_the_generator_did_not_write_is_refused_untouched(tmp_path, mon
     monkeypatch.setattr(model, "load_body_model", no_model)
     assert main([str(folder)]) == 2  # the command says so and fails
     assert sorted(p.name for p in folder.rglob("*")) == before
+    (folder / "manifest.json").write_text('{"generator": "rfmnet.data.humans", "complete": false}')
+    with pytest.raises(ConfigError, match="unfinished generation"):  # a placeholder manifest
+        write_mirrored_truth(folder, template_mirror(template))
+    assert not (folder / "corres_sym").exists()
 
 
 def test_rows_that_are_not_the_templates_are_refused_before_any_file_is_written(tmp_path):

@@ -9,6 +9,7 @@ so that one shuffled order visits every pair of every part once per pass.
 
 from __future__ import annotations
 
+import bisect
 from typing import Any
 
 from torch.utils.data import Dataset
@@ -16,6 +17,13 @@ from torch.utils.data import Dataset
 from rfmnet.errors import ConfigError
 
 ALSO_FIELDS = ("name", "train_split", "test_split", "root", "val_split")
+
+
+def training_name(name: str, train_also: Any = None) -> str:
+    """The name of a run's training data: ``name``, joined by ``+`` to the names of the
+    ``train_also`` entries (dicts, or their ``(key, value)`` pairs as a flattened config holds
+    them): ``FAUST_r+SCAPE_r``."""
+    return "+".join([str(name), *(str(dict(e)["name"]) for e in train_also or [])])
 
 
 def also_entries(train_also: Any) -> list[dict[str, Any]]:
@@ -64,18 +72,20 @@ class ConcatPairs(Dataset):
         self.offsets = [0]
         for p in self.parts:
             self.offsets.append(self.offsets[-1] + len(p))
-        # what the loaders ask of a training dataset: is any part augmented
-        self.clouds = next((p.clouds for p in self.parts if p.clouds is not None), None)
-        self.rotation = next((p.rotation for p in self.parts if p.rotation is not None), None)
 
     def __len__(self) -> int:
         return self.offsets[-1]
+
+    @property
+    def augmented(self) -> bool:
+        """Whether any part's items change with the pass (see ``PairDataset.augmented``)."""
+        return any(p.augmented for p in self.parts)
 
     def locate(self, idx: int) -> tuple[int, int]:
         """``(part, index within it)`` of a global pair index."""
         if not 0 <= idx < len(self):
             raise IndexError(f"pair {idx} of {len(self)}")
-        part = max(p for p in range(len(self.parts)) if self.offsets[p] <= idx)
+        part = bisect.bisect_right(self.offsets, idx) - 1  # past any empty part before idx
         return part, idx - self.offsets[part]
 
     def __getitem__(self, idx) -> dict:

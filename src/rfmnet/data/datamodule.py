@@ -28,7 +28,7 @@ import torch
 from torch.utils.data import DataLoader, Sampler
 
 from rfmnet.data.augment import CloudTwins
-from rfmnet.data.combined import ConcatPairs, also_entries
+from rfmnet.data.combined import ConcatPairs, also_entries, training_name
 from rfmnet.data.layout import default_data_root, locate_dataset
 from rfmnet.data.pairs import PairDataset, add_geo_rows
 from rfmnet.data.rotate import augment_rotation, eval_rotation, turn_shapes
@@ -487,7 +487,7 @@ class ShapePairDataModule(L.LightningDataModule):
     def train_name(self) -> str:
         """The training data's name: this dataset's, joined by ``+`` to those of
         ``train_also`` (``FAUST_r+SCAPE_r``)."""
-        return "+".join(m.name for m in (self, *self.also))
+        return training_name(self.name, [{"name": m.name} for m in self.also])
 
     # ---------------------------------------------------------------- pairs
     def target_of(self, shape_set: ShapeSet) -> ShapeSet:
@@ -641,8 +641,7 @@ class ShapePairDataModule(L.LightningDataModule):
 
     def train_dataloader(self) -> DataLoader:
         pairs = self.train_pairs()
-        augmented = pairs.clouds is not None or pairs.rotation is not None
-        self.train_sampler = EpochSampler(len(pairs), self.shuffle_seed, tag_pass=augmented)
+        self.train_sampler = EpochSampler(len(pairs), self.shuffle_seed, tag_pass=pairs.augmented)
         return self._loader(pairs, self.train_sampler)
 
     def val_dataloader(self) -> DataLoader | list:

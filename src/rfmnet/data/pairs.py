@@ -115,6 +115,12 @@ class PairDataset(Dataset):
     def __len__(self) -> int:
         return len(self.pairs)
 
+    @property
+    def augmented(self) -> bool:
+        """Whether an item asked for as ``(pass, idx)`` may differ from pass to pass (cloud
+        twins or rotations): its sampler must then tag the pass."""
+        return self.clouds is not None or self.rotation is not None
+
     def _shape(self, shape_set, i: int) -> dict:
         key = (id(shape_set), i)
         if key not in self._tensors:  # converted once, reused by every pair

@@ -347,7 +347,7 @@ class FmapLoss(nn.Module):
             missing = " and ".join(
                 f"batch['{s}']['corres']" for s, c in (("x", cx), ("y", cy)) if c is None
             )
-            who, fix = (what, "set it to 0") if what else (f"loss={self.name}", "use loss=unsup")
+            who, fix = self._needs_truth(what)
             raise ConfigError(
                 f"{who} needs {_CORRES_WHY}: {missing} is missing; add corres/*.vts to the "
                 f"dataset or {fix}"
@@ -358,8 +358,13 @@ class FmapLoss(nn.Module):
         """Raise :class:`ConfigError` when the training set has no ground truth (``what``
         names the term that needs it; default: the loss)."""
         if has_corres is False:
-            who, fix = (what, "set it to 0") if what else (f"loss={self.name}", "use loss=unsup")
+            who, fix = self._needs_truth(what)
             raise ConfigError(f"{who} needs {_CORRES_WHY}; or {fix}")
+
+    def _needs_truth(self, what: str | None) -> tuple[str, str]:
+        """``(who, fix)`` of a missing-ground-truth error: the term ``what`` (set it to 0), or
+        by default the loss itself (use loss=unsup)."""
+        return (what, "set it to 0") if what else (f"loss={self.name}", "use loss=unsup")
 
     def extra_repr(self) -> str:
         weights = ", ".join(f"{k}={getattr(self, k)}" for k in ("w_main", *WEIGHTS))

@@ -26,7 +26,7 @@ from rfmnet.metrics.geodesic_error import (
     pair_geodesic_errors,
 )
 from rfmnet.metrics.pck import pck_curve
-from rfmnet.metrics.report import write_pair_csv, write_summary
+from rfmnet.metrics.report import setting_name, write_pair_csv, write_summary
 from rfmnet.viz.plots import plot_pck
 
 log = logging.getLogger(__name__)
@@ -240,8 +240,7 @@ def evaluate_with(
         rows=rows,
         rows_seed=rows_seed,
     )
-    trained = getattr(dm, "train_name", dm.name)  # FAUST_r+SCAPE_r with data.train_also
-    setting = dm.test_name if dm.test_name == trained else f"{trained}-on-{dm.test_name}"
+    setting = setting_name(dm.train_name, dm.test_name)
     summary = _summary(acc, dm, method, setting, norm, rows, rows_seed, extra)
     _write_results(out_dir, acc, summary, method, setting)
     log.info(
@@ -305,9 +304,7 @@ def _summary(
     summary = acc.summary(dataset=dm.test_name, method=method)
     # the data module's training set; a model's evaluation replaces it with the model's own
     # (``extra``), a method without training has none
-    summary.update(
-        {"train_dataset": getattr(dm, "train_name", dm.name), "setting": setting, "norm": norm}
-    )
+    summary.update({"train_dataset": dm.train_name, "setting": setting, "norm": norm})
     summary.update({"eval_rows": "all" if rows is None else int(rows)})
     if rows is not None:
         summary["eval_rows_seed"] = int(rows_seed)

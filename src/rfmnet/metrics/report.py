@@ -33,6 +33,12 @@ def _plain(value):
     return value
 
 
+def setting_name(train_name: str, test_name: str) -> str:
+    """A test setting's name: ``"A"`` when a model is tested on its training data, else
+    ``"A-on-B"`` (``A`` may name several sets: ``FAUST_r+SCAPE_r-on-SCAPE_r``)."""
+    return test_name if test_name == train_name else f"{train_name}-on-{test_name}"
+
+
 def write_pair_csv(path: str | os.PathLike, rows: list[dict]) -> None:
     """Write one CSV line per pair.
 

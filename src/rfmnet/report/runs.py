@@ -26,7 +26,9 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from rfmnet.data.combined import training_name
 from rfmnet.errors import ConfigError
+from rfmnet.metrics.report import setting_name
 
 log = logging.getLogger(__name__)
 
@@ -100,17 +102,13 @@ class Run:
 
     @property
     def train_name(self) -> str:
-        return str(self.config.get("data.name"))
+        """The training data's name (``FAUST_r+SCAPE_r`` with ``data.train_also``)."""
+        return training_name(self.config.get("data.name"), self.config.get("data.train_also"))
 
     @property
     def method(self) -> str:
         """``backbone-fmap-loss``, as ``train.py`` names the method in its summaries."""
         return "-".join(str(self.config.get(f"{g}.name")) for g in ("backbone", "fmap", "loss"))
-
-
-def setting_name(train_name: str, test_name: str) -> str:
-    """``"A"`` when a model is tested on its training dataset, else ``"A-on-B"``."""
-    return test_name if test_name == train_name else f"{train_name}-on-{test_name}"
 
 
 def find_run_dirs(root: str | os.PathLike) -> list[Path]:
@@ -164,7 +162,9 @@ def load_run(path: str | os.PathLike) -> Run:
         path=path,
         config=config,
         overrides=overrides,
-        tests=read_tests(path, str(config.get("data.name"))),
+        tests=read_tests(
+            path, training_name(config.get("data.name"), config.get("data.train_also"))
+        ),
         train_loss=metrics.get("train/loss", Curve()),
         val_error=metrics.get("val/geo_err", Curve()),
         skipped_steps=n_skipped,

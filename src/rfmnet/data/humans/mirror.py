@@ -73,6 +73,26 @@ def mirrored_rows(rows: np.ndarray, mirror: np.ndarray) -> np.ndarray:
     return rows[mirror]
 
 
+def generated_manifest(folder: Path) -> dict:
+    """The manifest of a finished generation in ``folder``.
+
+    Raises:
+        ConfigError: ``folder`` was not written by the humans generator (its rows need not be
+            anny's template vertices), or its generation is unfinished.
+    """
+    folder = Path(folder)
+    if not is_owned(folder):
+        raise ConfigError(
+            f"{folder} was not written by the humans generator (no manifest of "
+            "rfmnet.data.humans): its rows need not be anny's template vertices; nothing was "
+            "written"
+        )
+    manifest = read_manifest(folder)
+    if manifest.get("complete") is False:
+        raise ConfigError(f"{folder} is an unfinished generation; generate it first")
+    return manifest
+
+
 def write_mirrored_truth(folder: Path, mirror: np.ndarray) -> int:
     """Write ``folder/corres_sym/NAME.sym.vts`` for every ``folder/corres/NAME.vts`` of a
     generated folder; return how many. Every file is checked before the first is written.
@@ -82,14 +102,7 @@ def write_mirrored_truth(folder: Path, mirror: np.ndarray) -> int:
         CorrespondenceError: a ``.vts`` whose rows are not the template's vertices.
     """
     folder = Path(folder)
-    if not is_owned(folder):
-        raise ConfigError(
-            f"{folder} was not written by the humans generator (no manifest of "
-            "rfmnet.data.humans): its rows need not be anny's template vertices; nothing was "
-            "written"
-        )
-    if read_manifest(folder).get("complete") is False:
-        raise ConfigError(f"{folder} is an unfinished generation; generate it first")
+    generated_manifest(folder)
     vts = sorted((folder / "corres").glob("*.vts"))
     if not vts:
         raise ConfigError(f"{folder}/corres holds no .vts file: no ground truth to mirror")
@@ -122,14 +135,10 @@ def main(argv: list[str] | None = None) -> int:
 
     mirrors: dict[str, np.ndarray] = {}
     try:
-        for folder in args.folders:  # every folder checked before anny's model is loaded
-            if not is_owned(folder):
-                raise ConfigError(
-                    f"{folder} was not written by the humans generator (no manifest of "
-                    "rfmnet.data.humans); nothing was written"
-                )
-        for folder in args.folders:
-            topology = (read_manifest(folder).get("template") or {}).get("topology", "notoes")
+        # every folder is checked before anny's model is loaded
+        manifests = [generated_manifest(folder) for folder in args.folders]
+        for folder, manifest in zip(args.folders, manifests, strict=True):
+            topology = (manifest.get("template") or {}).get("topology", "notoes")
             if topology not in mirrors:
                 model = load_body_model(topology)
                 verts = model.model.template_vertices.detach().cpu().numpy()
